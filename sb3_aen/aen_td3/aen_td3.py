@@ -1,0 +1,392 @@
+"""AEN-TD3: TD3 whose critics value (x, a^i, a^o), with a^o the Action Estimation Network's guess of a^{-i}.
+
+Paper: Luo, Chen, Liu, "Multiagent Reinforcement Learning with Neighbor Action Estimation", section 2 and
+Algorithm 1. ``train`` below follows Algorithm 1 line by line.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+from stable_baselines3.td3.td3 import TD3
+from torch.nn import functional as F
+
+from sb3_aen.aen_td3.buffers import AENReplayBuffer, AENReplayBufferSamples
+from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.aen_td3.policies import ActionEstimator, AENTD3Policy, MlpPolicy
+
+SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
+
+
+class AENTD3(TD3):
+    """AEN-TD3 for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
+
+    The agent observes x = (s^i, s^{-i} [, shared]) and acts a^i; it never sees a^{-i}. Its Action
+    Estimation Network e(s^{-i}) estimates the partners' actions; the estimate made at collection time is
+    stored with each transition and fed to the twin critics Q_j(x, a^i, a^o).
+
+    :param policy: ``"MlpPolicy"`` or an :class:`AENTD3Policy` subclass.
+    :param env: the agent's view (a gymnasium env or VecEnv whose observation is x and action is a^i).
+    :param observation_layout: :class:`ObservationLayout` or its dict form: which entries of x are s^i,
+        s^{-i} and shared features. Saved in the zip.
+    :param partner_action_space: gymnasium Box of the partners' actions (concatenated in partner order);
+        the AEN's tanh output is scaled to its bounds. Saved in the zip.
+    :param independent: ``True`` gives the ITD3 ablation of the paper's comparison: no AEN, critics on
+        (x, a^i) only, everything else identical.
+    :param aen_objective: how the AEN is trained. ``"q"`` (the paper, default): ascend Q_1(x, a^i, e(s^{-i})).
+        ``"observed"``: regress e(s^{-i}) on the partners' action as observed locally from the change of their
+        state over the step (see ``partner_action_observation``). ``"q+observed"``: the sum of both losses.
+    :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``: the
+        partners' action is read as (x'[indices] - x[indices]) / dt (e.g. the partner arm's actuated joint
+        angles and the control period), clipped to ``partner_action_space``. Saved in the zip.
+    :param learning_rate: Adam learning rate for actor, AEN and critics (a float or a schedule).
+    :param buffer_size: replay buffer size.
+    :param learning_starts: steps of uniform-random actions before learning starts.
+    :param batch_size: minibatch size N.
+    :param tau: soft update rate of all four target networks.
+    :param gamma: discount factor.
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``).
+    :param gradient_steps: critic updates per rollout (-1: as many as env steps collected).
+    :param action_noise: exploration noise epsilon ~ N(0, sigma), in the rescaled [-1, 1] action space.
+    :param replay_buffer_class: must be :class:`AENReplayBuffer` or a subclass (default).
+    :param replay_buffer_kwargs: extra arguments for the replay buffer.
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant.
+    :param policy_delay: d, the actor and AEN are updated every d-th critic update (paper: 2).
+    :param target_policy_noise: sigma~ of the target policy smoothing noise (rescaled units).
+    :param target_noise_clip: c, the clipping bound of that noise.
+    :param stats_window_size: episodes averaged in the rollout logs.
+    :param tensorboard_log: TensorBoard log folder (None: none).
+    :param policy_kwargs: extra policy arguments (``net_arch``, ``aen_net_arch``, ...). Paper: 128-unit layers.
+    :param verbose: 0 none, 1 info, 2 debug.
+    :param seed: random seed.
+    :param device: torch device.
+    :param _init_setup_model: build the networks now (``load`` passes False).
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: AENTD3Policy
+    aen: ActionEstimator | None
+    aen_target: ActionEstimator | None
+    replay_buffer: AENReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[AENTD3Policy],
+        env: GymEnv | str | None,
+        observation_layout: ObservationLayout | dict[str, Any] | None = None,
+        partner_action_space: spaces.Box | None = None,
+        independent: bool = False,
+        aen_objective: str = "q",
+        partner_action_observation: dict[str, Any] | None = None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        policy_delay: int = 2,
+        target_policy_noise: float = 0.2,
+        target_noise_clip: float = 0.5,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if replay_buffer_class is None:
+            replay_buffer_class = AENReplayBuffer
+        elif not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, AENReplayBuffer)):
+            raise ValueError(
+                f"AENTD3 stores a^o with every transition: replay_buffer_class must subclass AENReplayBuffer, "
+                f"got {replay_buffer_class}"
+            )
+        if policy_delay < 1:
+            raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            policy_delay=policy_delay,
+            target_policy_noise=target_policy_noise,
+            target_noise_clip=target_noise_clip,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        # Stored as plain data so the zip's JSON part shows the layout to anyone who opens it.
+        self.observation_layout = (
+            ObservationLayout.coerce(observation_layout).to_dict() if observation_layout is not None else None
+        )
+        self.partner_action_space = partner_action_space
+        self.independent = bool(independent)
+        self.aen_objective = aen_objective
+        self.partner_action_observation = partner_action_observation
+        if _init_setup_model:
+            self._setup_model()
+
+    # -- setup ----------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        layout = ObservationLayout.coerce(self.observation_layout) if self.observation_layout is not None else None
+        if layout is None:
+            raise ValueError(
+                "AENTD3 needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) "
+                "(sb3_aen.multiagent derives it for a PettingZoo env)"
+            )
+        layout.validate(self.observation_space)
+        if self.partner_action_space is None:
+            raise ValueError("AENTD3 needs partner_action_space, a gymnasium Box of the partners' joint action")
+        self._check_aen_objective()
+        self.policy_kwargs = {
+            **self.policy_kwargs,
+            "observation_layout": layout.to_dict(),
+            "partner_action_space": self.partner_action_space,
+            "independent": self.independent,
+        }
+        self.replay_buffer_kwargs = {
+            **self.replay_buffer_kwargs,
+            "partner_action_dim": int(np.prod(self.partner_action_space.shape)),
+        }
+        if getattr(self, "n_steps", 1) > 1:
+            raise ValueError("AENTD3 does not support n_steps > 1 yet (its buffer would need n-step a^o bookkeeping)")
+        # TD3._setup_model -> OffPolicyAlgorithm._setup_model builds buffer and policy, then aliases.
+        super()._setup_model()
+        self.aen_batch_norm_stats = get_parameters_by_name(self.aen, ["running_"]) if self.aen is not None else []
+        self.aen_batch_norm_stats_target = (
+            get_parameters_by_name(self.aen_target, ["running_"]) if self.aen_target is not None else []
+        )
+
+    AEN_OBJECTIVES = ("q", "observed", "q+observed")
+
+    def _check_aen_objective(self) -> None:
+        if self.aen_objective not in self.AEN_OBJECTIVES:
+            raise ValueError(f"aen_objective must be one of {self.AEN_OBJECTIVES}, got {self.aen_objective!r}")
+        if self.aen_objective == "q":
+            return
+        spec = self.partner_action_observation
+        if not isinstance(spec, dict) or "indices" not in spec or "dt" not in spec:
+            raise ValueError(
+                f"aen_objective={self.aen_objective!r} needs partner_action_observation=dict(indices=[...], dt=...)"
+            )
+        indices = [int(i) for i in spec["indices"]]
+        dim = int(np.prod(self.partner_action_space.shape))  # type: ignore[union-attr]
+        n = int(np.prod(self.observation_space.shape))  # type: ignore[union-attr]
+        if len(indices) != dim:
+            raise ValueError(
+                f"partner_action_observation.indices has {len(indices)} entries, the partners' action has {dim}"
+            )
+        if any(i < 0 or i >= n for i in indices):
+            raise ValueError(f"partner_action_observation.indices {indices} out of range for an observation of size {n}")
+        if not float(spec["dt"]) > 0:
+            raise ValueError(f"partner_action_observation.dt must be > 0, got {spec['dt']}")
+        self.partner_action_observation = {"indices": indices, "dt": float(spec["dt"])}
+
+    def observed_partner_actions(self, observations: th.Tensor, next_observations: th.Tensor) -> th.Tensor:
+        """The partners' action as seen in their state change, in the partners' rescaled [-1, 1] units."""
+        spec = self.partner_action_observation
+        assert spec is not None
+        idx = th.as_tensor(spec["indices"], device=observations.device)
+        rate = (next_observations.index_select(1, idx) - observations.index_select(1, idx)) / spec["dt"]
+        low = th.as_tensor(self.partner_action_space.low, device=rate.device)  # type: ignore[union-attr]
+        high = th.as_tensor(self.partner_action_space.high, device=rate.device)  # type: ignore[union-attr]
+        return (2.0 * (rate - low) / (high - low) - 1.0).clamp(-1.0, 1.0)
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self.aen = self.policy.aen
+        self.aen_target = self.policy.aen_target
+
+    @property
+    def layout(self) -> ObservationLayout:
+        """The observation layout as an :class:`ObservationLayout`."""
+        return ObservationLayout.coerce(self.observation_layout)  # type: ignore[arg-type]
+
+    @property
+    def has_aen(self) -> bool:
+        """False for the ITD3 ablation (``independent=True``)."""
+        return self.aen is not None
+
+    # -- rollout: a^o = e(s^{-i}) is computed and stored with every transition -------------------------
+    def _estimate_scaled(self, obs: np.ndarray) -> np.ndarray:
+        """AEN output in the partners' rescaled [-1, 1] units, for a batch of (preprocessed) observations."""
+        assert self.aen is not None
+        obs_tensor, _ = self.policy.obs_to_tensor(obs)
+        with th.no_grad():
+            return self.aen(obs_tensor).cpu().numpy()
+
+    def estimate_partner_actions(self, observation: np.ndarray) -> np.ndarray:
+        """The AEN's estimate a^o of the partners' actions, in the partners' action units.
+
+        :param observation: one observation of this agent's view, or a batch of them.
+        :return: the estimate, shaped like the partners' action space (with a batch dimension if given one).
+        """
+        if self.aen is None:
+            raise RuntimeError("This AENTD3 model is the ITD3 ablation (independent=True): it has no AEN")
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        scaled = self._estimate_scaled(obs.reshape(1, -1) if single else obs)
+        unscaled = self.policy.unscale_partner_action(scaled)
+        return unscaled[0] if single else unscaled
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        # self._last_obs is the observation the action was chosen on (normalized if VecNormalize is used,
+        # which is also what the networks see at training time).
+        if isinstance(replay_buffer, AENReplayBuffer):
+            if self.aen is not None:
+                replay_buffer.stage_partner_actions(self._estimate_scaled(self._last_obs))  # type: ignore[arg-type]
+            else:
+                replay_buffer.stage_partner_actions(np.zeros((self.n_envs, replay_buffer.partner_action_dim)))
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    # -- training: Algorithm 1 ------------------------------------------------------------------------
+    def td_target(self, batch: AENReplayBufferSamples) -> th.Tensor:
+        """y = r + gamma (1 - done) min_j Q'_j(x', clip(pi'(s'^i) + eps~, -1, 1), clip(e'(s'^{-i}), -1, 1)).
+
+        eps~ = clip(N(0, target_policy_noise), -target_noise_clip, target_noise_clip), drawn from torch's RNG.
+        """
+        with th.no_grad():
+            noise = batch.actions.clone().normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+            next_partner = None if self.aen_target is None else self.aen_target(batch.next_observations).clamp(-1, 1)
+            next_q = th.cat(
+                self.critic_target(batch.next_observations, self.policy.critic_input(next_actions, next_partner)),
+                dim=1,
+            )
+            next_q, _ = th.min(next_q, dim=1, keepdim=True)
+            return batch.rewards + (1 - batch.dones) * self.gamma * next_q
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.aen is not None:
+            optimizers.append(self.aen.optimizer)
+        self._update_learning_rate(optimizers)
+
+        critic_losses, actor_losses, aen_losses = [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            # Sample a minibatch (x, a^i, a^o, r, x', done) from B
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            partner_actions = None if self.aen is None else batch.partner_actions
+
+            target_q = self.td_target(batch)
+
+            # Critic loss: sum_j MSE(Q_j(x, a^i, a^o_stored), y)
+            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, partner_actions))
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            # Every d-th critic update: actor and AEN ascend Q_1, then all targets move by tau.
+            if self._n_updates % self.policy_delay == 0:
+                # Actor: maximise Q_1(x, pi(s^i), a^o_stored)
+                actor_loss = -self.critic.q1_forward(
+                    batch.observations, self.policy.critic_input(self.actor(batch.observations), partner_actions)
+                ).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+
+                if self.aen is not None:
+                    estimate = self.aen(batch.observations)
+                    aen_loss = th.zeros((), device=estimate.device)
+                    if self.aen_objective in ("q", "q+observed"):
+                        # AEN: maximise Q_1(x, a^i, e(s^{-i}))  (the paper's objective)
+                        aen_loss = aen_loss - self.critic.q1_forward(
+                            batch.observations, self.policy.critic_input(batch.actions, estimate)
+                        ).mean()
+                    if self.aen_objective in ("observed", "q+observed"):
+                        # Beyond the paper: regress on the partners' action read from their state change.
+                        # SB3 stores the true terminal observation as x', so every transition is usable.
+                        observed = self.observed_partner_actions(batch.observations, batch.next_observations)
+                        aen_loss = aen_loss + F.mse_loss(estimate, observed)
+                    aen_losses.append(aen_loss.item())
+                    self.aen.optimizer.zero_grad()
+                    aen_loss.backward()
+                    self.aen.optimizer.step()
+
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+                if self.aen is not None and self.aen_target is not None:
+                    polyak_update(self.aen.parameters(), self.aen_target.parameters(), self.tau)
+                    polyak_update(self.aen_batch_norm_stats, self.aen_batch_norm_stats_target, 1.0)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        if aen_losses:
+            self.logger.record("train/aen_loss", np.mean(aen_losses))
+
+    def learn(
+        self: SelfAENTD3,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "AENTD3",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAENTD3:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    # -- persistence: the AEN, its target (inside "policy") and its optimizer go into the zip ------------
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "aen", "aen_target"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        if self.aen is not None:
+            state_dicts = [*state_dicts, "aen.optimizer"]
+        return state_dicts, tensors

@@ -1,0 +1,333 @@
+"""AEN-TD3's mathematics (paper section 2, Algorithm 1), its buffer, its zip round trip and its errors."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.noise import NormalActionNoise
+
+from sb3_aen import AENTD3, ObservationLayout
+from sb3_aen.aen_td3 import AENReplayBuffer
+from tests.fixed_partner_env import FixedPartnerEnv, partner_policy
+
+th.set_num_threads(1)
+
+LAYOUT = ObservationLayout(own=(0, 1), partners=[(1, 2)])
+
+
+def make_model(env=None, **kwargs) -> AENTD3:
+    env = env or FixedPartnerEnv()
+    params = dict(
+        observation_layout=LAYOUT,
+        partner_action_space=env.partner_action_space,
+        learning_starts=50,
+        batch_size=32,
+        policy_kwargs=dict(net_arch=[32, 32]),
+        seed=0,
+    )
+    params.update(kwargs)
+    return AENTD3("MlpPolicy", env, **params)
+
+
+def flat_params(module: th.nn.Module) -> th.Tensor:
+    return th.cat([p.detach().flatten().clone() for p in module.parameters()])
+
+
+
+
+@pytest.fixture(scope="module")
+def filled_model():
+    """A model whose buffer holds 200 real transitions (no training yet)."""
+    model = make_model(learning_starts=10_000)
+    model.learn(200)
+    return model
+
+
+@pytest.fixture
+def model_and_batch(filled_model):
+    model = copy.deepcopy(filled_model)
+    th.manual_seed(123)
+    np.random.seed(123)
+    batch = model.replay_buffer.sample(32)
+    model.replay_buffer.sample = lambda *a, **k: batch  # type: ignore[method-assign]
+    return model, batch
+
+
+# --- the TD target -----------------------------------------------------------------------------------
+def test_td_target_matches_independent_computation(model_and_batch):
+    model, batch = model_and_batch
+    th.manual_seed(7)
+    y = model.td_target(batch)
+
+    # Independent: the same noise draw, then the equation written out with numpy.
+    th.manual_seed(7)
+    noise = th.empty_like(batch.actions).normal_(0, model.target_policy_noise).numpy()
+    noise = np.clip(noise, -model.target_noise_clip, model.target_noise_clip)
+    with th.no_grad():
+        x_next = batch.next_observations
+        a_next = np.clip(model.policy.actor_target(x_next).numpy() + noise, -1, 1)
+        ao_next = np.clip(model.policy.aen_target(x_next).numpy(), -1, 1)
+        critic_in = th.as_tensor(np.concatenate([a_next, ao_next], axis=1))
+        q1, q2 = (q.numpy() for q in model.policy.critic_target(x_next, critic_in))
+    expected = batch.rewards.numpy() + (1 - batch.dones.numpy()) * model.gamma * np.minimum(q1, q2)
+    np.testing.assert_allclose(y.numpy(), expected, rtol=1e-6, atol=1e-6)
+
+
+def test_td_target_uses_target_aen_not_online(model_and_batch):
+    model, batch = model_and_batch
+    th.manual_seed(7)
+    y0 = model.td_target(batch)
+    with th.no_grad():
+        for p in model.policy.aen.parameters():
+            p.add_(1.0)  # perturbing the online AEN must not change y
+    th.manual_seed(7)
+    assert th.equal(model.td_target(batch), y0)
+    with th.no_grad():
+        for p in model.policy.aen_target.parameters():
+            p.add_(0.5)
+    th.manual_seed(7)
+    assert not th.allclose(model.td_target(batch), y0)
+
+
+# --- delayed updates, AEN ascent, soft updates --------------------------------------------------------
+def test_actor_and_aen_change_only_every_dth_critic_update(model_and_batch):
+    model, _ = model_and_batch
+    model.policy_delay = 3
+    nets = {name: getattr(model.policy, name) for name in ("actor", "aen", "critic", "actor_target", "aen_target")}
+    for update in range(1, 7):
+        before = {k: flat_params(v) for k, v in nets.items()}
+        model.train(gradient_steps=1, batch_size=32)
+        changed = {k: not th.equal(before[k], flat_params(v)) for k, v in nets.items()}
+        assert changed["critic"], f"critic must change on every update (update {update})"
+        delayed = update % 3 == 0
+        for k in ("actor", "aen", "actor_target", "aen_target"):
+            assert changed[k] == delayed, f"{k} changed={changed[k]} on critic update {update} with d=3"
+
+
+def test_aen_step_raises_q1_on_its_batch(model_and_batch):
+    model, batch = model_and_batch
+    model.aen.optimizer.param_groups[0]["lr"] = 1e-4  # a small step: first-order ascent must show
+    model._n_updates = 1  # the next update (2) is a delayed one with d = 2
+    aen_before = copy.deepcopy(model.policy.aen)
+    model.train(gradient_steps=1, batch_size=32)
+    with th.no_grad():
+        x, a_i = batch.observations, batch.actions
+        q_before = model.critic.q1_forward(x, th.cat([a_i, aen_before(x)], 1)).mean()
+        q_after = model.critic.q1_forward(x, th.cat([a_i, model.policy.aen(x)], 1)).mean()
+    assert q_after > q_before
+
+
+def test_targets_move_by_exactly_tau(model_and_batch):
+    model, _ = model_and_batch
+    model.tau = 0.1
+    model._n_updates = 1
+    pairs = [("critic", "critic_target"), ("actor", "actor_target"), ("aen", "aen_target")]
+    old_targets = {t: flat_params(getattr(model.policy, t)) for _, t in pairs}
+    model.train(gradient_steps=1, batch_size=32)
+    for online, target in pairs:
+        expected = 0.9 * old_targets[target] + 0.1 * flat_params(getattr(model.policy, online))
+        th.testing.assert_close(flat_params(getattr(model.policy, target)), expected, rtol=1e-6, atol=1e-7)
+
+
+def test_losses_are_logged(model_and_batch):
+    model, _ = model_and_batch
+    model._n_updates = 1
+    model.train(gradient_steps=2, batch_size=32)
+    logged = model.logger.name_to_value
+    for key in ("train/critic_loss", "train/actor_loss", "train/aen_loss"):
+        assert key in logged and np.isfinite(logged[key])
+
+
+# --- the buffer stores the estimate made at collection time -------------------------------------------
+class RecordEstimates(BaseCallback):
+    """Runs before SB3 stores each transition: the AEN's output then is the collection-time estimate."""
+
+    def __init__(self):
+        super().__init__()
+        self.expected: list[np.ndarray] = []
+
+    def _on_step(self) -> bool:
+        with th.no_grad():
+            obs = th.as_tensor(self.model._last_obs, dtype=th.float32)
+            self.expected.append(self.model.policy.aen(obs).numpy().copy())
+        return True
+
+
+def test_stored_partner_action_is_the_collection_time_estimate():
+    model = make_model(learning_starts=20, train_freq=1, gradient_steps=1)
+    cb = RecordEstimates()
+    model.learn(120, callback=cb)
+    stored = model.replay_buffer.partner_actions[:120, 0]
+    np.testing.assert_allclose(stored, np.concatenate(cb.expected), rtol=0, atol=1e-7)
+    # The AEN trained meanwhile, so the stored values are not today's estimates.
+    with th.no_grad():
+        now = model.policy.aen(th.as_tensor(model.replay_buffer.observations[:120, 0])).numpy()
+    assert not np.allclose(now, stored)
+
+
+def test_buffer_refuses_add_without_estimate():
+    env = FixedPartnerEnv()
+    buf = AENReplayBuffer(10, env.observation_space, env.action_space, partner_action_dim=1)
+    obs = np.zeros((1, 2), dtype=np.float32)
+    with pytest.raises(RuntimeError, match="a\\^o"):
+        buf.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+
+
+def test_estimate_partner_actions_is_in_partner_units():
+    model = make_model()
+    with th.no_grad():
+        for p in model.policy.aen.mu[-2].parameters():
+            p.fill_(10.0)  # saturate the tanh: the estimate must sit at the partners' bound
+    est = model.estimate_partner_actions(np.array([0.3, 0.3], dtype=np.float32))
+    assert est.shape == (1,)
+    np.testing.assert_allclose(est, [0.5], atol=1e-5)
+
+
+# --- ITD3 ablation -------------------------------------------------------------------------------------
+def test_independent_ablation_has_no_aen_and_critic_without_partner_action():
+    model = make_model(independent=True, learning_starts=20)
+    assert model.aen is None and not model.has_aen
+    first = model.policy.critic.qf0[0]
+    assert first.in_features == 2 + 1  # x and a^i only
+    full = make_model()
+    assert full.policy.critic.qf0[0].in_features == 2 + 1 + 1  # x, a^i, a^o
+    model.learn(60)
+    with pytest.raises(RuntimeError, match="ITD3"):
+        model.estimate_partner_actions(np.zeros(2, dtype=np.float32))
+
+
+def test_actor_reads_only_own_state():
+    model = make_model()
+    x = th.tensor([[0.2, -0.7]])
+    x_other = th.tensor([[0.2, 0.9]])
+    with th.no_grad():
+        assert th.equal(model.policy.actor(x), model.policy.actor(x_other))
+        assert not th.equal(model.policy.aen(x), model.policy.aen(x_other))
+
+
+# --- persistence ---------------------------------------------------------------------------------------
+def test_zip_round_trip(tmp_path):
+    model = make_model(learning_starts=20)
+    model.learn(150)
+    path = tmp_path / "agent.zip"
+    model.save(path)
+    loaded = AENTD3.load(path)  # no env: predict must still work
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(64, 2)).astype(np.float32)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(model.estimate_partner_actions(obs), loaded.estimate_partner_actions(obs))
+    for name in ("aen", "aen_target", "critic", "actor_target"):
+        a, b = getattr(model.policy, name).state_dict(), getattr(loaded.policy, name).state_dict()
+        assert a.keys() == b.keys()
+        for k in a:
+            assert th.equal(a[k], b[k]), f"{name}.{k} differs after load"
+    sa, sb = model.aen.optimizer.state_dict(), loaded.aen.optimizer.state_dict()
+    assert sa["state"].keys() == sb["state"].keys() and len(sa["state"]) > 0
+    for k in sa["state"]:
+        for field in ("exp_avg", "exp_avg_sq"):
+            assert th.equal(sa["state"][k][field], sb["state"][k][field])
+    assert loaded.layout == LAYOUT
+    assert loaded.partner_action_space == model.partner_action_space
+    assert loaded.observation_layout == {"own": [[0, 1]], "partners": [[1, 2]], "shared": []}
+
+
+def test_load_continues_training(tmp_path):
+    model = make_model(learning_starts=20)
+    model.learn(100)
+    model.save(tmp_path / "a.zip")
+    loaded = AENTD3.load(tmp_path / "a.zip", env=FixedPartnerEnv())
+    loaded.learn(50, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 150
+
+
+class WiderEnv(FixedPartnerEnv):
+    def __init__(self):
+        super().__init__()
+        self.observation_space = spaces.Box(-2.0, 2.0, shape=(3,), dtype=np.float32)
+
+
+def test_load_against_other_spaces_fails_clearly(tmp_path):
+    model = make_model()
+    model.save(tmp_path / "a.zip")
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        AENTD3.load(tmp_path / "a.zip", env=WiderEnv())
+
+
+# --- bad input -----------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("layout", "message"),
+    [
+        (dict(own=(0, 2), partners=[(1, 2)]), "overlap"),
+        (dict(own=(0, 1), partners=[(1, 3)]), "out of range"),
+        (dict(own=(0, 1), partners=[(1, 1)]), "empty"),
+        (dict(own=(0, 1), partners=[]), "partners is empty"),
+    ],
+)
+def test_bad_layouts_raise_value_error_naming_the_problem(layout, message):
+    with pytest.raises(ValueError, match=message):
+        make_model(observation_layout=ObservationLayout(**layout))
+
+
+def test_layout_that_does_not_cover_the_observation():
+    env = WiderEnv()
+    with pytest.raises(ValueError, match="covers 2 of the observation's 3"):
+        make_model(env=env)
+
+
+def test_missing_layout_or_partner_space():
+    env = FixedPartnerEnv()
+    with pytest.raises(ValueError, match="observation_layout"):
+        AENTD3("MlpPolicy", env, partner_action_space=env.partner_action_space)
+    with pytest.raises(ValueError, match="partner_action_space"):
+        AENTD3("MlpPolicy", env, observation_layout=LAYOUT)
+    with pytest.raises(ValueError, match="bounded"):
+        AENTD3("MlpPolicy", env, observation_layout=LAYOUT, partner_action_space=spaces.Box(-np.inf, np.inf, (1,)))
+
+
+def test_bad_aen_objective():
+    with pytest.raises(ValueError, match="aen_objective"):
+        make_model(aen_objective="magic")
+    with pytest.raises(ValueError, match="partner_action_observation"):
+        make_model(aen_objective="observed")
+    with pytest.raises(ValueError, match="entries"):
+        make_model(aen_objective="observed", partner_action_observation=dict(indices=[0, 1], dt=0.1))
+
+
+# --- learning ------------------------------------------------------------------------------------------
+def _learn_fixed_partner(seed: int, **kwargs) -> tuple[float, float]:
+    env = FixedPartnerEnv()
+    model = make_model(
+        env=env,
+        learning_starts=200,
+        batch_size=64,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=seed,
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        **kwargs,
+    )
+    model.learn(3000)
+    eval_env = FixedPartnerEnv()
+    eval_env.reset(seed=1000 + seed)
+    mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=20)
+    p = np.linspace(-1, 1, 101, dtype=np.float32)[:, None]
+    aen_error = float(np.abs(model.estimate_partner_actions(np.hstack([p, p]))[:, 0] - partner_policy(p[:, 0])).mean())
+    return mean_return, aen_error
+
+
+def test_aen_td3_learns_to_cooperate_with_a_fixed_partner():
+    # Max return 40; a zero action returns ~ 40 * (1 - E[f(p)^2]/0.25) - drift ~ 5, random play ~ 0.
+    mean_return, _ = _learn_fixed_partner(seed=0)
+    assert mean_return > 32.0
+
+
+def test_observed_objective_estimates_the_partner():
+    mean_return, aen_error = _learn_fixed_partner(
+        seed=0, aen_objective="observed", partner_action_observation=dict(indices=[1], dt=0.1)
+    )
+    assert aen_error < 0.05  # of a +-0.5 action range
+    assert mean_return > 32.0
