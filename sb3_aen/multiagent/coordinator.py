@@ -1,0 +1,766 @@
+"""Several SB3 off-policy learners stepping one shared PettingZoo env in lock-step.
+
+SB3's ``OffPolicyAlgorithm.collect_rollouts`` interleaves "pick an action", "step the env", "store the
+transition" for one model. A team needs every model to act before the joint env can step, so the
+coordinator runs that same loop body itself, calling each model's own hooks in SB3's order
+(``_sample_action``, ``num_timesteps``, ``callback.on_step``, ``_update_info_buffer``, ``_store_transition``,
+``_update_current_progress_remaining``, ``_on_step``, ``dump_logs``, and ``train`` on the model's own
+``train_freq`` / ``gradient_steps`` / ``learning_starts``). Each model therefore keeps its own
+``num_timesteps``, replay buffer, logger, callbacks and zip, and an AENTD3 model's ``_store_transition``
+stores its a^o exactly as it does under ``model.learn()``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import platform
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.utils import should_collect_more_steps
+
+from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
+
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "sb3_aen.team"
+MANIFEST_VERSION = 1
+# Steps of (observation, true partner action) kept per agent for the aen/mse_vs_true diagnostic; it is
+# evaluated in one batch when the agent dumps its logs, so the per-step cost is two list appends.
+_AEN_DIAG_WINDOW = 2048
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Raised by :meth:`Coordinator.learn` after a Ctrl-C or SIGTERM, once the team stopped at a step boundary.
+
+    It is a ``KeyboardInterrupt``, so scripts that already handle Ctrl-C keep working.
+
+    :param signum: the signal that stopped training.
+    :param checkpoint_dir: where the resumable team checkpoint was written (``None`` if no
+        ``checkpoint_dir`` was given to ``learn``).
+    """
+
+    def __init__(self, signum: int, checkpoint_dir: str | None) -> None:
+        name = signal.Signals(signum).name
+        where = f"; resumable checkpoint in {checkpoint_dir}" if checkpoint_dir else " (no checkpoint_dir was given)"
+        super().__init__(f"training stopped by {name}{where}")
+        self.signum = signum
+        self.checkpoint_dir = checkpoint_dir
+
+
+class _TeamLogger(Logger):
+    """The logger team-level callbacks see: every record goes to every agent's own logger.
+
+    A team metric (e.g. ``eval/mean_reward``) thus lands in each agent's TensorBoard run, next to that
+    agent's training curves; ``dump`` writes each agent's logger at the agent's own ``num_timesteps``.
+    """
+
+    def __init__(self, coordinator: Coordinator) -> None:
+        super().__init__(folder=None, output_formats=[])
+        self._coordinator = coordinator
+
+    def record(self, key: str, value: Any, exclude: str | tuple[str, ...] | None = None) -> None:
+        for model in self._coordinator.models.values():
+            model.logger.record(key, value, exclude)
+
+    def record_mean(self, key: str, value: Any, exclude: str | tuple[str, ...] | None = None) -> None:
+        for model in self._coordinator.models.values():
+            model.logger.record_mean(key, value, exclude)
+
+    def dump(self, step: int = 0) -> None:
+        for model in self._coordinator.models.values():
+            model.logger.dump(step=model.num_timesteps)
+
+
+class _AgentState:
+    """Per-agent bookkeeping of one ``learn`` call: what SB3 keeps in ``collect_rollouts``' local variables."""
+
+    __slots__ = ("callback", "diag_obs", "diag_true", "ep_len", "ep_return", "episodes", "rollout_open", "steps")
+
+    def __init__(self, callback: BaseCallback) -> None:
+        self.callback = callback
+        self.rollout_open = False
+        self.steps = 0
+        self.episodes = 0
+        self.ep_return = 0.0
+        self.ep_len = 0
+        self.diag_obs: list[np.ndarray] = []
+        self.diag_true: list[np.ndarray] = []
+
+
+def _note(exc: BaseException, text: str) -> None:
+    # Keep the original exception (type, message, traceback) and only add where it happened.
+    if hasattr(exc, "add_note"):
+        exc.add_note(text)
+
+
+def _qualname(obj: type) -> str:
+    return f"{obj.__module__}:{obj.__qualname__}"
+
+
+def _import_qualname(path: str) -> Any:
+    module, _, name = path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("sb3_aen", "stable_baselines3", "torch", "gymnasium", "pettingzoo", "numpy"):
+        try:
+            mod = importlib.import_module(name)
+            out[name] = str(getattr(mod, "__version__", "unknown"))
+        except ImportError:  # pragma: no cover - all are dependencies
+            pass
+    return out
+
+
+def _safe_filename(agent: str) -> str:
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in agent)
+    return safe or "agent"
+
+
+class Coordinator:
+    """Train, save and run a team of SB3 off-policy learners on one PettingZoo ``ParallelEnv``.
+
+    Every step, each model picks its action on its own view (its own exploration noise; uniform random
+    actions before its ``learning_starts``), the joint action steps the env once, each model stores its
+    own transition and trains on its own schedule. Build the models on the views of
+    :func:`~sb3_aen.multiagent.make_views` (or let :func:`~sb3_aen.multiagent.make_team` do it).
+
+    :param env: a PettingZoo ``ParallelEnv`` whose agents have flat Box spaces; shared reward for a
+        cooperative task. If it has ``shared_observation_space`` / ``shared_observation()``, the shared
+        features are appended to every view.
+    :param models: one SB3 off-policy model per agent (``{agent: model}``), each built on that agent's view.
+    :param seed: seed of the env's first reset (the models are seeded by their own ``seed``).
+    :param include_shared: whether the views include the env's shared features (must match how the models
+        were built).
+    :param verbose: 1 prints team-level messages (checkpoints, interruptions).
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        models: Mapping[str, BaseAlgorithm],
+        seed: int | None = None,
+        include_shared: bool = True,
+        verbose: int = 0,
+    ) -> None:
+        self.env = env
+        self.seed = seed
+        self.include_shared = include_shared
+        self.verbose = verbose
+        self.specs: dict[str, AgentViewSpec] = make_view_specs(env, include_shared=include_shared)
+        self.agents: list[str] = list(self.specs)
+        self.models: dict[str, BaseAlgorithm] = self._check_models(models)
+        self._shared_on = bool(self.specs[self.agents[0]].layout.shared)
+        for agent, model in self.models.items():
+            spec = self.specs[agent]
+            model.env = AgentVecEnv(spec, self, model.observation_space, model.action_space)
+            model.n_envs = 1
+            model._vec_normalize_env = None
+            model._last_obs = None  # type: ignore[assignment]
+        self.num_timesteps = 0
+        self._episode_num = 0
+        self._total_timesteps = 0
+        self._last_joint_obs: dict[str, np.ndarray] | None = None
+        self._last_shared: np.ndarray | None = None
+        self._seed_pending = seed is not None
+        self._interrupt_signum: int | None = None
+        self._logger = _TeamLogger(self)
+
+    # -- validation ----------------------------------------------------------------------------------
+    def _check_models(self, models: Mapping[str, BaseAlgorithm]) -> dict[str, BaseAlgorithm]:
+        if not isinstance(models, Mapping):
+            raise TypeError(f"models must be a dict {{agent: model}}, got {type(models).__name__}")
+        missing = [a for a in self.agents if a not in models]
+        extra = [a for a in models if a not in self.specs]
+        if missing or extra:
+            raise ValueError(
+                f"models must have exactly one model per agent of the env {self.agents}: "
+                f"missing {missing}, extra (unknown agents) {extra}"
+            )
+        seen: dict[int, str] = {}
+        out = {}
+        for agent in self.agents:
+            model = models[agent]
+            if id(model) in seen:
+                raise ValueError(f"agents {seen[id(model)]!r} and {agent!r} share one model object; give each its own")
+            seen[id(model)] = agent
+            if isinstance(model, OnPolicyAlgorithm):
+                raise TypeError(
+                    f"agent {agent!r}: {type(model).__name__} is an on-policy algorithm, which the Coordinator does not "
+                    "support (it drives SB3's off-policy loop: replay buffer, train_freq). Use an off-policy algorithm "
+                    "such as AENTD3, TD3, SAC, TQC or DDPG."
+                )
+            if not isinstance(model, OffPolicyAlgorithm):
+                raise TypeError(
+                    f"agent {agent!r}: expected an SB3 OffPolicyAlgorithm (AENTD3, TD3, SAC, ...), got {type(model).__name__}"
+                )
+            spec = self.specs[agent]
+            if model.observation_space != spec.observation_space:
+                raise ValueError(
+                    f"agent {agent!r}: the model's observation space {model.observation_space} does not match its view "
+                    f"{spec.observation_space} (own obs, then partners {list(spec.partners)}"
+                    f"{', then shared features' if spec.layout.shared else ''}). Build the model on "
+                    f"make_views(env)[{agent!r}]" + ("" if self.include_shared else " with include_shared=False")
+                )
+            if model.action_space != spec.action_space:
+                raise ValueError(
+                    f"agent {agent!r}: the model's action space {model.action_space} does not match the env's "
+                    f"action space for that agent {spec.action_space}"
+                )
+            if getattr(model, "n_envs", 1) != 1:
+                raise ValueError(f"agent {agent!r}: the model was built on {model.n_envs} envs; a team model uses one")
+            layout = getattr(model, "observation_layout", None)
+            if layout is not None:
+                from sb3_aen.aen_td3.layout import ObservationLayout
+
+                if ObservationLayout.coerce(layout) != spec.layout:
+                    raise ValueError(
+                        f"agent {agent!r}: the model's observation_layout {ObservationLayout.coerce(layout).to_dict()} "
+                        f"does not match its view's layout {spec.layout.to_dict()}"
+                    )
+            partner_space = getattr(model, "partner_action_space", None)
+            if partner_space is not None and partner_space != spec.partner_action_space:
+                raise ValueError(
+                    f"agent {agent!r}: the model's partner_action_space {partner_space} does not match the partners' "
+                    f"actions {list(spec.partners)} in the env {spec.partner_action_space}"
+                )
+            out[agent] = model
+        return out
+
+    # -- the SB3 "model" face that team-level callbacks see --------------------------------------------
+    @property
+    def logger(self) -> Logger:
+        """Team logger: records go to every agent's logger (used by team-level callbacks)."""
+        return self._logger
+
+    def get_env(self) -> Any:
+        """The joint PettingZoo env (``training_env`` of team-level callbacks)."""
+        return self.env
+
+    # -- views ----------------------------------------------------------------------------------------
+    def _shared_now(self, env: Any = None) -> np.ndarray | None:
+        if not self._shared_on:
+            return None
+        return np.asarray((env if env is not None else self.env).shared_observation(), dtype=np.float32)
+
+    def _current_view(self, agent: str) -> np.ndarray:
+        if self._last_joint_obs is None:
+            raise RuntimeError("the coordinator has not reset the joint env yet")
+        return self.specs[agent].observation(self._last_joint_obs, self._last_shared)
+
+    def _reset_env(self) -> None:
+        seed = self.seed if self._seed_pending else None
+        self._seed_pending = False
+        obs, _ = self.env.reset(seed=seed)
+        self._check_joint(obs, "reset")
+        self._last_joint_obs = obs
+        self._last_shared = self._shared_now()
+
+    def _check_joint(self, obs: Mapping[str, Any], where: str) -> None:
+        missing = [a for a in self.agents if a not in obs]
+        if missing:
+            raise RuntimeError(
+                f"env.{where}() returned no observation for agents {missing}; the coordinator needs every agent "
+                "in every step (agents may only leave together, at the end of an episode)"
+            )
+
+    # -- training ---------------------------------------------------------------------------------------
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 4,
+        tb_log_name: str = "run",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+        agent_callbacks: Mapping[str, Any] | None = None,
+        checkpoint_dir: str | os.PathLike | None = None,
+    ) -> Coordinator:
+        """Train all agents together for ``total_timesteps`` joint env steps.
+
+        :param total_timesteps: joint env steps to run (each agent's ``num_timesteps`` advances by as many).
+        :param callback: team-level callback(s): SB3 ``BaseCallback`` objects (or a list, or a function of
+            ``(locals, globals)``) whose ``model`` is this coordinator; ``self.num_timesteps`` counts joint
+            steps and ``self.locals`` holds the joint step (``joint_obs``, ``joint_actions``, ``rewards``,
+            ``terminations``, ``truncations``, ``infos``, ``new_joint_obs``, ``done``). Returning ``False``
+            stops the team. See :class:`TeamEvalCallback`, :class:`TeamCheckpointCallback`.
+        :param log_interval: each agent dumps its logs every ``log_interval`` episodes (as in SB3).
+        :param tb_log_name: TensorBoard run name; each agent logs to ``<tb_log_name>_<agent>`` under its
+            own ``tensorboard_log`` folder.
+        :param reset_num_timesteps: ``False`` continues counting (and logging) where the team stopped, e.g.
+            after :meth:`load`.
+        :param progress_bar: show one progress bar of joint steps (tqdm/rich, like SB3's).
+        :param agent_callbacks: ``{agent: callback(s)}``: ordinary SB3 callbacks of each agent's model
+            (``CheckpointCallback``, ``StopTrainingOnMaxEpisodes``, ...). If any of them stops its model,
+            the whole team stops.
+        :param checkpoint_dir: on Ctrl-C / SIGTERM the team finishes the current joint step, saves itself
+            here with replay buffers (see :meth:`save`) and raises :class:`TrainingInterrupted`.
+        :return: this coordinator.
+        """
+        if total_timesteps < 0:
+            raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
+        agent_callbacks = dict(agent_callbacks or {})
+        unknown = [a for a in agent_callbacks if a not in self.models]
+        if unknown:
+            raise ValueError(f"agent_callbacks names unknown agents {unknown}; the team's agents are {self.agents}")
+
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+            self._episode_num = 0
+        self._total_timesteps = self.num_timesteps + int(total_timesteps)
+        if reset_num_timesteps or self._last_joint_obs is None:
+            self._reset_env()
+            for model in self.models.values():
+                # SB3's _setup_learn then calls model.env.reset(), i.e. this agent's view of the fresh episode.
+                model._last_obs = None  # type: ignore[assignment]
+
+        states: dict[str, _AgentState] = {}
+        for agent, model in self.models.items():
+            total_i, cb = model._setup_learn(
+                int(total_timesteps), agent_callbacks.get(agent), reset_num_timesteps, f"{tb_log_name}_{agent}", False
+            )
+            states[agent] = _AgentState(cb)
+            states[agent].callback.on_training_start(
+                {"self": model, "total_timesteps": total_i, "callback": cb, "log_interval": log_interval}, globals()
+            )
+        team_cb = self._init_team_callback(callback, progress_bar)
+        team_cb.on_training_start(
+            {"self": self, "total_timesteps": self._total_timesteps, "callback": team_cb, "log_interval": log_interval},
+            globals(),
+        )
+        team_cb.on_rollout_start()
+
+        self._interrupt_signum = None
+        restore = self._install_signal_handlers()
+        try:
+            self._run(states, team_cb, log_interval)
+        except BaseException:
+            # Stop cleanly: the env is mid-episode and partial rollouts are open, so the next learn() starts
+            # a fresh episode; the progress bar is closed; the original error propagates unchanged.
+            self._last_joint_obs = None
+            self._close_progress_bars(team_cb)
+            raise
+        finally:
+            restore()
+        for st in states.values():
+            if st.rollout_open:
+                st.callback.on_rollout_end()
+                st.rollout_open = False
+        team_cb.on_rollout_end()
+        for st in states.values():
+            st.callback.on_training_end()
+        team_cb.on_training_end()
+
+        if self._interrupt_signum is not None:
+            signum, self._interrupt_signum = self._interrupt_signum, None
+            path = None
+            if checkpoint_dir is not None:
+                path = str(self.save(checkpoint_dir, include_replay_buffers=True))
+                if self.verbose:
+                    print(f"Coordinator: interrupted by {signal.Signals(signum).name}; checkpoint saved to {path}")
+            raise TrainingInterrupted(signum, path)
+        return self
+
+    def _init_team_callback(self, callback: Any, progress_bar: bool) -> BaseCallback:
+        from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
+
+        if isinstance(callback, Mapping):
+            raise TypeError("callback= takes team-level callbacks; pass per-agent callbacks as agent_callbacks={agent: ...}")
+        if isinstance(callback, list):
+            callback = CallbackList(callback)
+        elif callback is None:
+            callback = CallbackList([])
+        elif not isinstance(callback, BaseCallback):
+            callback = ConvertCallback(callback)
+        if progress_bar:
+            callback = CallbackList([callback, TeamProgressBarCallback()])
+        callback.init_callback(self)  # type: ignore[arg-type]
+        return callback
+
+    @staticmethod
+    def _close_progress_bars(callback: BaseCallback) -> None:
+        from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
+
+        todo = [callback]
+        while todo:
+            cb = todo.pop()
+            if isinstance(cb, TeamProgressBarCallback) and getattr(cb, "pbar", None) is not None:
+                cb.pbar.close()
+            todo.extend(getattr(cb, "callbacks", []))
+            if getattr(cb, "callback", None) is not None:
+                todo.append(cb.callback)
+
+    def _install_signal_handlers(self):
+        """Turn the first SIGINT/SIGTERM into a request to stop at the next step boundary.
+
+        Stopping mid-step could leave a model half-updated (inside an optimizer step); waiting for the end of
+        the joint step keeps every model consistent. A second signal raises ``KeyboardInterrupt`` at once, so
+        a hung step can still be escaped.
+        """
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+        previous = {}
+
+        def handler(signum, frame):
+            if self._interrupt_signum is not None:
+                raise KeyboardInterrupt
+            self._interrupt_signum = signum
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except (ValueError, OSError):  # pragma: no cover - e.g. not allowed in this interpreter
+                pass
+
+        def restore():
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
+        return restore
+
+    def _run(self, states: dict[str, _AgentState], team_cb: BaseCallback, log_interval: int | None) -> bool:
+        env, models, specs, agents = self.env, self.models, self.specs, self.agents
+        shared_on = self._shared_on
+        start_time = time.time()
+        stage = "starting"
+        try:
+            while self.num_timesteps < self._total_timesteps:
+                # 1. every model acts on its own view, as in its own collect_rollouts
+                joint_actions: dict[str, np.ndarray] = {}
+                buffer_actions: dict[str, np.ndarray] = {}
+                for agent in agents:
+                    model, st = models[agent], states[agent]
+                    stage = f"agent {agent!r} ({type(model).__name__}) chose its action"
+                    if not st.rollout_open:
+                        model.policy.set_training_mode(False)
+                        st.steps = st.episodes = 0
+                        if model.use_sde:
+                            model.actor.reset_noise(1)  # type: ignore[operator]
+                        st.callback.on_rollout_start()
+                        st.rollout_open = True
+                    if model.use_sde and model.sde_sample_freq > 0 and st.steps % model.sde_sample_freq == 0:
+                        model.actor.reset_noise(1)  # type: ignore[operator]
+                    action, buffer_action = model._sample_action(model.learning_starts, model.action_noise, 1)
+                    joint_actions[agent] = action[0]
+                    buffer_actions[agent] = buffer_action
+
+                # 2. the joint action steps the env once
+                stage = "the env stepped"
+                joint_obs = self._last_joint_obs
+                assert joint_obs is not None
+                new_obs, rewards, terms, truncs, infos = env.step(joint_actions)
+                self.num_timesteps += 1
+                self._check_joint(new_obs, "step")
+                done = any(terms.get(a, False) or truncs.get(a, False) for a in agents)
+                final_shared = self._shared_now() if shared_on else None
+                next_obs, next_shared = new_obs, final_shared
+                if done:
+                    self._episode_num += 1
+                    stage = "the env reset"
+                    self._reset_env()
+                    next_obs, next_shared = self._last_joint_obs, self._last_shared  # type: ignore[assignment]
+                else:
+                    self._last_joint_obs, self._last_shared = new_obs, final_shared
+
+                # 3. every model records its transition, with SB3's callback/bookkeeping order
+                stop = False
+                for agent in agents:
+                    model, st, spec = models[agent], states[agent], specs[agent]
+                    stage = f"agent {agent!r} ({type(model).__name__}) stored its transition"
+                    reward = float(rewards.get(agent, 0.0))
+                    st.ep_return += reward
+                    st.ep_len += 1
+                    info = dict(infos.get(agent, {}))
+                    view_next = spec.observation(next_obs, next_shared)[None]
+                    if done:
+                        terminated = bool(terms.get(agent, False))
+                        info["terminal_observation"] = spec.observation(new_obs, final_shared)
+                        # An agent whose episode ended only because the team's did is cut off, not terminal.
+                        info["TimeLimit.truncated"] = not terminated
+                        info["episode"] = {"r": round(st.ep_return, 6), "l": st.ep_len, "t": round(time.time() - start_time, 6)}
+                        st.ep_return, st.ep_len = 0.0, 0
+                    dones = np.array([done])
+                    if hasattr(model, "estimate_partner_actions") and getattr(model, "has_aen", True):
+                        st.diag_obs.append(model._last_obs[0])  # type: ignore[index]
+                        st.diag_true.append(spec.partner_actions(joint_actions))
+                        if len(st.diag_obs) > _AEN_DIAG_WINDOW:
+                            del st.diag_obs[0], st.diag_true[0]
+
+                    model.num_timesteps += 1
+                    st.steps += 1
+                    cb = st.callback
+                    cb.update_locals(
+                        {
+                            "self": model,
+                            "env": model.env,
+                            "actions": joint_actions[agent][None],
+                            "buffer_actions": buffer_actions[agent],
+                            "new_obs": view_next,
+                            "rewards": np.array([reward], dtype=np.float32),
+                            "dones": dones,
+                            "infos": [info],
+                            "num_collected_steps": st.steps,
+                            "num_collected_episodes": st.episodes,
+                            "callback": cb,
+                        }
+                    )
+                    if not cb.on_step():
+                        # As in SB3: a stopping callback ends the rollout before the transition is stored.
+                        stop = True
+                        continue
+                    model._update_info_buffer([info], dones)
+                    model._store_transition(
+                        model.replay_buffer,  # type: ignore[arg-type]
+                        buffer_actions[agent],
+                        view_next,
+                        np.array([reward], dtype=np.float32),
+                        dones,
+                        [info],
+                    )
+                    model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
+                    model._on_step()
+                    if done:
+                        st.episodes += 1
+                        model._episode_num += 1
+                        if model.action_noise is not None:
+                            model.action_noise.reset()
+                        if log_interval is not None and model._episode_num % log_interval == 0:
+                            self._record_aen_error(model, st)
+                            model.dump_logs()
+
+                # 4. team-level callbacks see the joint step
+                stage = "a team callback ran"
+                team_cb.update_locals(
+                    {
+                        "self": self,
+                        "joint_obs": joint_obs,
+                        "joint_actions": joint_actions,
+                        "rewards": rewards,
+                        "terminations": terms,
+                        "truncations": truncs,
+                        "infos": infos,
+                        "new_joint_obs": new_obs,
+                        "done": done,
+                    }
+                )
+                if not team_cb.on_step():
+                    stop = True
+                if stop:
+                    return False
+
+                # 5. each model trains on its own schedule (train_freq, gradient_steps, learning_starts)
+                for agent in agents:
+                    model, st = models[agent], states[agent]
+                    if should_collect_more_steps(model.train_freq, st.steps, st.episodes):  # type: ignore[arg-type]
+                        continue
+                    st.callback.on_rollout_end()
+                    st.rollout_open = False
+                    if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
+                        gradient_steps = model.gradient_steps if model.gradient_steps >= 0 else st.steps
+                        if gradient_steps > 0:
+                            stage = f"agent {agent!r} ({type(model).__name__}) trained"
+                            model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
+
+                if self._interrupt_signum is not None:
+                    return False
+        except Exception as exc:
+            _note(exc, f"sb3_aen.Coordinator.learn stopped the team at joint step {self.num_timesteps}: raised after {stage}")
+            raise
+        return True
+
+    def _record_aen_error(self, model: BaseAlgorithm, st: _AgentState) -> None:
+        """Log ``aen/mse_vs_true``: the AEN's error against the partners' true actions, which only the team knows."""
+        if not st.diag_obs:
+            return
+        estimate = model.estimate_partner_actions(np.stack(st.diag_obs))  # type: ignore[attr-defined]
+        true = np.stack(st.diag_true)
+        model.logger.record("aen/mse_vs_true", float(np.mean((np.asarray(estimate).reshape(true.shape) - true) ** 2)))
+        st.diag_obs.clear()
+        st.diag_true.clear()
+
+    # -- inference --------------------------------------------------------------------------------------
+    def predict(
+        self,
+        joint_obs: Mapping[str, Any],
+        deterministic: bool = True,
+        shared_obs: np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Joint action for a joint observation; each agent acts only on its own view.
+
+        :param joint_obs: ``{agent: observation}`` (one step, or batches stacked along axis 0).
+        :param deterministic: use the deterministic policy (no exploration noise / sampling).
+        :param shared_obs: the env's shared features for this observation, if the views include them;
+            ``None`` reads ``env.shared_observation()`` of the coordinator's env.
+        :return: ``{agent: action}``.
+        """
+        missing = [a for a in self.agents if a not in joint_obs]
+        extra = [a for a in joint_obs if a not in self.specs]
+        if missing or extra:
+            raise ValueError(f"predict(): joint_obs is missing agents {missing} / has unknown agents {extra}")
+        if self._shared_on and shared_obs is None:
+            shared_obs = self._shared_now()
+        actions = {}
+        for agent in self.agents:
+            x = self.specs[agent].observation(joint_obs, shared_obs)
+            actions[agent], _ = self.models[agent].predict(x, deterministic=deterministic)
+        return actions
+
+    # -- persistence --------------------------------------------------------------------------------------
+    def _env_record(self) -> dict[str, Any]:
+        env = self.env
+        base = getattr(env, "unwrapped", env)
+        cls = type(base)
+        record: dict[str, Any] = {
+            "class": _qualname(cls),
+            "name": (getattr(base, "metadata", None) or {}).get("name"),
+            "kwargs": getattr(base, "init_kwargs", None),
+            "factory": None,
+        }
+        module = sys.modules.get(cls.__module__)
+        if module is not None and callable(getattr(module, "parallel_env", None)):
+            record["factory"] = f"{cls.__module__}:parallel_env"
+        return record
+
+    def save(self, path: str | os.PathLike, include_replay_buffers: bool = False) -> Path:
+        """Save the team: one ordinary SB3 zip per agent plus ``manifest.json`` (and replay buffers if asked).
+
+        The checkpoint is written to a temporary folder next to ``path`` and renamed into place, so ``path`` is
+        never half-written: it is either the previous complete checkpoint or the new one.
+
+        :param path: the checkpoint folder (replaced if it exists).
+        :param include_replay_buffers: also save each model's replay buffer (needed for an exact resume).
+        :return: the checkpoint folder.
+        """
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+        try:
+            files = {}
+            for agent, model in self.models.items():
+                stem = _safe_filename(agent)
+                entry = {"model": f"{stem}.zip"}
+                model.save(tmp / entry["model"])
+                if include_replay_buffers:
+                    entry["replay_buffer"] = f"{stem}_replay_buffer.pkl"
+                    model.save_replay_buffer(tmp / entry["replay_buffer"])
+                files[agent] = entry
+            manifest = {
+                "format": MANIFEST_FORMAT,
+                "format_version": MANIFEST_VERSION,
+                "agents": self.agents,
+                "files": files,
+                "algorithms": {a: _qualname(type(m)) for a, m in self.models.items()},
+                "algorithm_names": {a: type(m).__name__ for a, m in self.models.items()},
+                "partners": {a: list(s.partners) for a, s in self.specs.items()},
+                "layouts": {a: s.layout.to_dict() for a, s in self.specs.items()},
+                "include_shared": self.include_shared,
+                "num_timesteps": self.num_timesteps,
+                "agent_num_timesteps": {a: int(m.num_timesteps) for a, m in self.models.items()},
+                "episodes": self._episode_num,
+                "seed": self.seed,
+                "env": self._env_record(),
+                "versions": _versions(),
+                "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            }
+            with open(tmp / MANIFEST, "w") as f:
+                json.dump(manifest, f, indent=2, default=str)
+                f.flush()
+                os.fsync(f.fileno())
+            old = None
+            if path.exists():
+                old = path.with_name(f".{path.name}.old-{uuid.uuid4().hex[:8]}")
+                os.rename(path, old)
+            os.rename(tmp, path)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return path
+
+    @staticmethod
+    def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
+        """Read and check a team checkpoint's ``manifest.json``."""
+        file = Path(path) / MANIFEST
+        if not file.is_file():
+            raise FileNotFoundError(f"{path} is not a team checkpoint: {MANIFEST} is missing")
+        manifest = json.loads(file.read_text())
+        if manifest.get("format") != MANIFEST_FORMAT:
+            raise ValueError(f"{file}: not a {MANIFEST_FORMAT} manifest (format={manifest.get('format')!r})")
+        if manifest.get("format_version", 0) > MANIFEST_VERSION:
+            raise ValueError(
+                f"{file}: format_version {manifest['format_version']} is newer than this sb3_aen reads ({MANIFEST_VERSION})"
+            )
+        return manifest
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike,
+        env: Any = None,
+        device: str = "auto",
+        load_replay_buffers: bool = True,
+        custom_objects: dict[str, Any] | None = None,
+        verbose: int = 0,
+    ) -> Coordinator:
+        """Restore a team saved by :meth:`save`; continue with ``learn(..., reset_num_timesteps=False)``.
+
+        :param path: the checkpoint folder.
+        :param env: the joint env; ``None`` rebuilds it from the manifest's env factory and kwargs, if known.
+        :param device: torch device of the loaded models.
+        :param load_replay_buffers: load the replay buffers saved with the checkpoint (if any).
+        :param custom_objects: passed to each model's ``load``.
+        :param verbose: coordinator verbosity.
+        :return: the restored coordinator.
+        """
+        manifest = cls.read_manifest(path)
+        if env is None:
+            rec = manifest.get("env") or {}
+            if not rec.get("factory") or rec.get("kwargs") is None:
+                raise ValueError(
+                    f"{path}: the manifest does not say how to rebuild the env (factory={rec.get('factory')!r}); pass env="
+                )
+            env = _import_qualname(rec["factory"])(**rec["kwargs"])
+        env_agents = list(getattr(env, "possible_agents", []) or [])
+        if sorted(env_agents) != sorted(manifest["agents"]):
+            missing = [a for a in manifest["agents"] if a not in env_agents]
+            extra = [a for a in env_agents if a not in manifest["agents"]]
+            raise ValueError(
+                f"the env's agents {env_agents} do not match the checkpoint's {manifest['agents']}: "
+                f"missing from env {missing}, not in checkpoint {extra}"
+            )
+        models = {}
+        for agent in manifest["agents"]:
+            algo = _import_qualname(manifest["algorithms"][agent])
+            entry = manifest["files"][agent]
+            model = algo.load(Path(path) / entry["model"], env=None, device=device, custom_objects=custom_objects)
+            if load_replay_buffers and entry.get("replay_buffer"):
+                model.load_replay_buffer(Path(path) / entry["replay_buffer"])
+            models[agent] = model
+        team = cls(env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose)
+        # The checkpoint's env state is not saved, so a resumed run starts a new episode (seeded only on a
+        # fresh team's first reset).
+        team._seed_pending = False
+        team.num_timesteps = int(manifest.get("num_timesteps", 0))
+        team._episode_num = int(manifest.get("episodes", 0))
+        return team

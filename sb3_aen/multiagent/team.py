@@ -1,0 +1,100 @@
+"""Build a team: one SB3 model per agent, each on its own view, wired into a :class:`Coordinator`."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from collections.abc import Mapping
+from typing import Any
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_aen.multiagent.coordinator import Coordinator
+from sb3_aen.multiagent.views import make_views
+
+# Algorithm names a user may pass as a string; the value is "module:attribute" (imported lazily so that
+# optional packages such as sb3_contrib are only needed when named).
+ALGORITHMS: dict[str, str] = {
+    "AENTD3": "sb3_aen.aen_td3:AENTD3",
+    "TD3": "stable_baselines3:TD3",
+    "SAC": "stable_baselines3:SAC",
+    "DDPG": "stable_baselines3:DDPG",
+    "TQC": "sb3_contrib:TQC",
+    "CROSSQ": "sb3_contrib:CrossQ",
+    "PPO": "stable_baselines3:PPO",
+    "A2C": "stable_baselines3:A2C",
+}
+# The independent-TD3 ablation of the paper is AENTD3 without the AEN.
+_PRESETS: dict[str, tuple[str, dict[str, Any]]] = {"ITD3": ("AENTD3", {"independent": True})}
+
+
+def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
+    """Turn ``"AENTD3"``, ``"ITD3"``, ``"TD3"``, ``"SAC"``, ``"TQC"``... or a class into (class, preset kwargs)."""
+    if isinstance(algo, type):
+        return algo, {}
+    if not isinstance(algo, str):
+        raise TypeError(f"algo must be an SB3 algorithm class or its name, got {algo!r}")
+    key = algo.upper()
+    preset: dict[str, Any] = {}
+    if key in _PRESETS:
+        key, preset = _PRESETS[key][0], dict(_PRESETS[key][1])
+    if key not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; known: {sorted(ALGORITHMS) + sorted(_PRESETS)}, or pass a class")
+    module, _, name = ALGORITHMS[key].partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except ImportError as exc:
+        raise ImportError(f"algorithm {algo!r} needs the package {module!r}: pip install {module.replace('_', '-')}") from exc
+    return cls, preset
+
+
+def _accepts(cls: type, name: str) -> bool:
+    return name in inspect.signature(cls.__init__).parameters
+
+
+def make_team(
+    env: Any,
+    algo: str | type[BaseAlgorithm] = "AENTD3",
+    policy: str | type = "MlpPolicy",
+    seed: int | None = None,
+    include_shared: bool = True,
+    agent_kwargs: Mapping[str, Mapping[str, Any]] | None = None,
+    **kwargs: Any,
+) -> Coordinator:
+    """One model of ``algo`` per agent of ``env``, on that agent's view, in a :class:`Coordinator`.
+
+    An algorithm that takes ``observation_layout`` and ``partner_action_space`` (AENTD3) gets the view's
+    derived layout and its partners' action space; any other SB3 off-policy algorithm is built like on a
+    single-agent env::
+
+        team = make_team(parallel_env(), "AENTD3", seed=0, learning_starts=200, policy_kwargs={"net_arch": [64, 64]})
+        team.learn(5_000)
+
+    :param env: a PettingZoo ``ParallelEnv`` with flat Box spaces.
+    :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"TD3"``, ``"SAC"``, ...).
+    :param policy: the policy passed to each model.
+    :param seed: agent k's model gets ``seed + k`` (different exploration streams); the env's first
+        reset gets ``seed``. ``None``: unseeded.
+    :param include_shared: append the env's shared features to the views.
+    :param agent_kwargs: per-agent overrides of ``kwargs``: ``{agent: {...}}``.
+    :param kwargs: constructor arguments of every model (``learning_starts``, ``policy_kwargs``, ``tensorboard_log``,
+        ``verbose``...); ``verbose`` also sets the coordinator's.
+    :return: the team's coordinator; its ``models`` are the per-agent SB3 models.
+    """
+    cls, preset = resolve_algorithm(algo)
+    views = make_views(env, include_shared=include_shared)
+    agent_kwargs = dict(agent_kwargs or {})
+    unknown = [a for a in agent_kwargs if a not in views]
+    if unknown:
+        raise ValueError(f"agent_kwargs names unknown agents {unknown}; the env's agents are {list(views)}")
+    models = {}
+    for k, (agent, view) in enumerate(views.items()):
+        kw = {**preset, **kwargs, **agent_kwargs.get(agent, {})}
+        if seed is not None:
+            kw.setdefault("seed", seed + k)
+        if _accepts(cls, "observation_layout"):
+            kw.setdefault("observation_layout", view.observation_layout)
+        if _accepts(cls, "partner_action_space"):
+            kw.setdefault("partner_action_space", view.partner_action_space)
+        models[agent] = cls(policy, view, **kw)
+    return Coordinator(env, models, seed=seed, include_shared=include_shared, verbose=int(kwargs.get("verbose", 0)))
