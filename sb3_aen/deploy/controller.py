@@ -1,0 +1,143 @@
+"""Assemble a controller from an export folder and a backend, and replay policies in simulation."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_aen.deploy.interpolator import Interpolator
+from sb3_aen.deploy.loop import ControlLoop, LoopConfig, LoopReport
+from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
+from sb3_aen.deploy.policy import CommandLayout, TeamPolicy
+from sb3_aen.deploy.robots import RobotBackend
+from sb3_aen.deploy.runlog import RunLog
+from sb3_aen.deploy.safety import SafetyFilter, SafetyLimits
+
+
+def build_controller(
+    policy: str | Path | TeamPolicy,
+    backend: RobotBackend,
+    control_rate_hz: float = 20.0,
+    interpolate: bool = True,
+    limits: SafetyLimits | None = None,
+    config: LoopConfig | None = None,
+    layout: CommandLayout | None = None,
+    policy_rate_hz: float | None = None,
+) -> tuple[ControlLoop, RunLog]:
+    """A ready :class:`ControlLoop` (and its :class:`RunLog`) for an exported policy on ``backend``.
+
+    :param policy: an export folder, a loaded :class:`TeamPolicy`, or any ``signals -> action`` callable
+        (then give ``layout`` and ``policy_rate_hz``).
+    :param backend: the robot(s) to drive; its arms must include every arm the policy commands.
+    :param control_rate_hz: loop rate; must be a whole multiple of the policy rate.
+    :param interpolate: linear interpolation between actions (True) or zero-order hold (False).
+    :param limits: safety limits (defaults: :class:`SafetyLimits`).
+    :param config: loop timing and stop rules; its rate is replaced by ``control_rate_hz``.
+    :param layout: command layout, for a policy that is not a :class:`TeamPolicy`.
+    :param policy_rate_hz: policy rate, for a policy that is not a :class:`TeamPolicy`.
+    """
+    if isinstance(policy, (str, Path)):
+        policy = TeamPolicy(policy)
+    if isinstance(policy, TeamPolicy):
+        layout = policy.layout
+        policy_rate_hz = policy.policy_rate_hz
+    if layout is None or policy_rate_hz is None:
+        raise ValueError("a policy that is not a TeamPolicy needs layout= and policy_rate_hz=")
+    missing = sorted(set(layout.arms) - set(backend.arms))
+    if missing:
+        raise ValueError(f"the policy commands arms {missing} that the backend does not have (it has {sorted(backend.arms)})")
+    for arm, joints in layout.arms.items():
+        if tuple(joints) != tuple(backend.arms[arm]):
+            raise ValueError(f"arm '{arm}': policy joints {list(joints)} differ from the backend's {list(backend.arms[arm])}")
+    config = replace(config or LoopConfig(), control_rate_hz=control_rate_hz)
+    interp = Interpolator(layout.size, policy_rate_hz, control_rate_hz, interpolate=interpolate)
+    safety = SafetyFilter(layout.size, limits or SafetyLimits(), control_rate_hz)
+    log = RunLog(layout.slot_names())
+    return ControlLoop(backend, policy, layout, interp, safety, config, log=log), log
+
+
+def lift_layout(arms: Sequence[str] = ("left", "right")) -> CommandLayout:
+    """The two-arm lift's command layout: shoulder_lift, elbow, wrist_1 of each arm, arm by arm."""
+    return CommandLayout(arms={a: UR_JOINTS for a in arms},
+                         slots=tuple((a, UR_JOINTS.index(j)) for a in arms for j in LIFT_ACTUATED_JOINTS))
+
+
+@dataclass
+class SimRun:
+    """Result of one simulated replay."""
+
+    label: str
+    report: LoopReport
+    log: RunLog
+    max_pot_height: float
+    final_pot_height: float
+    env_safety_stop: bool
+    success: bool
+    smoothness: dict[str, float] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "run": self.label, "ticks": self.report.ticks, "end": self.report.end_reason,
+            "max_pot_height_m": round(self.max_pot_height, 4), "final_pot_height_m": round(self.final_pot_height, 4),
+            "env_safety_stop": self.env_safety_stop, "controller_safe_stop": self.report.safe_stopped,
+            "success": self.success, "refused": int(self.report.safety_counts.get("delta_refused", 0)),
+            "delta_exceeded": int(self.report.safety_counts.get("delta_exceeded", 0)),
+            "max_cmd_step": round(self.smoothness.get("max_step", 0.0), 5),
+            "rms_cmd_step": round(self.smoothness.get("rms_step", 0.0), 6),
+        }
+
+
+def replay_in_sim(
+    policy: str | Path | TeamPolicy | Callable[[Mapping[str, Any]], np.ndarray],
+    label: str = "",
+    control_rate_hz: float = 20.0,
+    interpolate: bool = True,
+    limits: SafetyLimits | None = None,
+    policy_steps: int = 200,
+    policy_rate_hz: float | None = None,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    realtime: bool = False,
+    success_height: float = 1.3,
+) -> SimRun:
+    """Replay a policy in the two-arm lift simulator through the full controller.
+
+    The episode lasts ``policy_steps`` policy periods (200 at 4 Hz, as in training), i.e.
+    ``policy_steps * control_rate / policy_rate`` control ticks.
+
+    :param policy: export folder / :class:`TeamPolicy`, or a ``signals -> action`` callable in the
+        :func:`lift_layout` order (then give ``policy_rate_hz``).
+    :param realtime: pace the loop on the wall clock (as on hardware) instead of simulated time.
+    """
+    from sb3_aen.deploy.robots import SimBackend
+
+    if isinstance(policy, (str, Path)):
+        policy = TeamPolicy(policy)
+    layout = policy.layout if isinstance(policy, TeamPolicy) else lift_layout()
+    rate = policy.policy_rate_hz if isinstance(policy, TeamPolicy) else policy_rate_hz
+    if rate is None:
+        raise ValueError("policy_rate_hz is needed for a policy that is not an export folder")
+    from sb3_aen.deploy.interpolator import tick_ratio
+
+    ticks = policy_steps * tick_ratio(rate, control_rate_hz)
+    backend = SimBackend(control_freq=control_rate_hz, horizon=ticks, seed=seed, env_kwargs=env_kwargs)
+    try:
+        loop, log = build_controller(policy, backend, control_rate_hz=control_rate_hz, interpolate=interpolate,
+                                     limits=limits, config=LoopConfig(realtime=realtime),
+                                     layout=layout, policy_rate_hz=rate)
+        report = loop.run(max_ticks=ticks)
+        final = backend.read_state()
+    finally:
+        backend.close()
+    heights = log.column("pot_height") if log.rows else np.array([np.nan])
+    final_h = float(final.extras.get("pot_height", heights[-1]))
+    max_h = float(np.nanmax(np.append(heights, final_h)))
+    env_stop = bool(final.extras.get("safety_stop", 0.0)) or any(r.get("reason") == "env_safety_stop" for r in log.rows)
+    success = (final_h > success_height) and not env_stop and not report.safe_stopped
+    return SimRun(label=label or ("interpolated" if interpolate else "hold"), report=report, log=log,
+                  max_pot_height=max_h, final_pot_height=final_h, env_safety_stop=env_stop, success=success,
+                  smoothness=log.smoothness())

@@ -1,0 +1,265 @@
+"""The fixed-rate control loop: read state, (every ``ratio`` ticks) ask the policy, interpolate, filter, send.
+
+Timing runs on a monotonic clock. Tick ``k`` is scheduled at ``t0 + k * period``; the loop sleeps until
+then, and records the *jitter* (how late it woke) and the *compute time* (read + policy + interpolation
++ safety + send). A tick that ends after its deadline is a *deadline miss*; the next tick is then
+scheduled at the next slot on the original grid (late ticks are skipped, never bunched up), and
+``max_deadline_streak`` consecutive misses stop the robot.
+
+Safe stop (``backend.stop()``: zero velocity, ``speedStop`` on a UR) happens on:
+
+- a stale state: the backend's timestamp has not advanced for ``max_state_age_s``, or it reports
+  itself not ok (disconnected, protective stop), or it contains NaN/inf;
+- a non-finite policy output;
+- a stop requested by the safety filter (gripper margin, joint limit, refusal streak, non-finite command);
+- the missed-deadline streak;
+- any exception, including ``KeyboardInterrupt``: the robot is stopped first, then the exception
+  propagates (the report is kept in :attr:`ControlLoop.report`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sb3_aen.deploy.interpolator import Interpolator
+from sb3_aen.deploy.policy import CommandLayout
+from sb3_aen.deploy.robots import RobotBackend
+from sb3_aen.deploy.runlog import RunLog
+from sb3_aen.deploy.safety import SafetyFilter
+
+Policy = Callable[[Mapping[str, Any]], np.ndarray]
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Timing and stop rules of :class:`ControlLoop`.
+
+    :param control_rate_hz: tick rate (20 Hz in the paper).
+    :param max_state_age_s: the state is stale when its timestamp has not changed for this long.
+    :param max_deadline_streak: this many consecutive missed deadlines stop the robot.
+    :param realtime: pace ticks on the wall clock. ``None``: real time unless the backend has its own
+        clock (a simulator), which then sets the pace.
+    """
+
+    control_rate_hz: float = 20.0
+    max_state_age_s: float = 0.15
+    max_deadline_streak: int = 3
+    realtime: bool | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
+            raise ValueError(f"control_rate_hz must be positive, got {self.control_rate_hz!r}")
+        if not self.max_state_age_s > 0:
+            raise ValueError(f"max_state_age_s must be positive, got {self.max_state_age_s!r}")
+        if self.max_deadline_streak < 1:
+            raise ValueError(f"max_deadline_streak must be at least 1, got {self.max_deadline_streak!r}")
+
+
+def percentiles(values: np.ndarray) -> dict[str, float]:
+    """p50 / p99 / max of a sample (NaN for an empty one)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+
+
+@dataclass
+class LoopReport:
+    """What happened in one run.
+
+    :param ticks: control ticks completed (commands sent).
+    :param policy_calls: policy inferences.
+    :param end_reason: ``"done"`` (episode over), ``"max_ticks"``, or the safe-stop reason.
+    :param safe_stopped: the run ended by a safe stop.
+    :param deadline_misses: ticks that ended after their deadline.
+    :param safety_counts: the safety filter's counters (``delta_refused``, ``velocity_clipped``...).
+    """
+
+    ticks: int = 0
+    policy_calls: int = 0
+    end_reason: str = ""
+    safe_stopped: bool = False
+    deadline_misses: int = 0
+    max_deadline_streak: int = 0
+    jitter_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
+    policy_s: list[float] = field(default_factory=list)
+    interp_s: list[float] = field(default_factory=list)
+    safety_s: list[float] = field(default_factory=list)
+    safety_counts: dict[str, int] = field(default_factory=dict)
+
+    def timing_table(self) -> dict[str, dict[str, float]]:
+        """Seconds, p50/p99/max, for each measured part of a tick."""
+        return {name: percentiles(np.asarray(getattr(self, f"{name}_s"))) for name in
+                ("policy", "interp", "safety", "compute", "jitter")}
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks, "policy_calls": self.policy_calls, "end_reason": self.end_reason,
+            "safe_stopped": self.safe_stopped, "deadline_misses": self.deadline_misses,
+            "max_deadline_streak": self.max_deadline_streak, "safety_counts": dict(self.safety_counts),
+            "timing_s": self.timing_table(),
+        }
+
+
+class SafeStop(Exception):
+    """Internal: unwinds a tick after the robot was stopped."""
+
+
+class ControlLoop:
+    """Drive ``backend`` with ``policy`` at a fixed rate, through the interpolator and the safety filter.
+
+    :param backend: the robot(s).
+    :param policy: ``signals -> flat action`` (a :class:`~sb3_aen.deploy.policy.TeamPolicy`, or any callable
+        taking the :meth:`~sb3_aen.deploy.robots.RobotState.signals` dict).
+    :param layout: where each entry of the flat action goes.
+    :param interpolator: spreads each action over ``ratio`` ticks.
+    :param safety: the filter every command passes.
+    :param config: timing and stop rules.
+    :param log: optional run log, filled per tick.
+    :param clock: monotonic clock override (seconds); default the backend's clock or ``time.monotonic``.
+    :param sleep: sleep override, for tests.
+    """
+
+    def __init__(
+        self,
+        backend: RobotBackend,
+        policy: Policy,
+        layout: CommandLayout,
+        interpolator: Interpolator,
+        safety: SafetyFilter,
+        config: LoopConfig | None = None,
+        log: RunLog | None = None,
+        clock: Callable[[], float] | None = None,
+        sleep: Callable[[float], None] | None = None,
+    ) -> None:
+        self.config = config or LoopConfig()
+        if interpolator.size != layout.size or safety.size != layout.size:
+            raise ValueError(
+                f"sizes disagree: layout {layout.size}, interpolator {interpolator.size}, safety filter {safety.size}")
+        if abs(interpolator.control_rate_hz - self.config.control_rate_hz) > 1e-9:
+            raise ValueError(f"interpolator runs at {interpolator.control_rate_hz} Hz, the loop at "
+                             f"{self.config.control_rate_hz} Hz")
+        self.backend, self.policy, self.layout = backend, policy, layout
+        self.interpolator, self.safety, self.log = interpolator, safety, log
+        realtime = self.config.realtime
+        if realtime is None:
+            realtime = backend.clock is None
+        if clock is not None:
+            self.clock = clock
+        elif realtime or backend.clock is None:
+            self.clock = time.monotonic
+        else:
+            self.clock = backend.clock
+        # Simulated time advances when the backend steps; sleeping would only waste wall time.
+        self.sleep = sleep or (time.sleep if realtime else (lambda _s: None))
+        self.period = 1.0 / self.config.control_rate_hz
+        self.report = LoopReport()
+
+    def _safe_stop(self, reason: str) -> None:
+        self.report.safe_stopped = True
+        self.report.end_reason = reason
+        try:
+            self.backend.stop()
+        finally:
+            self.safety.notify_stopped()
+            self.interpolator.reset()
+            if self.log is not None:
+                self.log.event(self.clock(), self.report.ticks, "safe_stop", reason)
+
+    def run(self, max_ticks: int | None = None) -> LoopReport:
+        """Run until the episode ends, ``max_ticks`` commands were sent, or a safe stop.
+
+        :param max_ticks: stop (normally, with ``backend.stop()``) after this many ticks; ``None`` runs
+            until the backend reports ``done`` or a safe stop happens.
+        """
+        self.report = rep = LoopReport()
+        cfg, period, clock = self.config, self.period, self.clock
+        perf = time.perf_counter
+        t0 = clock()
+        k = 0
+        streak = 0
+        last_stamp: float | None = None
+        last_change = t0
+        try:
+            while max_ticks is None or rep.ticks < max_ticks:
+                scheduled = t0 + k * period
+                now = clock()
+                if now < scheduled:
+                    self.sleep(scheduled - now)
+                    now = clock()
+                rep.jitter_s.append(max(0.0, now - scheduled))
+                c0 = perf()
+
+                state = self.backend.read_state()
+                if state.done:
+                    rep.end_reason = "done"
+                    break
+                if not state.ok:
+                    raise SafeStop(f"robot_not_ok: {state.reason}")
+                if last_stamp is None or state.timestamp != last_stamp:
+                    last_stamp, last_change = state.timestamp, now
+                elif now - last_change > cfg.max_state_age_s:
+                    raise SafeStop(f"stale_state: no new reading for {now - last_change:.3f} s")
+                if not all(np.all(np.isfinite(q)) for q in state.q.values()):
+                    raise SafeStop("nonfinite_state")
+
+                p0 = perf()
+                new_action = None
+                if self.interpolator.needs_action:
+                    new_action = np.asarray(self.policy(state.signals()), dtype=np.float64)
+                    rep.policy_calls += 1
+                    if not np.all(np.isfinite(new_action)):
+                        raise SafeStop("policy_nonfinite")
+                p1 = perf()
+                if new_action is not None:
+                    self.interpolator.push(new_action)
+                proposal = self.interpolator.step()
+                p2 = perf()
+                q_cmd = self.layout.gather(state.q)
+                result = self.safety.filter(proposal, q=q_cmd, gripper_dist_dev=state.extras.get("gripper_dist_dev"))
+                p3 = perf()
+                if result.stop:
+                    raise SafeStop(f"safety_{result.reason}")
+                self.backend.send_joint_velocities(self.layout.to_arm_velocities(result.command))
+                rep.ticks += 1
+                if new_action is not None:
+                    rep.policy_s.append(p1 - p0)
+                rep.interp_s.append(p2 - p1)
+                rep.safety_s.append(p3 - p2)
+                rep.compute_s.append(perf() - c0)
+                if self.log is not None:
+                    self.log.record(now - t0, k, result.command, proposal, q_cmd, state.extras,
+                                    result.refused, result.reason, new_action)
+
+                k += 1
+                end = clock()
+                deadline = scheduled + period
+                if end > deadline + 1e-9:
+                    rep.deadline_misses += 1
+                    streak += 1
+                    rep.max_deadline_streak = max(rep.max_deadline_streak, streak)
+                    if streak >= cfg.max_deadline_streak:
+                        raise SafeStop(f"deadline_streak: {streak} ticks late in a row")
+                    # Skip to the next slot on the grid rather than run late ticks back to back.
+                    k = max(k, math.ceil((end - t0) / period - 1e-9))
+                else:
+                    streak = 0
+            else:
+                rep.end_reason = "max_ticks"
+            if rep.end_reason == "max_ticks":
+                self.backend.stop()
+        except SafeStop as stop:
+            self._safe_stop(str(stop))
+        except BaseException as exc:
+            self._safe_stop(f"exception: {type(exc).__name__}: {exc}")
+            raise
+        finally:
+            rep.safety_counts = dict(self.safety.counts)
+        return rep

@@ -1,0 +1,355 @@
+"""The exported-policy manifest: what a controller needs to run a policy without torch, SB3 or pickle.
+
+An export folder holds one ONNX file per policy and one ``manifest.json``. The manifest says, for every
+policy, how to build its input from the measured robot state (observation fields, in order), how to
+split its output into joint-velocity commands (action fields, in order), the action bounds, the
+observation normalisation if the policy was trained behind ``VecNormalize``, the rate the policy was
+trained at, and where it came from (the source zip's SHA-256 and the library versions).
+
+This module is the single definition of that format: :mod:`sb3_aen.export` writes it, the controller
+in :mod:`sb3_aen.deploy` reads it. It needs only the standard library and numpy.
+
+Example (one AEN-TD3 agent of a two-arm team; ``team`` exports list one entry per agent)::
+
+    {
+      "format": "sb3-aen-policy", "schema_version": 1, "policy_rate_hz": 4.0,
+      "arms": {"left": {"joints": ["shoulder_pan", "shoulder_lift", "elbow",
+                                   "wrist_1", "wrist_2", "wrist_3"]}, ...},
+      "policies": [{
+        "name": "left", "onnx": "left.onnx", "onnx_sha256": "...",
+        "observation": {"fields": [{"name": "left.q", "size": 6}, {"name": "right.q", "size": 6}],
+                        "layout": {"own": [[0, 6]], "partners": [[6, 12]], "shared": []},
+                        "normalization": null},
+        "action": {"low": [-0.04, -0.04, -0.04], "high": [0.04, 0.04, 0.04],
+                   "fields": [{"name": "left.qd", "size": 3, "arm": "left",
+                               "joints": ["shoulder_lift", "elbow", "wrist_1"]}]},
+        "source": {"file": "left.zip", "sha256": "...", "algorithm": "AENTD3"}
+      }],
+      "versions": {"sb3_aen": "...", "torch": "...", "stable_baselines3": "...", "onnx_opset": 17}
+    }
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "sb3-aen-policy"
+SCHEMA_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+
+#: UR5e joint order, as ``getActualQ()`` and robosuite's ``robot*_joint1..6`` both report it.
+UR_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+#: The three joints with parallel horizontal axes that the two-arm lift actuates (paper section 3.1).
+LIFT_ACTUATED_JOINTS = ("shoulder_lift", "elbow", "wrist_1")
+
+
+class ManifestError(ValueError):
+    """A manifest (or an export folder) is missing, malformed, or inconsistent; the message says where."""
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file, read in chunks so large checkpoints do not load into memory."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _require(data: Mapping[str, Any], key: str, where: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ManifestError(f"{where}: expected an object, got {type(data).__name__}")
+    if key not in data:
+        raise ManifestError(f"{where}: missing key '{key}'")
+    return data[key]
+
+
+def _float_list(value: Any, where: str, size: int | None = None) -> list[float]:
+    if not isinstance(value, Sequence) or isinstance(value, str):
+        raise ManifestError(f"{where}: expected a list of numbers, got {type(value).__name__}")
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError) as exc:
+        raise ManifestError(f"{where}: not a list of numbers ({exc})") from None
+    if size is not None and len(out) != size:
+        raise ManifestError(f"{where}: expected {size} numbers, got {len(out)}")
+    return out
+
+
+@dataclass(frozen=True)
+class Field:
+    """A named, contiguous segment of a policy's observation or action vector.
+
+    Observation field names are robot-state signals: ``"<arm>.q"`` (that arm's joint angles) or an
+    extra such as ``"pot_height"``. Action fields name the arm they command and which of its joints.
+
+    :param name: signal name.
+    :param size: number of entries.
+    :param arm: for action fields, the arm the velocities go to.
+    :param joints: for action fields, the joints (names from the arm's joint list) in vector order.
+    """
+
+    name: str
+    size: int
+    arm: str | None = None
+    joints: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "size": self.size}
+        if self.arm is not None:
+            out["arm"] = self.arm
+        if self.joints:
+            out["joints"] = list(self.joints)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str) -> Field:
+        name = _require(data, "name", where)
+        size = _require(data, "size", where)
+        if not isinstance(name, str) or not name:
+            raise ManifestError(f"{where}.name: expected a non-empty string")
+        if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
+            raise ManifestError(f"{where}.size: expected a positive integer, got {size!r}")
+        joints = tuple(data.get("joints", ()))
+        if joints and len(joints) != size:
+            raise ManifestError(f"{where}: {len(joints)} joints named for a field of size {size}")
+        return cls(name=name, size=size, arm=data.get("arm"), joints=joints)
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """``VecNormalize``-style observation normalisation: ``clip((obs - mean) / sqrt(var + eps), +-clip)``."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    epsilon: float
+    clip: float
+
+    def apply(self, obs: np.ndarray) -> np.ndarray:
+        # Same float32 arithmetic as SB3's VecNormalize.normalize_obs, so parity holds to float precision.
+        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip, self.clip).astype(np.float32)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mean": self.mean.tolist(), "var": self.var.tolist(), "epsilon": self.epsilon, "clip": self.clip}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str, dim: int) -> Normalization:
+        mean = np.asarray(_float_list(_require(data, "mean", where), f"{where}.mean", dim), dtype=np.float64)
+        var = np.asarray(_float_list(_require(data, "var", where), f"{where}.var", dim), dtype=np.float64)
+        if np.any(var < 0) or not np.all(np.isfinite(var)) or not np.all(np.isfinite(mean)):
+            raise ManifestError(f"{where}: mean/var must be finite and var non-negative")
+        eps, clip = float(_require(data, "epsilon", where)), float(_require(data, "clip", where))
+        if not (eps > 0 and clip > 0):
+            raise ManifestError(f"{where}: epsilon and clip must be positive")
+        return cls(mean=mean, var=var, epsilon=eps, clip=clip)
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """One exported policy: its ONNX file and how its input and output map to the robot.
+
+    :param name: agent name (``"left"``) or ``"team"`` for a centralized policy.
+    :param onnx: ONNX file name, relative to the export folder.
+    :param observation_fields: input segments, in order; their sizes sum to the input size.
+    :param action_fields: output segments, in order; their sizes sum to the output size.
+    :param action_low: lower action bound (the ONNX output is already in these units).
+    :param action_high: upper action bound.
+    :param layout: the AEN observation layout (own/partners/shared index ranges), or ``None``.
+    :param normalization: observation normalisation applied before the ONNX graph, or ``None``.
+    :param source: where the policy came from (file, sha256, algorithm).
+    :param onnx_sha256: SHA-256 of the ONNX file, checked on load.
+    """
+
+    name: str
+    onnx: str
+    observation_fields: tuple[Field, ...]
+    action_fields: tuple[Field, ...]
+    action_low: np.ndarray
+    action_high: np.ndarray
+    layout: dict[str, Any] | None = None
+    normalization: Normalization | None = None
+    source: dict[str, Any] = field(default_factory=dict)
+    onnx_sha256: str = ""
+
+    @property
+    def obs_dim(self) -> int:
+        return sum(f.size for f in self.observation_fields)
+
+    @property
+    def action_dim(self) -> int:
+        return sum(f.size for f in self.action_fields)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "onnx": self.onnx,
+            "onnx_sha256": self.onnx_sha256,
+            "observation": {
+                "fields": [f.to_dict() for f in self.observation_fields],
+                "layout": self.layout,
+                "normalization": None if self.normalization is None else self.normalization.to_dict(),
+            },
+            "action": {
+                "low": self.action_low.tolist(),
+                "high": self.action_high.tolist(),
+                "fields": [f.to_dict() for f in self.action_fields],
+            },
+            "source": dict(self.source),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str) -> PolicyEntry:
+        name = _require(data, "name", where)
+        onnx = _require(data, "onnx", where)
+        if not isinstance(onnx, str) or not onnx or Path(onnx).name != onnx:
+            # A bare file name only: a manifest must not point the controller outside its folder.
+            raise ManifestError(f"{where}.onnx: expected a file name inside the export folder, got {onnx!r}")
+        obs = _require(data, "observation", where)
+        act = _require(data, "action", where)
+        ofields = tuple(Field.from_dict(f, f"{where}.observation.fields[{i}]")
+                        for i, f in enumerate(_require(obs, "fields", f"{where}.observation")))
+        afields = tuple(Field.from_dict(f, f"{where}.action.fields[{i}]")
+                        for i, f in enumerate(_require(act, "fields", f"{where}.action")))
+        if not ofields or not afields:
+            raise ManifestError(f"{where}: observation and action need at least one field each")
+        adim = sum(f.size for f in afields)
+        low = np.asarray(_float_list(_require(act, "low", f"{where}.action"), f"{where}.action.low", adim))
+        high = np.asarray(_float_list(_require(act, "high", f"{where}.action"), f"{where}.action.high", adim))
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
+            raise ManifestError(f"{where}.action: bounds must be finite with low < high")
+        norm = obs.get("normalization")
+        normalization = None
+        if norm is not None:
+            normalization = Normalization.from_dict(norm, f"{where}.observation.normalization",
+                                                    sum(f.size for f in ofields))
+        return cls(name=str(name), onnx=onnx, observation_fields=ofields, action_fields=afields,
+                   action_low=low, action_high=high, layout=obs.get("layout"), normalization=normalization,
+                   source=dict(data.get("source", {})), onnx_sha256=str(data.get("onnx_sha256", "")))
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """The whole export: policies, their shared rate, the arms they command, provenance.
+
+    :param policies: one entry per exported policy (one per agent for a team, one for a centralized TD3).
+    :param policy_rate_hz: the control frequency the policies were trained at (4 Hz in the paper).
+    :param arms: arm name -> ``{"joints": [...]}``, the full joint list of each commanded arm.
+    :param versions: library versions at export time.
+    :param extra: free-form metadata (env id, delta the policy was fine-tuned for, ...).
+    """
+
+    policies: tuple[PolicyEntry, ...]
+    policy_rate_hz: float
+    arms: dict[str, dict[str, Any]] = field(default_factory=dict)
+    versions: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`ManifestError` naming the first inconsistency."""
+        if not self.policies:
+            raise ManifestError("manifest: no policies")
+        if not (isinstance(self.policy_rate_hz, (int, float)) and math.isfinite(self.policy_rate_hz)
+                and self.policy_rate_hz > 0):
+            raise ManifestError(f"manifest.policy_rate_hz: expected a positive number, got {self.policy_rate_hz!r}")
+        names = [p.name for p in self.policies]
+        if len(set(names)) != len(names):
+            raise ManifestError(f"manifest.policies: duplicate names {names}")
+        commanded: dict[tuple[str, str], str] = {}
+        for p in self.policies:
+            for f in p.action_fields:
+                if f.arm is None:
+                    continue
+                if f.arm not in self.arms:
+                    raise ManifestError(f"policy '{p.name}': action field '{f.name}' commands unknown arm '{f.arm}'")
+                joints = list(self.arms[f.arm].get("joints", ()))
+                for j in f.joints:
+                    if j not in joints:
+                        raise ManifestError(f"policy '{p.name}': joint '{j}' is not a joint of arm '{f.arm}' {joints}")
+                    if (f.arm, j) in commanded:
+                        # Two policies summing velocities on one joint is never what a user meant.
+                        raise ManifestError(
+                            f"joint '{f.arm}.{j}' is commanded by both '{commanded[(f.arm, j)]}' and '{p.name}'")
+                    commanded[(f.arm, j)] = p.name
+
+    @property
+    def is_team(self) -> bool:
+        return len(self.policies) > 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "schema_version": SCHEMA_VERSION,
+            "policy_rate_hz": float(self.policy_rate_hz),
+            "arms": self.arms,
+            "policies": [p.to_dict() for p in self.policies],
+            "versions": self.versions,
+            "extra": self.extra,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Manifest:
+        fmt = _require(data, "format", "manifest")
+        if fmt != FORMAT:
+            raise ManifestError(f"manifest.format: expected '{FORMAT}', got {fmt!r}")
+        version = _require(data, "schema_version", "manifest")
+        if version != SCHEMA_VERSION:
+            raise ManifestError(
+                f"manifest.schema_version {version!r} is not supported by this controller (it reads {SCHEMA_VERSION}); "
+                "re-export the policy with this version of sb3-aen")
+        policies = _require(data, "policies", "manifest")
+        if not isinstance(policies, list):
+            raise ManifestError("manifest.policies: expected a list")
+        arms = data.get("arms", {}) or {}
+        if not isinstance(arms, Mapping):
+            raise ManifestError("manifest.arms: expected an object")
+        return cls(
+            policies=tuple(PolicyEntry.from_dict(p, f"manifest.policies[{i}]") for i, p in enumerate(policies)),
+            policy_rate_hz=float(_require(data, "policy_rate_hz", "manifest")),
+            arms={str(k): dict(v) for k, v in arms.items()},
+            versions=dict(data.get("versions", {})),
+            extra=dict(data.get("extra", {})),
+        )
+
+    def write(self, folder: str | Path) -> Path:
+        """Write ``manifest.json`` into ``folder`` (the caller makes the folder appear atomically)."""
+        path = Path(folder) / MANIFEST_NAME
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        return path
+
+
+def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
+    """Read and validate ``folder/manifest.json``.
+
+    :param folder: an export folder (or the manifest file itself).
+    :param verify: check that every ONNX file exists and matches its recorded SHA-256.
+    :raises ManifestError: with a one-line message naming what is wrong.
+    """
+    path = Path(folder)
+    if path.is_dir():
+        path = path / MANIFEST_NAME
+    if not path.is_file():
+        raise ManifestError(f"{path}: no manifest (is this a folder written by `sb3-aen export`?)")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ManifestError(f"{path}: not valid JSON ({exc})") from None
+    manifest = Manifest.from_dict(data)
+    if verify:
+        for p in manifest.policies:
+            onnx_path = path.parent / p.onnx
+            if not onnx_path.is_file():
+                raise ManifestError(f"{onnx_path}: ONNX file of policy '{p.name}' is missing")
+            if p.onnx_sha256 and sha256_file(onnx_path) != p.onnx_sha256:
+                raise ManifestError(f"{onnx_path}: SHA-256 does not match the manifest (file changed after export)")
+    return manifest

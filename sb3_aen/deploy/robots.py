@@ -1,0 +1,321 @@
+"""Robot backends behind one small interface: read the state, send joint velocities, stop.
+
+- :class:`SimBackend`: the two-arm lift environment (:mod:`sb3_aen.envs.two_arm_lift`, real MuJoCo /
+  robosuite physics) stepped once per control tick. Imported lazily, so the controller package stays
+  free of the simulator's dependencies until a simulation is asked for.
+- :class:`URBackend`: Universal Robots arms through ``ur_rtde`` (``pip install sb3-aen[robot]``):
+  ``RTDEReceiveInterface.getActualQ()`` for the state, ``RTDEControlInterface.speedJ()`` for the
+  commands, ``speedStop()`` to stop. ``ur_rtde`` is imported only when a URBackend is built.
+- :class:`KinematicBackend`: integrates ``q += qd * dt`` with no physics; for dry runs and benchmarks.
+
+A backend that drives several arms takes one full joint-velocity vector per arm; the controller's
+:class:`~sb3_aen.deploy.policy.CommandLayout` fills the joints no policy commands with zeros.
+"""
+
+from __future__ import annotations
+
+import abc
+import importlib
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
+
+
+@dataclass
+class RobotState:
+    """One reading of the robot(s).
+
+    :param timestamp: when the backend measured it, on the backend's own clock (s). The controller
+        calls the state stale when this stops advancing.
+    :param q: arm name -> measured joint angles (rad).
+    :param extras: other measured signals: ``pot_height`` (m), ``tilt`` (deg), ``gripper_dist_dev`` (m).
+    :param ok: False if the backend knows the reading is unusable (disconnected, protective stop...).
+    :param reason: why it is not ok.
+    :param done: the episode is over (simulation only): the controller ends the run normally.
+    """
+
+    timestamp: float
+    q: dict[str, np.ndarray]
+    extras: dict[str, float] = field(default_factory=dict)
+    ok: bool = True
+    reason: str = ""
+    done: bool = False
+
+    def signals(self) -> dict[str, Any]:
+        """Name -> value, in the naming of manifest observation fields (``"left.q"``, ``"pot_height"``)."""
+        out: dict[str, Any] = {f"{arm}.q": q for arm, q in self.q.items()}
+        out.update(self.extras)
+        return out
+
+
+class RobotBackend(abc.ABC):
+    """The interface the control loop drives.
+
+    :attr arms: arm name -> joint names, in the order :meth:`send_joint_velocities` expects.
+    """
+
+    arms: dict[str, tuple[str, ...]]
+
+    @abc.abstractmethod
+    def read_state(self) -> RobotState:
+        """The latest measured state (must not block longer than a fraction of a tick)."""
+
+    @abc.abstractmethod
+    def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
+        """Command joint velocities (rad/s), one full vector per arm."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Bring every arm to rest now. Must be safe to call repeatedly and after errors."""
+
+    def close(self) -> None:
+        """Release connections; the default does nothing."""
+
+    #: A backend with its own notion of time (a simulator) sets these; the loop then runs on it
+    #: instead of the wall clock. ``None`` means real time.
+    clock: Callable[[], float] | None = None
+
+    def __enter__(self) -> RobotBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.stop()
+        finally:
+            self.close()
+
+
+class KinematicBackend(RobotBackend):
+    """Arms that move exactly as commanded: ``q += qd * dt`` per send. No physics; for dry runs.
+
+    :param q0: arm name -> initial joint angles.
+    :param dt: time a command is applied for (s), normally the control period.
+    :param virtual_time: advance a simulated clock by ``dt`` per send instead of using the wall clock.
+    """
+
+    def __init__(self, q0: Mapping[str, Sequence[float]], dt: float = 0.05, virtual_time: bool = False) -> None:
+        self.arms = {arm: UR_JOINTS[: len(q)] if len(q) <= len(UR_JOINTS) else tuple(f"j{i}" for i in range(len(q)))
+                     for arm, q in q0.items()}
+        self.q = {arm: np.asarray(q, dtype=np.float64).copy() for arm, q in q0.items()}
+        self.dt = float(dt)
+        self._t = 0.0
+        self.virtual_time = virtual_time
+        if virtual_time:
+            self.clock = lambda: self._t
+        self.sent: list[dict[str, np.ndarray]] = []
+        self.stops = 0
+
+    def read_state(self) -> RobotState:
+        t = self._t if self.virtual_time else time.monotonic()
+        return RobotState(timestamp=t, q={a: q.copy() for a, q in self.q.items()})
+
+    def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
+        self.sent.append({a: np.asarray(v, dtype=np.float64).copy() for a, v in qd.items()})
+        for arm, v in qd.items():
+            self.q[arm] += np.asarray(v, dtype=np.float64) * self.dt
+        self._t += self.dt
+
+    def stop(self) -> None:
+        self.stops += 1
+
+
+class SimBackend(RobotBackend):
+    """The two-arm lift in simulation, one environment step per control tick.
+
+    The environment (``sb3_aen.envs.two_arm_lift.parallel_env``) is imported here, not at module import,
+    so the controller stays importable without MuJoCo/robosuite. Each :meth:`send_joint_velocities`
+    steps the physics by one control period; the backend's :attr:`clock` is simulated time, so a replay
+    runs as fast as the physics allows unless the loop is asked to pace it in real time.
+
+    :param control_freq: environment control frequency (Hz), the controller's tick rate.
+    :param horizon: episode length in control ticks (200 policy steps at 4 Hz = 1000 ticks at 20 Hz).
+    :param seed: reset seed.
+    :param env_kwargs: more keyword arguments for ``parallel_env`` (``backend``, ``delta``...).
+    :param env: an already built environment to use instead (it must follow the same contract).
+    """
+
+    def __init__(
+        self,
+        control_freq: float = 20.0,
+        horizon: int = 1000,
+        seed: int | None = 0,
+        env_kwargs: Mapping[str, Any] | None = None,
+        env: Any = None,
+    ) -> None:
+        if env is None:
+            from sb3_aen.envs.two_arm_lift import parallel_env  # lazy: pulls in MuJoCo
+
+            kwargs = {"backend": "mujoco", **dict(env_kwargs or {})}
+            env = parallel_env(control_freq=control_freq, horizon=horizon, **kwargs)
+        self.env = env
+        self.agents = tuple(env.possible_agents)
+        self.arms = {a: UR_JOINTS for a in self.agents}
+        # The lift env actuates shoulder_lift, elbow, wrist_1 and holds the other joints itself.
+        self.actuated = tuple(UR_JOINTS.index(j) for j in LIFT_ACTUATED_JOINTS)
+        self.dt = 1.0 / float(control_freq)
+        self._ticks = 0
+        self.clock = lambda: self._ticks * self.dt
+        obs, infos = env.reset(seed=seed)
+        self._update(obs, infos, done=False)
+
+    def _update(self, obs: Mapping[str, np.ndarray], infos: Mapping[str, Mapping[str, Any]], done: bool) -> None:
+        extras: dict[str, float] = {}
+        info = infos.get(self.agents[0], {}) if infos else {}
+        for key in ("pot_height", "tilt", "gripper_dist_dev", "safety_stop", "is_success"):
+            if key in info:
+                extras[key] = float(info[key])
+        # Observation = the arm's 6 joint angles first (shared features, if enabled, come after).
+        q = {a: np.asarray(obs[a], dtype=np.float64)[: len(UR_JOINTS)].copy() for a in self.agents} if obs else self._state.q
+        self._state = RobotState(timestamp=self.clock(), q=q, extras=extras, done=done)
+
+    def read_state(self) -> RobotState:
+        return self._state
+
+    def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
+        if self._state.done:
+            raise RuntimeError("SimBackend: the episode has ended; no more commands can be sent")
+        actions = {}
+        for a in self.agents:
+            v = np.asarray(qd[a], dtype=np.float64)
+            held = np.delete(v, self.actuated)
+            if np.any(held != 0.0):
+                raise ValueError(f"SimBackend: arm '{a}' got velocities for joints the lift env holds fixed: {v}")
+            actions[a] = v[list(self.actuated)].astype(np.float32)
+        obs, _rew, terms, truncs, infos = self.env.step(actions)
+        self._ticks += 1
+        done = any(terms.values()) or any(truncs.values()) if terms else True
+        self._update(obs, infos, done=done)
+
+    def stop(self) -> None:
+        # Zero velocity for one tick, so the recorded trajectory ends at rest (as speedStop would).
+        if not self._state.done:
+            self.send_joint_velocities({a: np.zeros(len(UR_JOINTS)) for a in self.agents})
+
+    def close(self) -> None:
+        close = getattr(self.env, "close", None)
+        if close is not None:
+            close()
+
+
+def _default_factory(module: str, cls: str) -> Callable[[str], Any]:
+    def make(host: str) -> Any:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:
+            raise ImportError(
+                f"the UR backend needs ur_rtde ({module} is missing): pip install 'sb3-aen[robot]'") from exc
+        return getattr(mod, cls)(host)
+
+    return make
+
+
+class URBackend(RobotBackend):
+    """Universal Robots arms over RTDE with ``ur_rtde``, one control and one receive interface per arm.
+
+    :param hosts: arm name -> robot IP, e.g. ``{"left": "192.168.1.10", "right": "192.168.1.11"}``.
+    :param acceleration: ``speedJ`` acceleration of the leading joint (rad/s^2). The safety filter already
+        bounds the command change per tick; this is the robot-side ramp between two commands.
+    :param speedj_time: ``speedJ`` time argument (s); 0 returns immediately, which a fixed-rate loop wants.
+    :param stop_deceleration: ``speedStop`` deceleration (rad/s^2).
+    :param base_in_world: optional arm name -> 4x4 pose of the arm base in a common frame. With it the
+        backend measures the gripper distance from ``getActualTCPPose()`` and reports
+        ``gripper_dist_dev = |d_t - d_0|`` (``d_0`` = the distance at the first reading), so the
+        safety filter's gripper margin works on hardware too.
+    :param control_factory: ``host -> control interface``; default ``rtde_control.RTDEControlInterface``.
+    :param receive_factory: ``host -> receive interface``; default ``rtde_receive.RTDEReceiveInterface``.
+    """
+
+    def __init__(
+        self,
+        hosts: Mapping[str, str],
+        acceleration: float = 0.5,
+        speedj_time: float = 0.0,
+        stop_deceleration: float = 2.0,
+        base_in_world: Mapping[str, np.ndarray] | None = None,
+        control_factory: Callable[[str], Any] | None = None,
+        receive_factory: Callable[[str], Any] | None = None,
+    ) -> None:
+        if not hosts:
+            raise ValueError("URBackend needs at least one arm: hosts={'left': '192.168.1.10', ...}")
+        self.arms = {arm: UR_JOINTS for arm in hosts}
+        self.acceleration = float(acceleration)
+        self.speedj_time = float(speedj_time)
+        self.stop_deceleration = float(stop_deceleration)
+        make_c = control_factory or _default_factory("rtde_control", "RTDEControlInterface")
+        make_r = receive_factory or _default_factory("rtde_receive", "RTDEReceiveInterface")
+        # Receive interfaces first: if a control connection fails, nothing has been commanded yet.
+        self.receive = {arm: make_r(host) for arm, host in hosts.items()}
+        self.control = {arm: make_c(host) for arm, host in hosts.items()}
+        self.base_in_world = {a: np.asarray(T, dtype=np.float64) for a, T in (base_in_world or {}).items()}
+        if self.base_in_world and set(self.base_in_world) != set(hosts):
+            raise ValueError(f"base_in_world must give a pose for every arm {sorted(hosts)}")
+        self._d0: float | None = None
+
+    def _gripper_dev(self) -> dict[str, float]:
+        if len(self.base_in_world) != 2:
+            return {}
+        points = []
+        for arm, T in self.base_in_world.items():
+            tcp = np.asarray(self.receive[arm].getActualTCPPose(), dtype=np.float64)[:3]
+            points.append(T[:3, :3] @ tcp + T[:3, 3])
+        d = float(np.linalg.norm(points[0] - points[1]))
+        if self._d0 is None:
+            self._d0 = d
+        return {"gripper_distance": d, "gripper_dist_dev": abs(d - self._d0)}
+
+    def read_state(self) -> RobotState:
+        q, stamps, problems = {}, [], []
+        for arm, r in self.receive.items():
+            if hasattr(r, "isConnected") and not r.isConnected():
+                problems.append(f"{arm}: receive interface disconnected")
+            for flag in ("isProtectiveStopped", "isEmergencyStopped"):
+                if hasattr(r, flag) and getattr(r, flag)():
+                    problems.append(f"{arm}: {flag[2:]}")
+            q[arm] = np.asarray(r.getActualQ(), dtype=np.float64)
+            stamps.append(float(r.getTimestamp()) if hasattr(r, "getTimestamp") else time.monotonic())
+        for arm, c in self.control.items():
+            if hasattr(c, "isConnected") and not c.isConnected():
+                problems.append(f"{arm}: control interface disconnected")
+        extras = self._gripper_dev() if not problems else {}
+        # The oldest arm's timestamp: the state is only as fresh as its stalest part.
+        return RobotState(timestamp=min(stamps), q=q, extras=extras, ok=not problems, reason="; ".join(problems))
+
+    def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
+        for arm, c in self.control.items():
+            v = [float(x) for x in qd[arm]]
+            if len(v) != len(UR_JOINTS) or not all(math.isfinite(x) for x in v):
+                raise ValueError(f"URBackend: arm '{arm}' needs 6 finite joint velocities, got {v}")
+            c.speedJ(v, self.acceleration, self.speedj_time)
+
+    def stop(self) -> None:
+        errors = []
+        for arm, c in self.control.items():
+            try:
+                c.speedStop(self.stop_deceleration)
+            except Exception as exc:  # keep stopping the other arms
+                errors.append(f"{arm}: {exc}")
+        if errors:
+            raise RuntimeError("speedStop failed on " + "; ".join(errors))
+
+    def close(self) -> None:
+        for c in self.control.values():
+            for name in ("stopScript", "disconnect"):
+                fn = getattr(c, name, None)
+                if fn is not None:
+                    try:
+                        fn()
+                    except Exception:
+                        pass  # closing after a failure must not mask the original error
+        for r in self.receive.values():
+            fn = getattr(r, "disconnect", None)
+            if fn is not None:
+                try:
+                    fn()
+                except Exception:
+                    pass
