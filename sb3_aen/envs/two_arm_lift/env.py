@@ -1,0 +1,246 @@
+"""PettingZoo ``ParallelEnv`` of the two-arm lift (agents ``"left"`` and ``"right"``).
+
+Bad input raises ``ValueError`` naming the problem: a missing or unknown agent, an action of the wrong
+shape, NaN/inf, stepping after the episode ended, an unknown backend. Finite actions outside
+``[-0.04, 0.04]`` are **clipped** to the bounds (what SB3 does with its own actions anyway) and
+reported with ``infos[agent]["action_clipped"] = True``.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from sb3_aen.envs.two_arm_lift.task import (
+    ACTUATED_JOINTS,
+    AGENTS,
+    MAX_JOINT_SPEED,
+    StepOutcome,
+    TwoArmLiftConfig,
+    evaluate_step,
+    tilt_from_quat,
+    validate_delta,
+)
+
+
+def _make_backend(cfg: TwoArmLiftConfig):
+    if cfg.backend == "mujoco":
+        from sb3_aen.envs.two_arm_lift.mujoco_backend import MujocoBackend
+
+        return MujocoBackend(cfg.control_freq)
+    from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend
+
+    return RobosuiteBackend(cfg.control_freq)
+
+
+class TwoArmLiftParallelEnv(ParallelEnv):
+    """Two UR5e arms lift a pot together, each controlling 3 joint velocities of its own arm.
+
+    Observation of each agent: its arm's 6 joint angles (rad), ``Box(6,)`` float32, in the order
+    shoulder_pan, shoulder_lift, elbow, wrist_1, wrist_2, wrist_3. Action of each agent: velocities
+    (rad/s) of shoulder_lift, elbow and wrist_1, ``Box(3,)`` in ``[-0.04, 0.04]``; the other three
+    joints are held. The reward is shared. See :mod:`sb3_aen.envs.two_arm_lift.task` for the reward,
+    termination and success definitions, and ``docs/two_arm_lift.md``.
+
+    All keyword arguments are those of :class:`~sb3_aen.envs.two_arm_lift.task.TwoArmLiftConfig`.
+    """
+
+    metadata = {"name": "two_arm_lift_v0", "render_modes": ["rgb_array"], "render_fps": 4, "is_parallelizable": True}
+    possible_agents = list(AGENTS)
+
+    def __init__(self, **kwargs: Any) -> None:
+        known = set(TwoArmLiftConfig.__dataclass_fields__) - {"extra"}
+        extra = {k: kwargs.pop(k) for k in list(kwargs) if k not in known}
+        self.config = TwoArmLiftConfig(**kwargs, extra=extra)
+        self.metadata = {**type(self).metadata, "render_fps": self.config.control_freq}
+        self.render_mode = self.config.render_mode
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        self.backend = _make_backend(self.config)
+        index = self.backend.index
+        joint_range = self.backend.model.jnt_range[index.arm_joint[0]]
+        self._observation_space = spaces.Box(
+            low=joint_range[:, 0].astype(np.float32), high=joint_range[:, 1].astype(np.float32), dtype=np.float32
+        )
+        self._action_space = spaces.Box(-MAX_JOINT_SPEED, MAX_JOINT_SPEED, shape=(len(ACTUATED_JOINTS),), dtype=np.float32)
+        self.shared_observation_space: spaces.Box | None = None
+        if self.config.shared_features:
+            self.shared_observation_space = spaces.Box(
+                low=np.array([-10.0, 0.0], dtype=np.float32),
+                high=np.array([10.0, np.pi], dtype=np.float32),
+                dtype=np.float32,
+            )
+        self.backend.reset()
+        self.d0 = index.gripper_distance(self.backend.data)
+        self._steps = 0
+        self._renderer = None
+        self._np_random_seed = self.config.seed
+
+    # -- configuration --------------------------------------------------------------------------------
+    @property
+    def delta(self) -> float:
+        """Safety limit (m) on ``|d_t - d_0|``; may be changed on a live env, e.g. for fine-tuning."""
+        return self.config.delta
+
+    @delta.setter
+    def delta(self, value: float) -> None:
+        self.set_delta(value)
+
+    def set_delta(self, value: float) -> None:
+        """Change the safety limit (m); takes effect from the next step. ``ValueError`` unless > 0."""
+        self.config.delta = validate_delta(value)
+
+    @property
+    def unwrapped(self) -> TwoArmLiftParallelEnv:
+        return self
+
+    @property
+    def model(self):
+        """The backend's compiled MuJoCo model (read-only use: kinematics, scripted controllers)."""
+        return self.backend.model
+
+    # -- spaces ---------------------------------------------------------------------------------------
+    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo requires the same object every call
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent_name(agent)
+        return self._observation_space
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        self._check_agent_name(agent)
+        return self._action_space
+
+    def _check_agent_name(self, agent: str) -> None:
+        if agent not in AGENTS:
+            raise ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
+
+    # -- measurements ---------------------------------------------------------------------------------
+    def _observations(self) -> dict[str, np.ndarray]:
+        angles = self.backend.index.arm_angles(self.backend.data).astype(np.float32)
+        low, high = self._observation_space.low, self._observation_space.high
+        return {agent: np.clip(angles[i], low, high) for i, agent in enumerate(AGENTS)}
+
+    def shared_observation(self) -> np.ndarray:
+        """Shared features ``[pot height (m), tilt (rad)]`` (float32); only with ``shared_features=True``."""
+        if self.shared_observation_space is None:
+            raise ValueError("shared features are off; make the env with shared_features=True")
+        height, tilt, _ = self._measure()
+        return np.array([height, tilt], dtype=np.float32)
+
+    def _measure(self) -> tuple[float, float, float]:
+        data, index = self.backend.data, self.backend.index
+        return (
+            index.pot_height(data),
+            tilt_from_quat(index.pot_quat(data)),
+            abs(index.gripper_distance(data) - self.d0),
+        )
+
+    def state(self) -> np.ndarray:
+        """Global state: both arms' joint angles (12, rad), pot height (m) and tilt (rad)."""
+        height, tilt, _ = self._measure()
+        angles = self.backend.index.arm_angles(self.backend.data).ravel()
+        return np.concatenate([angles, [height, tilt]]).astype(np.float32)
+
+    # -- episode --------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Restore the cached grasped start (milliseconds). The task is deterministic: ``seed`` only
+        seeds the action spaces' samplers; ``options`` is accepted and ignored."""
+        if seed is not None:
+            self._observation_space.seed(seed)
+            self._action_space.seed(seed)
+        self.backend.reset()
+        self.agents = list(AGENTS)
+        self._steps = 0
+        height, tilt, dev = self._measure()
+        info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev}
+        return self._observations(), {agent: dict(info) for agent in AGENTS}
+
+    def _validate_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, dict[str, bool]]:
+        if not self.agents:
+            raise ValueError("the episode has ended (terminated or truncated); call reset() before step()")
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self.agents]
+        if missing or unknown:
+            parts = ([f"missing actions for {missing}"] if missing else []) + ([f"unknown agents {unknown}"] if unknown else [])
+            raise ValueError(f"{'; '.join(parts)}; expected exactly {self.agents}")
+        velocities = np.zeros((2, 6))
+        clipped = {}
+        for i, agent in enumerate(AGENTS):
+            try:
+                a = np.asarray(actions[agent], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action for {agent!r} is not numeric: {actions[agent]!r}") from None
+            if a.shape != self._action_space.shape:
+                raise ValueError(
+                    f"action for {agent!r} has shape {a.shape}; expected {self._action_space.shape} "
+                    "(shoulder_lift, elbow, wrist_1 velocities in rad/s)"
+                )
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action for {agent!r} contains NaN or inf: {a.tolist()}")
+            c = np.clip(a, -MAX_JOINT_SPEED, MAX_JOINT_SPEED)
+            clipped[agent] = bool(np.any(c != a))
+            velocities[i, list(ACTUATED_JOINTS)] = c
+        return velocities, clipped
+
+    def step(self, actions: Mapping[str, Any]):
+        velocities, clipped = self._validate_actions(actions)
+        self.backend.step(velocities)
+        self._steps += 1
+        height, tilt, dev = self._measure()
+        out: StepOutcome = evaluate_step(self.config, pot_height=height, tilt=tilt, gripper_dist_dev=dev, step=self._steps)
+        info: dict[str, Any] = {
+            "pot_height": height,
+            "tilt": tilt,
+            "tilt_deg": float(np.degrees(tilt)),
+            "gripper_dist_dev": dev,
+            "r_height": out.r_height,
+            "r_angle": out.r_angle,
+            "safety_stop": out.safety_stop,
+            "step": self._steps,
+        }
+        if out.is_success is not None:
+            info["is_success"] = out.is_success
+        observations = self._observations()
+        agents = list(self.agents)
+        rewards = dict.fromkeys(agents, out.reward)
+        terminations = dict.fromkeys(agents, out.terminated)
+        truncations = dict.fromkeys(agents, out.truncated)
+        infos = {agent: {**info, "action_clipped": clipped[agent]} for agent in agents}
+        if out.terminated or out.truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    # -- rendering ------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (H, W, 3) uint8 with ``render_mode="rgb_array"``; warns and returns None otherwise."""
+        if self.render_mode is None:
+            warnings.warn("render() called on an env made with render_mode=None; nothing rendered", stacklevel=2)
+            return None
+        if self._renderer is None:
+            from sb3_aen.envs.two_arm_lift.render import FrameRenderer
+
+            cfg = self.config
+            self._renderer = FrameRenderer(self.backend.scene_xml, cfg.render_width, cfg.render_height, cfg.camera)
+        return self._renderer.render(self.backend.data.qpos)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.backend.close()
+
+
+def parallel_env(**kwargs: Any) -> TwoArmLiftParallelEnv:
+    """Make the two-arm lift as a PettingZoo ``ParallelEnv``; keyword arguments as in
+    :class:`~sb3_aen.envs.two_arm_lift.task.TwoArmLiftConfig` (``backend``, ``horizon``,
+    ``control_freq``, ``delta``, ``shared_features``, ``success_height``, reward weights,
+    ``render_mode``, ``seed``, ...)."""
+    return TwoArmLiftParallelEnv(**kwargs)

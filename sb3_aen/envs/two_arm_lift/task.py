@@ -1,0 +1,200 @@
+"""The two-arm lift task: one definition of reward, termination and success shared by both backends.
+
+Units used throughout:
+
+- heights and distances in metres (world frame; the table top is at z = 0.80 m, the pot's body
+  origin rests at z = 0.87 m at the start of every episode);
+- tilt in radians: the angle between the pot's z axis and the world's z axis (0 when level);
+- actions in rad/s (joint velocities).
+
+Reward (shared by both agents, every control step)::
+
+    r_height = height_weight * (pot_height - height_offset)          # per metre
+    r_angle  = -angle_weight * tilt                                   # per radian
+    r        = r_height + r_angle
+
+With the defaults (``height_weight=1``, ``height_offset=0``) ``r_height`` is the pot's absolute height,
+about 0.87 per step at the start. That makes staying alive worth more than ending early: holding
+still for 200 steps returns ~174, while an episode ended by the safety limit after k steps returns at
+most ~1.5 k. A height term that is zero at the start (``height_offset=0.87``) with no cost for ending
+early teaches TD3 to trip the safety limit within 3 steps (measured, see ``docs/two_arm_lift.md``).
+
+Termination: ``|d_t - d_0| > delta`` where ``d_t`` is the distance between the two grippers' grip
+sites and ``d_0`` its value in the grasped start state (the paper's safety limit; ``safety_stop`` in
+``infos``). Truncation: ``horizon`` control steps. Success: at the end of an episode, the pot's height
+is above ``success_height`` and the episode was not ended by the safety limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+AGENTS: tuple[str, str] = ("left", "right")
+"""Agent names. ``"left"`` is robosuite's ``robot0`` (the paper's first arm), ``"right"`` is ``robot1``."""
+
+ARM_JOINTS: tuple[str, ...] = (
+    "shoulder_pan",
+    "shoulder_lift",
+    "elbow",
+    "wrist_1",
+    "wrist_2",
+    "wrist_3",
+)
+"""The six UR5e joints in observation order."""
+
+ACTUATED_JOINTS: tuple[int, int, int] = (1, 2, 3)
+"""Indices into :data:`ARM_JOINTS` of the joints the agents drive (shoulder_lift, elbow, wrist_1).
+
+Their axes are parallel and horizontal, so each gripper moves in a vertical plane. The other three
+joints are commanded to zero velocity (held)."""
+
+MAX_JOINT_SPEED = 0.04
+"""Action bound in rad/s (the paper's +-0.04)."""
+
+BACKENDS: tuple[str, str] = ("mujoco", "robosuite")
+
+
+@dataclass
+class TwoArmLiftConfig:
+    """Everything that defines the task, validated on construction.
+
+    :param backend: ``"mujoco"`` (native MuJoCo stepping, the default) or ``"robosuite"`` (the reference).
+    :param horizon: control steps per episode (the grasp-closing steps are not counted).
+    :param control_freq: policy steps per second (Hz); must divide the 2 ms physics step evenly.
+    :param delta: safety limit in metres on ``|d_t - d_0|``; the episode terminates when exceeded.
+    :param shared_features: expose the pot's height (m) and tilt (rad) as shared features.
+    :param success_height: pot height (m, world z) to count an episode as a success.
+    :param height_weight: reward per metre of pot height.
+    :param height_offset: height (m) subtracted before weighting; 0 makes ``r_height`` the absolute height.
+    :param angle_weight: penalty per radian of tilt.
+    :param termination_penalty: subtracted from the reward of the step on which the safety limit trips.
+    :param render_mode: ``None`` or ``"rgb_array"``.
+    :param render_width: frame width in pixels.
+    :param render_height: frame height in pixels.
+    :param camera: camera name in robosuite's scene (``"frontview"``, ``"agentview"``, ``"birdview"``, ...).
+    :param seed: accepted for API symmetry; the task is deterministic (fixed pot placement, no noise).
+    """
+
+    backend: str = "mujoco"
+    horizon: int = 200
+    control_freq: float = 4
+    delta: float = 0.02
+    shared_features: bool = False
+    success_height: float = 1.3
+    height_weight: float = 1.0
+    height_offset: float = 0.0
+    angle_weight: float = 1.0
+    termination_penalty: float = 0.0
+    render_mode: str | None = None
+    render_width: int = 480
+    render_height: int = 480
+    camera: str = "frontview"
+    seed: int | None = None
+    extra: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; choose one of {BACKENDS}")
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        self.horizon = int(self.horizon)
+        if not self.control_freq > 0:
+            raise ValueError(f"control_freq must be > 0, got {self.control_freq!r}")
+        self.delta = validate_delta(self.delta)
+        if self.render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
+        for name in ("success_height", "height_weight", "height_offset", "angle_weight", "termination_penalty"):
+            value = getattr(self, name)
+            if not math.isfinite(float(value)):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        if self.extra:
+            raise ValueError(f"unknown arguments: {sorted(self.extra)}")
+
+
+def validate_delta(value: float) -> float:
+    """Return ``value`` as a float, or raise ``ValueError`` unless it is a finite number > 0."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"delta must be a number > 0 (metres), got {value!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"delta must be a finite number > 0 (metres), got {value!r}")
+    return value
+
+
+def substeps_per_control_step(control_freq: float, timestep: float) -> int:
+    """Physics steps per control step; refuse frequencies that do not divide the physics step evenly.
+
+    robosuite floors ``control_timestep / model_timestep``, which silently changes the control period
+    for frequencies such as 3 Hz (166.67 substeps of 2 ms); we raise instead.
+    """
+    ratio = 1.0 / (control_freq * timestep)
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-6:
+        raise ValueError(
+            f"control_freq={control_freq} Hz gives {ratio:.3f} physics steps of {timestep * 1e3:g} ms per "
+            "control step; choose a frequency that gives a whole number (e.g. 4, 5, 10, 20, 25)"
+        )
+    return int(n)
+
+
+def tilt_from_quat(quat_wxyz: np.ndarray) -> float:
+    """Angle (rad) between the body's z axis and world z, from a MuJoCo (w, x, y, z) quaternion."""
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    norm2 = w * w + x * x + y * y + z * z
+    # R[2, 2] of the rotation matrix of a (possibly unnormalised) quaternion
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y) / norm2
+    return float(math.acos(min(1.0, max(-1.0, cos_tilt))))
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """Reward terms and episode flags for one control step."""
+
+    reward: float
+    r_height: float
+    r_angle: float
+    terminated: bool
+    truncated: bool
+    safety_stop: bool
+    is_success: bool | None  # None while the episode continues
+
+
+def evaluate_step(
+    cfg: TwoArmLiftConfig,
+    *,
+    pot_height: float,
+    tilt: float,
+    gripper_dist_dev: float,
+    step: int,
+) -> StepOutcome:
+    """The task definition: reward, termination (safety limit), truncation (horizon) and success.
+
+    :param cfg: task configuration (weights, delta, horizon, success height).
+    :param pot_height: pot height in metres (world z of the pot body).
+    :param tilt: pot tilt in radians.
+    :param gripper_dist_dev: ``|d_t - d_0|`` in metres.
+    :param step: number of control steps taken in this episode, including this one.
+    """
+    r_height = cfg.height_weight * (pot_height - cfg.height_offset)
+    r_angle = -cfg.angle_weight * tilt
+    safety_stop = bool(gripper_dist_dev > cfg.delta)
+    truncated = (not safety_stop) and step >= cfg.horizon
+    reward = r_height + r_angle - (cfg.termination_penalty if safety_stop else 0.0)
+    is_success = None
+    if safety_stop:
+        is_success = False
+    elif truncated:
+        is_success = bool(pot_height > cfg.success_height)
+    return StepOutcome(
+        reward=float(reward),
+        r_height=float(r_height),
+        r_angle=float(r_angle),
+        terminated=safety_stop,
+        truncated=bool(truncated),
+        safety_stop=safety_stop,
+        is_success=is_success,
+    )
