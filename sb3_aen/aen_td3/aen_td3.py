@@ -294,6 +294,44 @@ class AENTD3(TD3):
             next_q, _ = th.min(next_q, dim=1, keepdim=True)
             return batch.rewards + (1 - batch.dones) * self.gamma * next_q
 
+    def _actor_and_aen_losses(
+        self, batch: AENReplayBufferSamples, partner_actions: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """Actor: maximise Q_1(x, pi(s^i), a^o_stored). AEN: maximise Q_1(x, a^i, e(s^{-i})) (the paper's
+        objective) and/or match the partners' observed action.
+
+        Both Q_1 terms go through one critic call on the stacked batch [x; x] (same numbers as two calls,
+        less overhead), with the critic's weights frozen: these losses must not train it.
+        """
+        x = batch.observations
+        own = self.actor(x)
+        self.critic.requires_grad_(False)
+        try:
+            if self.aen is None:
+                return -self.critic.q1_forward(x, self.policy.critic_input(own, None)).mean(), None
+            estimate = self.aen(x)
+            n = x.shape[0]
+            use_q = self.aen_objective in ("q", "q+observed")
+            if use_q:
+                q1 = self.critic.q1_forward(
+                    th.cat([x, x]),
+                    th.cat(
+                        [self.policy.critic_input(own, partner_actions), self.policy.critic_input(batch.actions, estimate)]
+                    ),
+                )
+                actor_loss, aen_loss = -q1[:n].mean(), -q1[n:].mean()
+            else:
+                actor_loss = -self.critic.q1_forward(x, self.policy.critic_input(own, partner_actions)).mean()
+                aen_loss = th.zeros((), device=x.device)
+        finally:
+            self.critic.requires_grad_(True)
+        if self.aen_objective in ("observed", "q+observed"):
+            # Beyond the paper: regress on the partners' action read from their state change.
+            # SB3 stores the true terminal observation as x', so every transition is usable.
+            observed = self.observed_partner_actions(x, batch.next_observations)
+            aen_loss = aen_loss + F.mse_loss(estimate, observed)
+        return actor_loss, aen_loss
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
@@ -321,32 +359,18 @@ class AENTD3(TD3):
 
             # Every d-th critic update: actor and AEN ascend Q_1, then all targets move by tau.
             if self._n_updates % self.policy_delay == 0:
-                # Actor: maximise Q_1(x, pi(s^i), a^o_stored)
-                actor_loss = -self.critic.q1_forward(
-                    batch.observations, self.policy.critic_input(self.actor(batch.observations), partner_actions)
-                ).mean()
+                actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                self.actor.optimizer.step()
-
-                if self.aen is not None:
-                    estimate = self.aen(batch.observations)
-                    aen_loss = th.zeros((), device=estimate.device)
-                    if self.aen_objective in ("q", "q+observed"):
-                        # AEN: maximise Q_1(x, a^i, e(s^{-i}))  (the paper's objective)
-                        aen_loss = aen_loss - self.critic.q1_forward(
-                            batch.observations, self.policy.critic_input(batch.actions, estimate)
-                        ).mean()
-                    if self.aen_objective in ("observed", "q+observed"):
-                        # Beyond the paper: regress on the partners' action read from their state change.
-                        # SB3 stores the true terminal observation as x', so every transition is usable.
-                        observed = self.observed_partner_actions(batch.observations, batch.next_observations)
-                        aen_loss = aen_loss + F.mse_loss(estimate, observed)
+                if aen_loss is not None:
                     aen_losses.append(aen_loss.item())
-                    self.aen.optimizer.zero_grad()
-                    aen_loss.backward()
-                    self.aen.optimizer.step()
+                    self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
+                    # One backward for both: the actor's loss does not depend on the AEN nor vice versa.
+                    (actor_loss + aen_loss).backward()
+                    self.aen.optimizer.step()  # type: ignore[union-attr]
+                else:
+                    actor_loss.backward()
+                self.actor.optimizer.step()
 
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
