@@ -5,7 +5,8 @@ it computes exactly what ``model.predict(obs, deterministic=True)`` returns::
 
     action = low + 0.5 * (actor(obs) + 1) * (high - low)      # SB3's unscale_action, in the graph
 
-(for a policy without ``squash_output`` the graph clips to ``[low, high]`` instead, as ``predict`` does).
+(for a policy without ``squash_output`` the rescale is skipped); the graph then clamps to ``[low, high]``,
+which changes nothing but float rounding (at most one ulp) and lets the controller rely on the bounds.
 Observation normalisation (``VecNormalize`` statistics) is *not* in the graph: it is written to the
 manifest and applied in numpy by :class:`sb3_aen.deploy.OnnxPolicy`, so that the numbers stay visible
 and can be checked against the training run.
@@ -76,7 +77,9 @@ class _DeterministicActor(nn.Module):
         # _predict(deterministic=True) is actor(obs) for TD3/AENTD3 and tanh(mean) for SAC/TQC.
         a = self.policy._predict(obs, deterministic=True)
         if self.squash:
-            return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+            a = self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+        # Clamp in both cases: float rounding of the rescale can land 1 ulp outside the bounds, and a
+        # controller must be able to rely on the bounds exactly (predict differs by that ulp at most).
         return th.maximum(th.minimum(a, self.high), self.low)
 
 
@@ -339,7 +342,7 @@ def export_team(
             vn = (vec_normalize or {}).get(name)
             entries.append(_entry(model, zip_path, name, onnx_file, tmp, ofields, afields, vn))
         commanded = {f.arm for e in entries for f in e.action_fields if f.arm is not None}
-        arm_joints = {a: list((arms or {}).get(a, UR_JOINTS)) for a in sorted(commanded)}
+        arm_joints = {a: {"joints": list((arms or {}).get(a, UR_JOINTS))} for a in sorted(commanded)}
         meta = {"exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), **dict(extra or {})}
         manifest = Manifest(policies=tuple(entries), policy_rate_hz=float(policy_rate_hz), arms=arm_joints,
                             versions=_versions(opset), extra=meta)
