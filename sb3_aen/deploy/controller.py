@@ -91,6 +91,23 @@ class SimRun:
         }
 
 
+class ScriptedLiftPolicy:
+    """The environment's scripted reference lift as a controller policy (``signals -> flat command``).
+
+    :param model: the simulator's compiled MuJoCo model (for the lift's kinematics).
+    :param arms: arm order of the flat command (the :func:`lift_layout` order).
+    """
+
+    def __init__(self, model: Any, arms: Sequence[str] = ("left", "right")) -> None:
+        from sb3_aen.envs.two_arm_lift import ScriptedLift  # lazy: needs MuJoCo
+
+        self.lift = ScriptedLift(model)
+        self.arms = tuple(arms)
+
+    def __call__(self, signals: Mapping[str, Any]) -> np.ndarray:
+        return np.concatenate([self.lift.arm_action(a, np.asarray(signals[f"{a}.q"])) for a in self.arms]).astype(np.float64)
+
+
 def replay_in_sim(
     policy: str | Path | TeamPolicy | Callable[[Mapping[str, Any]], np.ndarray],
     label: str = "",
@@ -109,13 +126,17 @@ def replay_in_sim(
     The episode lasts ``policy_steps`` policy periods (200 at 4 Hz, as in training), i.e.
     ``policy_steps * control_rate / policy_rate`` control ticks.
 
-    :param policy: export folder / :class:`TeamPolicy`, or a ``signals -> action`` callable in the
+    :param policy: export folder / :class:`TeamPolicy`; ``"scripted"`` for the env's scripted reference
+        lift (at ``policy_rate_hz``, default 4 Hz); or a ``signals -> action`` callable in the
         :func:`lift_layout` order (then give ``policy_rate_hz``).
     :param realtime: pace the loop on the wall clock (as on hardware) instead of simulated time.
     """
     from sb3_aen.deploy.robots import SimBackend
 
-    if isinstance(policy, (str, Path)):
+    scripted = isinstance(policy, str) and policy == "scripted"
+    if scripted:
+        policy_rate_hz = policy_rate_hz or 4.0
+    elif isinstance(policy, (str, Path)):
         policy = TeamPolicy(policy)
     layout = policy.layout if isinstance(policy, TeamPolicy) else lift_layout()
     rate = policy.policy_rate_hz if isinstance(policy, TeamPolicy) else policy_rate_hz
@@ -126,6 +147,8 @@ def replay_in_sim(
     ticks = policy_steps * tick_ratio(rate, control_rate_hz)
     backend = SimBackend(control_freq=control_rate_hz, horizon=ticks, seed=seed, env_kwargs=env_kwargs)
     try:
+        if scripted:
+            policy = ScriptedLiftPolicy(backend.env.model)
         loop, log = build_controller(policy, backend, control_rate_hz=control_rate_hz, interpolate=interpolate,
                                      limits=limits, config=LoopConfig(realtime=realtime),
                                      layout=layout, policy_rate_hz=rate)

@@ -34,7 +34,8 @@ class RobotState:
     :param timestamp: when the backend measured it, on the backend's own clock (s). The controller
         calls the state stale when this stops advancing.
     :param q: arm name -> measured joint angles (rad).
-    :param extras: other measured signals: ``pot_height`` (m), ``tilt`` (deg), ``gripper_dist_dev`` (m).
+    :param extras: other measured signals: ``pot_height`` (m), ``tilt`` (rad), ``gripper_dist_dev`` (m),
+        and in simulation ``safety_stop`` / ``is_success`` and ``shared`` (the env's shared features).
     :param ok: False if the backend knows the reading is unusable (disconnected, protective stop...).
     :param reason: why it is not ok.
     :param done: the episode is over (simulation only): the controller ends the run normally.
@@ -170,9 +171,12 @@ class SimBackend(RobotBackend):
         for key in ("pot_height", "tilt", "gripper_dist_dev", "safety_stop", "is_success"):
             if key in info:
                 extras[key] = float(info[key])
-        # Observation = the arm's 6 joint angles first (shared features, if enabled, come after).
-        q = {a: np.asarray(obs[a], dtype=np.float64)[: len(UR_JOINTS)].copy() for a in self.agents} if obs else self._state.q
-        self._state = RobotState(timestamp=self.clock(), q=q, extras=extras, done=done)
+        q = {a: np.asarray(obs[a], dtype=np.float64)[: len(UR_JOINTS)].copy() for a in self.agents}
+        state = RobotState(timestamp=self.clock(), q=q, extras=extras, done=done)
+        if getattr(self.env, "shared_observation_space", None) is not None:
+            # Policies trained with shared features read them as the "shared" observation field.
+            state.extras["shared"] = np.asarray(self.env.shared_observation(), dtype=np.float64)  # type: ignore[assignment]
+        self._state = state
 
     def read_state(self) -> RobotState:
         return self._state

@@ -48,8 +48,9 @@ class SafetyLimits:
 
     :param max_velocity: absolute velocity limit per joint (rad/s). The paper's actions stay within 0.04.
     :param max_delta: largest allowed command change between two consecutive ticks (rad/s).
-        The default, 0.01 rad/s at 20 Hz (0.2 rad/s^2), lets through an interpolated full-range
-        reversal of a +-0.04 policy (0.08 / 5 = 0.016 per tick is refused, 0.04 / 5 = 0.008 passes).
+        The default, 0.02 rad/s per 20 Hz tick (0.4 rad/s^2), passes every interpolated command a
+        +-0.04 policy can produce (a full reversal spread over 5 ticks changes 0.08 / 5 = 0.016 per
+        tick) and refuses the zero-order-hold jumps above 0.02 that the paper's filter exists for.
     :param delta_mode: ``"hold"``, ``"ramp"`` or ``"off"``; see the module docstring.
     :param max_refusal_streak: consecutive refused ticks after which the robot is stopped (``hold`` only).
     :param q_min: lower joint-position limits (rad) of the commanded joints, or ``None``.
@@ -58,7 +59,7 @@ class SafetyLimits:
     """
 
     max_velocity: float | np.ndarray = 0.04
-    max_delta: float | np.ndarray = 0.01
+    max_delta: float | np.ndarray = 0.02
     delta_mode: str = "hold"
     max_refusal_streak: int = 10
     q_min: np.ndarray | None = None
