@@ -21,9 +21,10 @@ _LAZY = {
     "AENTD3Policy": "sb3_aen.aen_td3",
     "ObservationLayout": "sb3_aen.aen_td3.layout",
     "Coordinator": "sb3_aen.multiagent",
+    "TD3": "sb3_aen.td3",
 }
 
-__all__ = ["AENTD3", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
+__all__ = ["TD3", "AENTD3", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
 
 
 def __getattr__(name: str) -> Any:

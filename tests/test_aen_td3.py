@@ -331,3 +331,24 @@ def test_observed_objective_estimates_the_partner():
     )
     assert aen_error < 0.05  # of a +-0.5 action range
     assert mean_return > 32.0
+
+
+# --- exploration options -------------------------------------------------------------------------------
+def test_gaussian_warmup_and_actor_init_scale(tmp_path):
+    from sb3_aen import TD3
+
+    for cls_kwargs in ({"cls": AENTD3}, {"cls": TD3}):
+        cls = cls_kwargs["cls"]
+        env = FixedPartnerEnv()
+        extra = dict(observation_layout=LAYOUT, partner_action_space=env.partner_action_space) if cls is AENTD3 else {}
+        model = cls("MlpPolicy", env, learning_starts=500, warmup_action_std=0.05, actor_init_scale=1e-3, seed=0, **extra)
+        model.learn(400)
+        warm = model.replay_buffer.actions[:400, 0, 0]
+        assert 0.03 < warm.std() < 0.07  # not SB3's uniform warm-up (std 0.58 in [-1, 1] units)
+        obs = np.random.default_rng(0).uniform(-1, 1, (32, 2)).astype(np.float32)
+        assert np.abs(model.predict(obs, deterministic=True)[0]).max() < 0.01  # scaled-down actor acts near 0
+        model.save(tmp_path / "m.zip")
+        loaded = cls.load(tmp_path / "m.zip")
+        np.testing.assert_array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
+    with pytest.raises(ValueError, match="warmup_action_std"):
+        make_model(warmup_action_std=-1.0)

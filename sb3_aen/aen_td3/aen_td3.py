@@ -20,13 +20,14 @@ from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 
 from sb3_aen.aen_td3.buffers import AENReplayBuffer, AENReplayBufferSamples
+from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
 from sb3_aen.aen_td3.layout import ObservationLayout
 from sb3_aen.aen_td3.policies import ActionEstimator, AENTD3Policy, MlpPolicy
 
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
 
 
-class AENTD3(TD3):
+class AENTD3(ExplorationOptionsMixin, TD3):
     """AEN-TD3 for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     The agent observes x = (s^i, s^{-i} [, shared]) and acts a^i; it never sees a^{-i}. Its Action
@@ -47,6 +48,9 @@ class AENTD3(TD3):
     :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``: the
         partners' action is read as (x'[indices] - x[indices]) / dt (e.g. the partner arm's actuated joint
         angles and the control period), clipped to ``partner_action_space``. Saved in the zip.
+    :param warmup_action_std: warm-up actions drawn from N(0, std) in the rescaled [-1, 1] space instead of
+        SB3's uniform ones (None: uniform). See :mod:`sb3_aen.aen_td3.exploration`.
+    :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
     :param learning_rate: Adam learning rate for actor, AEN and critics (a float or a schedule).
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of uniform-random actions before learning starts.
@@ -86,6 +90,8 @@ class AENTD3(TD3):
         independent: bool = False,
         aen_objective: str = "q",
         partner_action_observation: dict[str, Any] | None = None,
+        warmup_action_std: float | None = None,
+        actor_init_scale: float | None = None,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -152,6 +158,7 @@ class AENTD3(TD3):
         self.independent = bool(independent)
         self.aen_objective = aen_objective
         self.partner_action_observation = partner_action_observation
+        self._set_exploration_options(warmup_action_std, actor_init_scale)
         if _init_setup_model:
             self._setup_model()
 
@@ -181,6 +188,7 @@ class AENTD3(TD3):
             raise ValueError("AENTD3 does not support n_steps > 1 yet (its buffer would need n-step a^o bookkeeping)")
         # TD3._setup_model -> OffPolicyAlgorithm._setup_model builds buffer and policy, then aliases.
         super()._setup_model()
+        self._apply_actor_init_scale()
         self.aen_batch_norm_stats = get_parameters_by_name(self.aen, ["running_"]) if self.aen is not None else []
         self.aen_batch_norm_stats_target = (
             get_parameters_by_name(self.aen_target, ["running_"]) if self.aen_target is not None else []

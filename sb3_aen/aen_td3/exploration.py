@@ -1,0 +1,56 @@
+"""Warm-up and initialisation options for exploration-limited tasks (both AENTD3 and our TD3 use them).
+
+On the two-arm lift, SB3's default warm-up (uniform-random actions over the whole action box) breaks the
+2 cm safety limit within ~40 steps, so the buffer never shows what a long episode looks like; and an actor
+whose tanh saturates at start sends the same extreme action from every state. These options change only
+that; with their defaults the algorithms behave exactly like SB3's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.noise import ActionNoise
+
+
+class ExplorationOptionsMixin:
+    """Adds ``warmup_action_std`` and ``actor_init_scale`` to an SB3 off-policy algorithm.
+
+    - ``warmup_action_std``: before ``learning_starts``, draw actions from N(0, std) in the rescaled [-1, 1]
+      action space (clipped) instead of uniformly; ``None`` keeps SB3's uniform warm-up.
+    - ``actor_init_scale``: multiply the actor's (and its target's) last layer by this factor at
+      construction, so the first policy acts near zero; ``None`` keeps PyTorch's initialisation.
+    """
+
+    warmup_action_std: float | None
+    actor_init_scale: float | None
+
+    def _set_exploration_options(self, warmup_action_std: float | None, actor_init_scale: float | None) -> None:
+        if warmup_action_std is not None and not warmup_action_std > 0:
+            raise ValueError(f"warmup_action_std must be > 0 (or None for uniform warm-up), got {warmup_action_std}")
+        if actor_init_scale is not None and not actor_init_scale > 0:
+            raise ValueError(f"actor_init_scale must be > 0 (or None), got {actor_init_scale}")
+        self.warmup_action_std = warmup_action_std
+        self.actor_init_scale = actor_init_scale
+
+    def _apply_actor_init_scale(self) -> None:
+        if getattr(self, "actor_init_scale", None) is None or getattr(self, "_actor_init_scaled", False):
+            return
+        with th.no_grad():
+            last = [m for m in self.policy.actor.mu if isinstance(m, th.nn.Linear)][-1]  # type: ignore[attr-defined]
+            last.weight.mul_(self.actor_init_scale)
+            last.bias.mul_(self.actor_init_scale)
+        self.policy.actor_target.load_state_dict(self.policy.actor.state_dict())  # type: ignore[attr-defined]
+        # Saved with the model, so a loaded model is not scaled a second time.
+        self._actor_init_scaled = True
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        std = getattr(self, "warmup_action_std", None)
+        if std is None or self.num_timesteps >= learning_starts:  # type: ignore[attr-defined]
+            return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc]
+        shape = (n_envs, *self.action_space.shape)  # type: ignore[attr-defined]
+        # np.random is what SB3 seeds (set_random_seed), so the warm-up is reproducible for a seed.
+        buffer_action = np.clip(np.random.normal(0.0, std, size=shape), -1.0, 1.0).astype(np.float32)
+        return self.policy.unscale_action(buffer_action), buffer_action  # type: ignore[attr-defined]
