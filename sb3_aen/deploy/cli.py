@@ -1,0 +1,256 @@
+"""``sb3-aen export`` and ``sb3-aen deploy``: parsers and handlers the main ``sb3-aen`` command mounts.
+
+Mounting (in ``sb3_aen/cli.py``)::
+
+    from sb3_aen.deploy.cli import add_deploy_parser, add_export_parser
+    add_export_parser(subparsers)
+    add_deploy_parser(subparsers)
+    ...
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+Each handler returns an exit status: 0 on success, 1 when a replay ran but failed its check (pot not
+above the success height, or a safety stop), 2 for bad input (after printing one ``error:`` line).
+Nothing here imports torch at import time: ``export`` imports :mod:`sb3_aen.export` when it runs.
+``python -m sb3_aen.deploy.cli {export,deploy} ...`` works too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from sb3_aen.deploy.manifest import MANIFEST_NAME, ManifestError
+
+AGENT_NAMES = ("left", "right")
+
+
+class CliError(Exception):
+    """Bad input: printed as one line, exit status 2."""
+
+
+def _fail(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+# -- export ------------------------------------------------------------------------------------------
+def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``export RUN --out DIR`` to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "export",
+        help="turn trained zip checkpoints into ONNX + manifest for the standalone controller",
+        description="Export the actor of a TD3/AEN-TD3 checkpoint (a zip), or of every agent of a team run "
+        "folder (left.zip, right.zip, ...), to ONNX plus a JSON manifest that `sb3-aen deploy` loads "
+        "without torch or SB3. The export is checked against model.predict on random observations.",
+    )
+    p.add_argument("run", help="a zip checkpoint, or a run folder with one zip per agent (left.zip, right.zip) or one zip")
+    p.add_argument("--out", required=True, help="destination folder (must not exist unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing export folder")
+    p.add_argument("--policy-rate", type=float, default=4.0, help="rate the policy was trained at, Hz (default 4)")
+    p.add_argument("--fields", choices=("auto", "two_arm_lift", "generic"), default="auto",
+                   help="how observation/action map to the robot: two_arm_lift (joint angles per arm, 3 velocities "
+                        "per arm), generic (plain vectors; cannot drive a robot), auto (two_arm_lift if the shapes fit)")
+    p.add_argument("--parity-samples", type=int, default=512, help="random observations for the parity check (0: skip)")
+    p.set_defaults(func=run_export)
+    return p
+
+
+def _find_members(run: Path) -> dict[str, Path]:
+    if run.is_file():
+        if run.suffix != ".zip":
+            raise CliError(f"{run}: not a .zip checkpoint")
+        name = run.stem if run.stem in AGENT_NAMES else "team"
+        return {name: run}
+    if not run.is_dir():
+        raise CliError(f"{run}: no such file or folder")
+    # A team run: one zip per agent, named after the agent (what the coordinator writes), top level or
+    # one folder down (``models/left.zip``); agent order = the order of AGENT_NAMES.
+    for folder in (run, *sorted(p for p in run.iterdir() if p.is_dir())):
+        team = {a: folder / f"{a}.zip" for a in AGENT_NAMES if (folder / f"{a}.zip").is_file()}
+        if team:
+            if len(team) != len(AGENT_NAMES):
+                missing = sorted(set(AGENT_NAMES) - set(team))
+                raise CliError(f"{folder}: team run is missing {', '.join(m + '.zip' for m in missing)}")
+            return team
+    zips = sorted(run.glob("*.zip")) or sorted(run.glob("*/*.zip"))
+    if len(zips) == 1:
+        return {"team": zips[0]}
+    if not zips:
+        raise CliError(f"{run}: no zip checkpoint found (expected left.zip/right.zip or a single model zip)")
+    raise CliError(f"{run}: several checkpoints ({', '.join(z.name for z in zips[:5])}); pass the zip to export")
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Handler of ``sb3-aen export``."""
+    try:
+        members = _find_members(Path(args.run))
+        from sb3_aen.export import ExportError, export_team, load_model, lift_fields  # lazy: torch
+
+        vec_normalize = {}
+        for name, path in members.items():
+            stats = path.parent / "vecnormalize.pkl"  # rl-zoo3's name for VecNormalize statistics
+            if stats.is_file():
+                vec_normalize[name] = stats
+        fields: Any = None if args.fields == "generic" else "two_arm_lift"
+        loaded = {n: load_model(p)[0] for n, p in members.items()}
+        if args.fields == "auto":
+            try:
+                for n, m in loaded.items():
+                    lift_fields(None if n == "team" else n, list(AGENT_NAMES),
+                                m.observation_space.shape[0], m.action_space.shape[0])
+            except ExportError:
+                fields = None
+        out = export_team(members, args.out, policy_rate_hz=args.policy_rate, fields=fields, overwrite=args.overwrite,
+                          vec_normalize=vec_normalize or None, parity_samples=args.parity_samples,
+                          extra={"run": str(Path(args.run).absolute())})
+    except (CliError, ManifestError, ValueError, OSError) as exc:
+        return _fail(str(exc))
+    print(f"exported {', '.join(members)} to {out}")
+    return 0
+
+
+# -- deploy ------------------------------------------------------------------------------------------
+def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``deploy DIR --sim`` (and ``--ur``) to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "deploy",
+        help="run an exported policy with the 20 Hz interpolating controller (simulator or UR arms)",
+        description="Run an export folder through the standalone controller: every 4 Hz action is spread "
+        "over five 20 Hz ticks by linear interpolation, each command passes the safety filter, and a run log "
+        "(CSV + plot) is written. --sim replays in the two-arm lift simulator (and, with --compare, also at "
+        "zero-order hold for the smoothness comparison); --ur drives real arms through ur_rtde.",
+    )
+    p.add_argument("export_dir", nargs="?", help="folder written by `sb3-aen export` (omit with --scripted)")
+    target = p.add_mutually_exclusive_group(required=True)
+    target.add_argument("--sim", action="store_true", help="replay in the simulator (real MuJoCo physics)")
+    target.add_argument("--ur", nargs="+", metavar="ARM=IP", help="UR arms, e.g. left=192.168.1.10 right=192.168.1.11")
+    p.add_argument("--scripted", action="store_true", help="replay the env's scripted reference lift instead of a policy")
+    p.add_argument("--rate", type=float, default=20.0, help="control rate, Hz (default 20; a multiple of the policy rate)")
+    p.add_argument("--no-interp", action="store_true", help="zero-order hold instead of linear interpolation")
+    p.add_argument("--compare", action="store_true", help="(--sim) also replay with zero-order hold and plot both")
+    p.add_argument("--policy-steps", type=int, default=200, help="(--sim) episode length in policy steps (default 200)")
+    p.add_argument("--max-velocity", type=float, default=0.04, help="joint velocity limit, rad/s (default 0.04)")
+    p.add_argument("--max-delta", type=float, default=0.02, help="largest command change per tick, rad/s (default 0.02)")
+    p.add_argument("--delta-mode", choices=("hold", "ramp", "off"), default="hold",
+                   help="what a refused command becomes: hold (resend the last; paper), ramp (step toward it), off")
+    p.add_argument("--gripper-delta", type=float, default=0.02, help="stop if |d_t - d_0| exceeds this, m (default 0.02)")
+    p.add_argument("--duration", type=float, default=None, help="(--ur) seconds to run (default: the sim episode length)")
+    p.add_argument("--realtime", action="store_true", help="(--sim) pace the loop on the wall clock")
+    p.add_argument("--out", default=None, help="folder for run log, plot and summary (default: EXPORT_DIR/deploy_runs)")
+    p.set_defaults(func=run_deploy)
+    return p
+
+
+def _limits(args: argparse.Namespace) -> Any:
+    from sb3_aen.deploy.safety import SafetyLimits
+
+    return SafetyLimits(max_velocity=args.max_velocity, max_delta=args.max_delta, delta_mode=args.delta_mode,
+                        gripper_delta=args.gripper_delta)
+
+
+def _print_table(rows: list[dict[str, Any]]) -> None:
+    keys = list(rows[0])
+    widths = {k: max(len(k), *(len(str(r[k])) for r in rows)) for k in keys}
+    print("  ".join(k.ljust(widths[k]) for k in keys))
+    for r in rows:
+        print("  ".join(str(r[k]).ljust(widths[k]) for k in keys))
+
+
+def run_deploy(args: argparse.Namespace) -> int:
+    """Handler of ``sb3-aen deploy``."""
+    from sb3_aen.deploy.runlog import plot_runs
+
+    try:
+        if args.scripted and args.export_dir:
+            raise CliError("give either an export folder or --scripted, not both")
+        if not args.scripted:
+            if not args.export_dir:
+                raise CliError("an export folder is required (or --scripted with --sim)")
+            if not (Path(args.export_dir) / MANIFEST_NAME).is_file():
+                raise CliError(f"{args.export_dir}: not an export folder (no {MANIFEST_NAME}); run `sb3-aen export` first")
+        if args.scripted and not args.sim:
+            raise CliError("--scripted replays only in the simulator (--sim)")
+        if args.policy_steps < 1:
+            raise CliError(f"--policy-steps must be positive, got {args.policy_steps}")
+        limits = _limits(args)
+        out = Path(args.out) if args.out else (Path(args.export_dir) / "deploy_runs" if args.export_dir else Path("deploy_runs"))
+        policy: Any = "scripted" if args.scripted else args.export_dir
+        if args.ur:
+            return _deploy_ur(args, policy, limits, out)
+        from sb3_aen.deploy.controller import replay_in_sim
+        from sb3_aen.deploy.policy import TeamPolicy
+
+        if policy != "scripted":
+            policy = TeamPolicy(policy)  # load once; validates the manifest before the simulator starts
+        runs = [replay_in_sim(policy, label="20 Hz interpolated" if not args.no_interp else "zero-order hold",
+                              control_rate_hz=args.rate, interpolate=not args.no_interp, limits=limits,
+                              policy_steps=args.policy_steps, realtime=args.realtime)]
+        if args.compare:
+            from dataclasses import replace
+
+            # The comparison counts, but does not act on, the change limit: with it enforced the hold
+            # profile is refused at its first jump and there would be nothing to compare.
+            runs.append(replay_in_sim(policy, label="4 Hz hold (no interpolation)", control_rate_hz=args.rate,
+                                      interpolate=False, limits=replace(limits, delta_mode="off"),
+                                      policy_steps=args.policy_steps, realtime=args.realtime))
+    except (CliError, ManifestError, ValueError, ImportError) as exc:
+        return _fail(str(exc))
+    out.mkdir(parents=True, exist_ok=True)
+    for i, run in enumerate(runs):
+        run.log.write_csv(out / f"run{i}_{'interp' if run.label.startswith('20') else 'hold'}.csv")
+    plot = plot_runs({r.label: r.log for r in runs}, out / "command_profile.png",
+                     title="commanded joint velocity: interpolated vs hold" if len(runs) > 1 else "")
+    rows = [r.row() for r in runs]
+    (out / "summary.json").write_text(json.dumps({"runs": rows, "timing_s": runs[0].report.timing_table()}, indent=2))
+    _print_table(rows)
+    print(f"run logs, {plot.name} and summary.json in {out}")
+    main_run = runs[0]
+    if not main_run.success:
+        why = ("safety stop: " + main_run.report.end_reason) if main_run.report.safe_stopped else (
+            "env safety stop (gripper margin)" if main_run.env_safety_stop else
+            f"pot reached only {main_run.final_pot_height:.3f} m")
+        print(f"replay failed: {why}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) -> int:
+    from sb3_aen.deploy.controller import build_controller
+    from sb3_aen.deploy.robots import URBackend
+
+    hosts = {}
+    for item in args.ur:
+        arm, sep, ip = item.partition("=")
+        if not sep or not arm or not ip:
+            raise CliError(f"--ur takes ARM=IP pairs, got {item!r}")
+        hosts[arm] = ip
+    with URBackend(hosts) as backend:
+        loop, log = build_controller(policy, backend, control_rate_hz=args.rate, interpolate=not args.no_interp,
+                                     limits=limits)
+        seconds = args.duration if args.duration is not None else args.policy_steps / loop.interpolator.policy_rate_hz
+        try:
+            report = loop.run(max_ticks=int(round(seconds * args.rate)))
+        finally:
+            out.mkdir(parents=True, exist_ok=True)
+            log.write_csv(out / "ur_run.csv")
+    (out / "summary.json").write_text(json.dumps(report.summary(), indent=2))
+    print(json.dumps(report.summary(), indent=2))
+    return 1 if report.safe_stopped else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry point: ``python -m sb3_aen.deploy.cli {export,deploy} ...``."""
+    parser = argparse.ArgumentParser(prog="sb3-aen")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_export_parser(sub)
+    add_deploy_parser(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
