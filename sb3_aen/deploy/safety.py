@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 DELTA_MODES = ("hold", "ramp", "off")
+DELTA_TOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,8 @@ class SafetyFilter:
         u = clipped
 
         step = u - self.last_sent
-        if np.any(np.abs(step) > self._dmax):
+        # DELTA_TOL: 0.04 - 0.03 is 0.010000000000000002 in floats; a step of exactly max_delta passes.
+        if np.any(np.abs(step) > self._dmax + DELTA_TOL):
             self.counts["delta_exceeded"] += 1
             if lim.delta_mode == "hold":
                 self.counts["delta_refused"] += 1
