@@ -33,7 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.utils import should_collect_more_steps
+from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 
@@ -265,11 +265,19 @@ class Coordinator:
 
     def _current_view(self, agent: str) -> np.ndarray:
         if self._last_joint_obs is None:
-            raise RuntimeError("the coordinator has not reset the joint env yet")
+            raise RuntimeError(
+                f"agent {agent!r}'s model belongs to a Coordinator, which has not started an episode yet: "
+                "train the team with coordinator.learn() instead of model.learn()"
+            )
         return self.specs[agent].observation(self._last_joint_obs, self._last_shared)
 
     def _reset_env(self) -> None:
         seed = self.seed if self._seed_pending else None
+        if seed is not None:
+            # The models' gradient steps draw from the global numpy / torch generators (replay sampling,
+            # target smoothing noise), so a seeded team also seeds those when its first episode starts:
+            # the same seed then gives bit-identical weights however the teams were built.
+            set_random_seed(seed)
         self._seed_pending = False
         obs, _ = self.env.reset(seed=seed)
         self._check_joint(obs, "reset")

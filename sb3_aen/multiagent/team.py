@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import importlib
 import inspect
 from collections.abc import Mapping
@@ -89,7 +90,9 @@ def make_team(
         raise ValueError(f"agent_kwargs names unknown agents {unknown}; the env's agents are {list(views)}")
     models = {}
     for k, (agent, view) in enumerate(views.items()):
-        kw = {**preset, **kwargs, **agent_kwargs.get(agent, {})}
+        # Each model gets its own copy: SB3 writes into policy_kwargs, and stateful action noise (e.g.
+        # Ornstein-Uhlenbeck) must not be shared between agents.
+        kw = copy.deepcopy({**preset, **kwargs, **agent_kwargs.get(agent, {})})
         if seed is not None:
             kw.setdefault("seed", seed + k)
         if _accepts(cls, "observation_layout"):
