@@ -1,0 +1,46 @@
+# AEN-TD3 (decentralized team, one model per arm; sb3-aen train --algo aen_td3)
+# rl-zoo3 format, keyed by env id. Read by sb3_aen.workflows.config.load_hyperparams; --set key=value overrides.
+# noise_std is in SB3's rescaled [-1, 1] action units (0.1 = 10 % of the +-0.04 rad/s range).
+sb3_aen/TwoArmLift-v0:
+  n_timesteps: 150000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 1000000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  noise_type: 'normal'
+  noise_std: 0.1
+  learning_starts: 2000
+  warmup_action_std: 0.1
+  actor_init_scale: 0.01
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[128, 128])"
+  env_kwargs:
+    shared_features: true
+
+# The fast cooperative bar-lift (sb3_aen.envs.cooperative; not a gymnasium id, known to sb3-aen's
+# workflows as --env cooperative): seconds per thousand steps, used by the demo and the learning tests.
+sb3_aen/CooperativeLift-v0:
+  n_timesteps: 5000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  batch_size: 128
+  gamma: 0.95
+  tau: 0.005
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  noise_type: 'normal'
+  noise_std: 0.1
+  learning_starts: 500
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  env_kwargs:
+    shared_features: true
