@@ -23,8 +23,11 @@ sb3_aen/TwoArmLift-v0:
   env_kwargs:
     shared_features: true
 
-# The fast cooperative bar-lift (sb3_aen.envs.cooperative; not a gymnasium id, known to sb3-aen's
-# workflows as --env cooperative): seconds per thousand steps, used by the demo and the learning tests.
+# The fast cooperative bar-lift (sb3_aen.envs.cooperative), centralized view registered as a gymnasium id by
+# sb3_aen.zoo (`python -m sb3_aen.zoo train --env sb3_aen/CooperativeLift-v0`) and known to sb3-aen's
+# workflows as --env cooperative: seconds per thousand steps, used by the demo and the (zoo) tests.
+# Small settings on purpose: 2 agents x 2-dim observations, 40-step episodes, so 64x64 nets, a 100k buffer,
+# 500 warm-up steps and gamma 0.95 (a 20-step horizon) learn it within n_timesteps.
 sb3_aen/CooperativeLift-v0:
   n_timesteps: 5000
   policy: 'MlpPolicy'

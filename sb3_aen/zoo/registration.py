@@ -1,0 +1,40 @@
+"""Put our algorithms, samplers and converters into rl-zoo3's tables (the plugin pattern rl-zoo3 documents).
+
+rl-zoo3 keeps ``ALGOS`` (``rl_zoo3.utils``), ``HYPERPARAMS_SAMPLER`` and ``HYPERPARAMS_CONVERTER``
+(``rl_zoo3.hyperparams_opt``) as plain dicts that ``train``, ``enjoy`` and the ``ExperimentManager`` read at
+call time; :func:`register` adds to them in place and then imports our gymnasium ids.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sb3_aen.zoo.hyperparams_opt import convert_aen_td3_params, sample_aen_td3_params
+
+
+def zoo_algorithms() -> dict[str, Any]:
+    """``{rl-zoo3 name: class}`` of what we register."""
+    from sb3_aen.td3 import TD3
+    from sb3_aen.zoo.team_facade import AENTeam, ITD3Team
+
+    return {
+        "aen_td3": AENTeam,  # one AENTD3 learner per agent, behind one model's face
+        "itd3": ITD3Team,  # the paper's independent-TD3 ablation (AENTD3 without the AEN), same face
+        # SB3's TD3 plus warmup_action_std / actor_init_scale (exactly SB3's TD3 without them): the centralized baseline
+        "td3": TD3,
+    }
+
+
+ZOO_ALGOS = ("aen_td3", "itd3", "td3")
+
+
+def register() -> None:
+    """Register ``aen_td3``, ``itd3`` and ``td3`` (our TD3) into rl-zoo3, and our gymnasium ids. Idempotent."""
+    from rl_zoo3 import hyperparams_opt, utils
+
+    utils.ALGOS.update(zoo_algorithms())
+    for name in ZOO_ALGOS:
+        hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_aen_td3_params
+        hyperparams_opt.HYPERPARAMS_CONVERTER[name] = convert_aen_td3_params
+    import sb3_aen.envs  # noqa: F401  (sb3_aen/TwoArmLift-v0)
+    import sb3_aen.zoo.envs  # noqa: F401  (sb3_aen/CooperativeLift-v0)
