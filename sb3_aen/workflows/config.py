@@ -1,0 +1,352 @@
+"""Hyperparameters in rl-zoo3's YAML format, read the way rl-zoo3 reads them.
+
+``zoo_hyperparams/<algo>.yml`` is keyed by env id (``sb3_aen/TwoArmLift-v0``, ...). The loader interprets
+rl-zoo3's own keys and passes everything else to the model constructor:
+
+- ``n_timesteps``: default training budget;
+- ``policy``: the policy (alias such as ``"MlpPolicy"`` or a dotted class name);
+- ``noise_type`` / ``noise_std``: ``normal`` -> ``NormalActionNoise``, ``ornstein-uhlenbeck`` ->
+  ``OrnsteinUhlenbeckActionNoise``, with sigma ``noise_std`` in SB3's rescaled [-1, 1] action units
+  (built per model, once its action size is known);
+- ``policy_kwargs`` / ``replay_buffer_kwargs``: a string is ``eval()``-ed (``dict``, ``nn``/``th`` available),
+  as rl-zoo3 does;
+- ``env_kwargs``: keyword arguments of the env factory;
+- ``n_envs``: parallel environments (the centralized ``td3`` only);
+- ``train_freq`` given as a list becomes a tuple; ``lin_<x>`` strings are linear schedules;
+- ``normalize``, ``frame_stack``, ``env_wrapper``, ``vec_env_wrapper``, ``callback``: not supported here
+  (use ``python -m sb3_aen.zoo train``), refused with a clear error.
+
+``--set key=value`` overrides (value parsed as YAML; ``env_kwargs.delta=0.015`` reaches into a dict)
+are applied to the raw hyperparameters before interpretation, so the resolved config written into a
+run folder is plain data that reproduces the run.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Algorithm names of the command line -> how they are trained.
+#   team: one model per arm through make_team (the Coordinator); single: one SB3 model on the joint view.
+ALGOS: dict[str, dict[str, Any]] = {
+    "aen_td3": {"kind": "team", "team_algo": "AENTD3", "label": "AEN-TD3"},
+    "itd3": {"kind": "team", "team_algo": "ITD3", "label": "ITD3"},
+    "td3": {"kind": "single", "team_algo": None, "label": "TD3 (centralized)"},
+}
+# Short env names of the command line -> hyperparameter key (the gymnasium id where there is one).
+ENVS: dict[str, str] = {
+    "two_arm_lift": "sb3_aen/TwoArmLift-v0",
+    "cooperative": "sb3_aen/CooperativeLift-v0",
+}
+BACKENDS: tuple[str, ...] = ("mujoco", "robosuite")
+
+# Keys rl-zoo3 understands that sb3-aen's workflows do not implement.
+_UNSUPPORTED = {
+    "normalize": "observation/reward normalization (VecNormalize)",
+    "frame_stack": "frame stacking",
+    "env_wrapper": "env wrappers",
+    "vec_env_wrapper": "VecEnv wrappers",
+    "callback": "callbacks from the hyperparameter file",
+    "monitor_kwargs": "Monitor arguments",
+}
+# rl-zoo3 keys the loader consumes (everything else goes to the model constructor).
+_ZOO_KEYS = {"n_timesteps", "policy", "noise_type", "noise_std", "env_kwargs", "n_envs"}
+
+
+_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+
+
+class ConfigError(ValueError):
+    """A hyperparameter file, override or argument is unusable (printed as one line by the CLI)."""
+
+
+def hyperparams_dir() -> Path:
+    """The ``zoo_hyperparams/`` folder of this checkout (next to the ``sb3_aen`` package)."""
+    return Path(__file__).resolve().parents[2] / "zoo_hyperparams"
+
+
+def check_algo(algo: str) -> str:
+    """Return the canonical algorithm name or raise :class:`ConfigError` naming the known ones."""
+    key = str(algo).lower().replace("-", "_")
+    if key not in ALGOS:
+        raise ConfigError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    return key
+
+
+def check_env(env: str) -> str:
+    """Return the canonical env name (``two_arm_lift`` / ``cooperative``); accepts the env ids too."""
+    if env in ENVS:
+        return env
+    for name, env_id in ENVS.items():
+        if env == env_id:
+            return name
+    raise ConfigError(f"unknown env {env!r}; choose one of {', '.join(ENVS)} (or their ids {', '.join(ENVS.values())})")
+
+
+def check_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    return backend
+
+
+def check_delta(delta: Any) -> float:
+    """A safety limit in metres: a finite number > 0."""
+    try:
+        value = float(delta)
+    except (TypeError, ValueError):
+        raise ConfigError(f"delta must be a number > 0 (metres), got {delta!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"delta must be a finite number > 0 (metres), got {delta!r}")
+    return value
+
+
+# -- overrides ------------------------------------------------------------------------------------------
+def parse_overrides(items: Iterable[str] | None) -> dict[str, Any]:
+    """``["learning_rate=3e-4", "env_kwargs.delta=0.015"]`` -> ``{"learning_rate": 0.0003, "env_kwargs.delta": 0.015}``.
+
+    Values are parsed as YAML (numbers, booleans, lists, ``null``); anything else stays a string.
+    """
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, raw = str(item).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--set takes key=value, got {item!r}")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        # YAML 1.1 reads 1e-3 as a string (it wants 1.0e-3); users write 1e-3.
+        if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
+            value = float(value)
+        out[key] = value
+    return out
+
+
+def apply_overrides(hyperparams: Mapping[str, Any], overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A copy of ``hyperparams`` with ``overrides`` applied (dotted keys reach into nested dicts)."""
+    hp = copy.deepcopy(dict(hyperparams))
+    for key, value in (overrides or {}).items():
+        parts = key.split(".")
+        node = hp
+        for part in parts[:-1]:
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {part!r} is {child!r}, not a mapping")
+            node = child
+        node[parts[-1]] = value
+    return hp
+
+
+# -- reading --------------------------------------------------------------------------------------------
+def read_hyperparams_file(path: str | Path, env_id: str) -> dict[str, Any]:
+    """The raw entry for ``env_id`` of an rl-zoo3 hyperparameter file."""
+    try:
+        import yaml
+    except ImportError:  # pragma: no cover - PyYAML comes with rl_zoo3 and matplotlib's stack
+        raise ConfigError("reading hyperparameter files needs PyYAML: pip install pyyaml") from None
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"hyperparameter file {path} not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of env ids to hyperparameters")
+    if env_id not in data:
+        raise ConfigError(f"{path} has no entry for {env_id!r} (it has {', '.join(map(str, data)) or 'none'})")
+    entry = data[env_id]
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{path}: the entry for {env_id!r} is not a mapping")
+    return entry
+
+
+class LinearSchedule:
+    """rl-zoo3's ``lin_<x>``: ``progress_remaining * initial_value`` (a class so that it pickles into zips)."""
+
+    def __init__(self, initial_value: float) -> None:
+        self.initial_value = float(initial_value)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.initial_value
+
+    def __repr__(self) -> str:
+        return f"lin_{self.initial_value:g}"
+
+
+def _eval_kwargs(text: str, key: str) -> Any:
+    import torch as th
+    from torch import nn
+
+    try:
+        return eval(text, {"dict": dict, "list": list, "tuple": tuple, "nn": nn, "th": th, "torch": th})  # noqa: S307
+    except Exception as exc:
+        raise ConfigError(f"{key}: cannot evaluate {text!r} ({type(exc).__name__}: {exc})") from None
+
+
+@dataclass
+class ResolvedConfig:
+    """Hyperparameters of one run, interpreted.
+
+    :param algo: ``aen_td3``, ``itd3`` or ``td3``.
+    :param env_id: the hyperparameter key (``sb3_aen/TwoArmLift-v0``, ...).
+    :param hyperparams: the raw entry after overrides (plain data: what ``config.json``/``config.yml`` store).
+    :param source: the file it came from (``None``: given as a dict).
+    """
+
+    algo: str
+    env_id: str
+    hyperparams: dict[str, Any]
+    source: str | None = None
+    timesteps: int | None = None
+    policy: Any = "MlpPolicy"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    model_kwargs: dict[str, Any] = field(default_factory=dict)
+    noise_type: str | None = None
+    noise_std: float = 0.0
+    n_envs: int = 1
+
+    def make_action_noise(self, n_actions: int) -> Any:
+        """A fresh action-noise object for a model with ``n_actions`` actions (``None`` without noise)."""
+        if not self.noise_type or self.noise_std <= 0:
+            return None
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        mean, sigma = np.zeros(n_actions), self.noise_std * np.ones(n_actions)
+        if self.noise_type == "normal":
+            return NormalActionNoise(mean=mean, sigma=sigma)
+        return OrnsteinUhlenbeckActionNoise(mean=mean, sigma=sigma)
+
+
+def resolve_hyperparams(
+    algo: str, env_id: str, hyperparams: Mapping[str, Any], source: str | None = None
+) -> ResolvedConfig:
+    """Interpret one raw rl-zoo3 entry (see the module docstring)."""
+    algo = check_algo(algo)
+    hp = copy.deepcopy(dict(hyperparams))
+    for key, what in _UNSUPPORTED.items():
+        if key in hp and hp[key] not in (None, False, {}, ""):
+            raise ConfigError(
+                f"hyperparameter {key!r} ({what}) is not supported by sb3-aen train; remove it or use `python -m sb3_aen.zoo train`"
+            )
+    cfg = ResolvedConfig(algo=algo, env_id=env_id, hyperparams=copy.deepcopy(hp), source=source)
+    if "n_timesteps" in hp:
+        try:
+            cfg.timesteps = int(float(hp["n_timesteps"]))
+        except (TypeError, ValueError):
+            raise ConfigError(f"n_timesteps must be a number, got {hp['n_timesteps']!r}") from None
+    cfg.policy = hp.get("policy", "MlpPolicy")
+    env_kwargs = hp.get("env_kwargs") or {}
+    if isinstance(env_kwargs, str):
+        env_kwargs = _eval_kwargs(env_kwargs, "env_kwargs")
+    if not isinstance(env_kwargs, dict):
+        raise ConfigError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    cfg.env_kwargs = dict(env_kwargs)
+    noise_type = hp.get("noise_type")
+    if noise_type not in (None, "normal", "ornstein-uhlenbeck"):
+        raise ConfigError(f"noise_type must be 'normal' or 'ornstein-uhlenbeck', got {noise_type!r}")
+    cfg.noise_type = noise_type
+    try:
+        cfg.noise_std = float(hp.get("noise_std", 0.0) or 0.0)
+    except (TypeError, ValueError):
+        raise ConfigError(f"noise_std must be a number, got {hp.get('noise_std')!r}") from None
+    if cfg.noise_std < 0:
+        raise ConfigError(f"noise_std must be >= 0, got {cfg.noise_std}")
+    try:
+        cfg.n_envs = int(hp.get("n_envs", 1))
+    except (TypeError, ValueError):
+        raise ConfigError(f"n_envs must be an integer, got {hp.get('n_envs')!r}") from None
+
+    kwargs = {k: v for k, v in hp.items() if k not in _ZOO_KEYS and k not in _UNSUPPORTED}
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(kwargs.get(key), str):
+            kwargs[key] = _eval_kwargs(kwargs[key], key)
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    for key, value in list(kwargs.items()):
+        if isinstance(value, str) and value.startswith("lin_"):
+            try:
+                kwargs[key] = LinearSchedule(float(value[4:]))
+            except ValueError:
+                raise ConfigError(f"{key}: bad linear schedule {value!r} (expected lin_<number>)") from None
+        elif key in ("learning_rate", "tau", "gamma", "target_policy_noise", "target_noise_clip") and isinstance(value, str):
+            try:
+                kwargs[key] = float(value)
+            except ValueError:
+                raise ConfigError(f"{key} must be a number, got {value!r}") from None
+    for key in ("buffer_size", "batch_size", "learning_starts", "gradient_steps", "policy_delay"):
+        if key in kwargs and isinstance(kwargs[key], (float, str)):
+            try:
+                kwargs[key] = int(float(kwargs[key]))
+            except ValueError:
+                raise ConfigError(f"{key} must be an integer, got {kwargs[key]!r}") from None
+    _check_constructor_kwargs(algo, kwargs)
+    cfg.model_kwargs = kwargs
+    return cfg
+
+
+def model_class(algo: str) -> type:
+    """The SB3 class ``algo`` trains (``AENTD3`` for both team algorithms, our ``TD3`` for ``td3``)."""
+    if ALGOS[check_algo(algo)]["kind"] == "team":
+        from sb3_aen.aen_td3 import AENTD3
+
+        return AENTD3
+    from sb3_aen.td3 import TD3
+
+    return TD3
+
+
+def _constructor_parameters(cls: type) -> set[str]:
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        params = inspect.signature(init).parameters
+        names.update(p for p, v in params.items() if v.kind not in (v.VAR_POSITIONAL, v.VAR_KEYWORD))
+        if not any(v.kind == v.VAR_KEYWORD for v in params.values()):
+            break
+    return names - {"self", "policy", "env", "_init_setup_model"}
+
+
+def _check_constructor_kwargs(algo: str, kwargs: Mapping[str, Any]) -> None:
+    cls = model_class(algo)
+    known = _constructor_parameters(cls)
+    unknown = sorted(k for k in kwargs if k not in known)
+    if unknown:
+        raise ConfigError(f"unknown hyperparameter(s) {', '.join(unknown)} for {cls.__name__} ({algo})")
+
+
+def load_hyperparams(
+    algo: str,
+    env: str = "two_arm_lift",
+    path: str | Path | None = None,
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+) -> ResolvedConfig:
+    """Read ``zoo_hyperparams/<algo>.yml`` (or ``path``), pick the entry of ``env``, apply ``overrides``, interpret.
+
+    :param algo: ``aen_td3``, ``itd3`` or ``td3``.
+    :param env: ``two_arm_lift`` / ``cooperative`` or the env id.
+    :param path: a hyperparameter file in rl-zoo3's format (default: this checkout's ``zoo_hyperparams/<algo>.yml``).
+    :param overrides: ``{key: value}`` or ``["key=value", ...]`` (``--set``).
+    """
+    algo = check_algo(algo)
+    env_id = ENVS[check_env(env)]
+    file = Path(path) if path is not None else hyperparams_dir() / f"{algo}.yml"
+    raw = read_hyperparams_file(file, env_id)
+    if overrides is not None and not isinstance(overrides, Mapping):
+        overrides = parse_overrides(overrides)
+    raw = apply_overrides(raw, overrides)
+    return resolve_hyperparams(algo, env_id, raw, source=str(file))

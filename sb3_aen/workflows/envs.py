@@ -1,0 +1,75 @@
+"""Building the envs a run trains and evaluates on, from (env name, backend, env kwargs)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from sb3_aen.workflows.config import ConfigError, check_backend, check_env
+
+
+def make_parallel_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, Any] | None = None, **extra: Any) -> Any:
+    """The PettingZoo ``ParallelEnv`` of a run: the two-arm lift (``backend``) or the cooperative bar-lift."""
+    env = check_env(env)
+    kwargs = {**dict(env_kwargs or {}), **extra}
+    try:
+        if env == "two_arm_lift":
+            from sb3_aen.envs.two_arm_lift import parallel_env
+
+            return parallel_env(backend=check_backend(backend), **kwargs)
+        from sb3_aen.envs.cooperative import parallel_env as cooperative_env
+
+        kwargs.pop("render_mode", None)
+        return cooperative_env(**kwargs)
+    except TypeError as exc:  # unknown keyword argument of the cooperative env
+        raise ConfigError(f"env_kwargs {dict(env_kwargs or {})} do not fit the {env} env: {exc}") from None
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"bad env_kwargs for the {env} env: {exc}") from None
+
+
+def make_single_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, Any] | None = None, **extra: Any) -> Any:
+    """The centralized gymnasium env of a run (joint observation and action): ``sb3_aen/TwoArmLift-v0``, or the
+    cooperative bar-lift through :class:`~sb3_aen.multiagent.CentralizedEnv`."""
+    env = check_env(env)
+    kwargs = {**dict(env_kwargs or {}), **extra}
+    if env == "two_arm_lift":
+        import gymnasium as gym
+
+        import sb3_aen.envs  # noqa: F401  (registers the id)
+        from sb3_aen.envs import TWO_ARM_LIFT_ID
+
+        try:
+            return gym.make(TWO_ARM_LIFT_ID, backend=check_backend(backend), **kwargs)
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(f"bad env_kwargs for the two_arm_lift env: {exc}") from None
+    from sb3_aen.multiagent import CentralizedEnv
+
+    include_shared = bool(kwargs.get("shared_features", True))
+    return CentralizedEnv(make_parallel_env(env, backend, kwargs), include_shared=include_shared)
+
+
+def env_factory(env: str, backend: str, env_kwargs: Mapping[str, Any] | None) -> Any:
+    """A picklable zero-argument factory of :func:`make_single_env` (for ``SubprocVecEnv``)."""
+    return _SingleEnvFactory(env, backend, dict(env_kwargs or {}))
+
+
+class _SingleEnvFactory:
+    def __init__(self, env: str, backend: str, env_kwargs: dict[str, Any]) -> None:
+        self.env, self.backend, self.env_kwargs = env, backend, env_kwargs
+
+    def __call__(self) -> Any:
+        return make_single_env(self.env, self.backend, self.env_kwargs)
+
+
+def set_delta_kwarg(env: str, env_kwargs: Mapping[str, Any], delta: float | None) -> dict[str, Any]:
+    """``env_kwargs`` with the safety limit set (only the two-arm lift has one)."""
+    kwargs = dict(env_kwargs)
+    if delta is not None:
+        if check_env(env) != "two_arm_lift":
+            raise ConfigError(f"the {env} env has no safety limit delta")
+        kwargs["delta"] = float(delta)
+    return kwargs

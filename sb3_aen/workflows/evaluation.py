@@ -1,0 +1,309 @@
+"""Noise-free evaluation of checkpoints: episode rollouts with the task's measurements, and whole runs.
+
+``evaluate_run(RUN)`` loads the run's checkpoint (a zip for ``td3``, a team folder for ``aen_td3``/``itd3``),
+rebuilds its env from the run's config, checks that the spaces match, runs deterministic episodes and
+returns (and writes) success rate, final/max pot height, max tilt, safety violations and the pot-height
+trajectory of every episode (the paper's Figure 8).
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_aen.callbacks import task_height
+from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
+from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
+from sb3_aen.workflows.io import atomic_write_json, read_json
+from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
+
+SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop")
+
+
+class SpaceMismatchError(ConfigError):
+    """A checkpoint's observation/action spaces do not fit the env it is evaluated on."""
+
+
+# -- rollouts ---------------------------------------------------------------------------------------------------
+def _episode_record(heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool) -> dict[str, Any]:
+    success = info.get("is_success")
+    return {
+        "return": float(np.sum(rewards)),
+        "length": len(rewards),
+        "final_height": heights[-1] if heights and heights[-1] is not None else None,
+        "max_height": max((h for h in heights if h is not None), default=None),
+        "max_tilt": float(np.max(tilts)) if tilts else 0.0,
+        "max_gripper_dist_dev": float(np.max(devs)) if devs else None,
+        "safety_stop": bool(info.get("safety_stop", terminated)),
+        "success": None if success is None else bool(success),
+        "heights": heights,
+        "tilts": tilts,
+    }
+
+
+def _measure(info: Mapping[str, Any], heights: list, tilts: list, devs: list) -> None:
+    heights.append(task_height(info))
+    tilts.append(float(info.get("tilt", 0.0) or 0.0))
+    if "gripper_dist_dev" in info:
+        devs.append(float(info["gripper_dist_dev"]))
+
+
+def rollout_single(model: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
+    """One episode of an SB3 model on a gymnasium env; returns the summary and per-step height/tilt."""
+    obs, info = env.reset(seed=seed)
+    heights: list = []
+    tilts: list = []
+    devs: list = []
+    rewards: list[float] = []
+    _measure(info, heights, tilts, devs)
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action, _ = model.predict(obs, deterministic=deterministic)
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(float(reward))
+        _measure(info, heights, tilts, devs)
+    return _episode_record(heights, tilts, devs, rewards, info, bool(terminated))
+
+
+def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
+    """One episode of a team (a :class:`~sb3_aen.Coordinator`, or any ``joint_obs -> joint action`` callable
+    with ``reset()``) on a PettingZoo env."""
+    obs, infos = env.reset(seed=seed)
+    if hasattr(team, "reset") and not hasattr(team, "models"):
+        team.reset()
+    heights: list = []
+    tilts: list = []
+    devs: list = []
+    rewards: list[float] = []
+    info = next(iter(infos.values()), {}) if infos else {}
+    _measure(info, heights, tilts, devs)
+    shared_on = getattr(team, "_shared_on", False)
+    terminated = False
+    while env.agents:
+        if hasattr(team, "models"):
+            shared = np.asarray(env.shared_observation(), dtype=np.float32) if shared_on else None
+            actions = team.predict(obs, deterministic=deterministic, shared_obs=shared)
+        else:
+            actions = team(obs)
+        obs, rew, terms, truncs, infos = env.step(actions)
+        rewards.append(float(np.mean(list(rew.values()))) if rew else 0.0)
+        info = next(iter(infos.values()), {})
+        _measure(info, heights, tilts, devs)
+        terminated = any(terms.values())
+    return _episode_record(heights, tilts, devs, rewards, info, terminated)
+
+
+def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Means over episodes (``success`` and ``safety_stop`` become rates) plus the episode count."""
+    out: dict[str, Any] = {"episodes": len(episodes)}
+    for key in SUMMARY_KEYS:
+        values = [float(e[key]) for e in episodes if e.get(key) is not None]
+        out[key] = float(np.mean(values)) if values else None
+    out["successes"] = int(sum(1 for e in episodes if e.get("success")))
+    out["safety_violations"] = int(sum(1 for e in episodes if e.get("safety_stop")))
+    return out
+
+
+def evaluate_policy(policy: Any, env: Any, kind: str, n_episodes: int = 1, seed: int | None = 0) -> dict[str, Any]:
+    """Run ``n_episodes`` deterministic episodes; returns ``summarize(...)`` plus ``"episodes"``: the records."""
+    if n_episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {n_episodes}")
+    rollout = rollout_team if kind == "team" else rollout_single
+    episodes = [rollout(policy, env, seed=seed if k == 0 else None) for k in range(n_episodes)]
+    summary = summarize(episodes)
+    summary["episode_records"] = episodes
+    return summary
+
+
+# -- loading checkpoints -------------------------------------------------------------------------------------------
+def _space_text(space: Any) -> str:
+    return f"Box{tuple(space.shape)}" if hasattr(space, "shape") else str(space)
+
+
+def check_single_spaces(model: Any, env: Any, where: str) -> None:
+    if model.observation_space.shape != env.observation_space.shape or model.action_space.shape != env.action_space.shape:
+        raise SpaceMismatchError(
+            f"{where}: the checkpoint observes {_space_text(model.observation_space)} and acts in "
+            f"{_space_text(model.action_space)}, but the env gives {_space_text(env.observation_space)} / "
+            f"{_space_text(env.action_space)} (check env_kwargs such as shared_features)"
+        )
+
+
+def load_single(path: str | os.PathLike, env: Any) -> Any:
+    """Load a centralized ``td3`` zip for ``env``, refusing a checkpoint whose spaces do not fit."""
+    from sb3_aen.td3 import TD3
+
+    path = Path(path)
+    try:
+        model = TD3.load(path, device="cpu")
+    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError) as exc:
+        raise RunError(f"{path}: cannot load the checkpoint ({type(exc).__name__}: {exc})") from None
+    check_single_spaces(model, env, str(path))
+    return model
+
+
+def load_team(path: str | os.PathLike, env: Any) -> Any:
+    """Load a team folder for ``env`` (``Coordinator.load``), with a one-line error for mismatching spaces."""
+    from sb3_aen.multiagent import Coordinator
+
+    try:
+        return Coordinator.load(path, env=env, device="cpu", load_replay_buffers=False)
+    except FileNotFoundError as exc:
+        raise RunError(str(exc)) from None
+    except ValueError as exc:
+        text = str(exc).split("\n")[0]
+        if "does not match" in text:
+            raise SpaceMismatchError(f"{path}: {text}") from None
+        raise RunError(f"{path}: {text}") from None
+
+
+def run_env_kwargs(
+    run: RunInfo, backend: str | None = None, delta: float | None = None, env_overrides: Mapping[str, Any] | None = None
+) -> tuple[str, dict[str, Any]]:
+    """(backend, env kwargs) to evaluate ``run`` with, after optional overrides."""
+    backend = check_backend(backend) if backend else run.backend
+    kwargs = {**run.env_kwargs, **dict(env_overrides or {})}
+    if delta is not None:
+        kwargs = set_delta_kwarg(run.env, kwargs, check_delta(delta))
+    return backend, kwargs
+
+
+def load_run_policy(run: RunInfo, env: Any) -> Any:
+    """The run's trained policy (SB3 model or team coordinator) for ``env``."""
+    return load_team(run.model_path, env) if run.kind == "team" else load_single(run.model_path, env)
+
+
+def make_eval_env(run: RunInfo, backend: str, env_kwargs: Mapping[str, Any], render_mode: str | None = None) -> Any:
+    extra = {"render_mode": render_mode} if render_mode else {}
+    if run.kind == "team":
+        return make_parallel_env(run.env, backend, env_kwargs, **extra)
+    return make_single_env(run.env, backend, env_kwargs, **extra)
+
+
+def evaluate_run(
+    run_dir: str | os.PathLike,
+    episodes: int = 1,
+    backend: str | None = None,
+    delta: float | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    seed: int | None = 0,
+    out: str | os.PathLike | None = None,
+) -> dict[str, Any]:
+    """Noise-free evaluation of a run folder's checkpoint; writes ``evaluation.json`` (or ``out``).
+
+    :param run_dir: a run folder written by :func:`~sb3_aen.workflows.train_run` (or a finetune).
+    :param episodes: deterministic episodes (the two-arm lift is deterministic: 1 is enough).
+    :param backend: evaluate on another backend (e.g. ``"robosuite"``, the reference); default the run's.
+    :param delta: evaluate under another safety limit (m); default the run's.
+    :param env_overrides: more env kwargs.
+    :param seed: seed of the first reset.
+    :param out: where to write the JSON (default ``RUN/evaluation.json``; ``""`` writes nothing).
+    :return: the summary: ``success`` (rate), ``successes``, ``final_height``, ``max_height``, ``max_tilt``,
+        ``safety_violations``, ... and ``episode_records`` with each episode's height trajectory.
+    """
+    run = read_run(run_dir)
+    if int(episodes) != episodes or episodes < 1:
+        raise ConfigError(f"--episodes must be a positive integer, got {episodes!r}")
+    backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides)
+    env = make_eval_env(run, backend, kwargs)
+    try:
+        policy = load_run_policy(run, env)
+        result = evaluate_policy(policy, env, run.kind, int(episodes), seed=seed)
+    finally:
+        env.close()
+    result.update(
+        run=str(run.path),
+        algo=run.algo,
+        env=run.env,
+        backend=backend,
+        seed=run.seed,
+        num_timesteps=run.num_timesteps,
+        delta=kwargs.get("delta", 0.02 if run.env == "two_arm_lift" else None),
+        env_kwargs=kwargs,
+    )
+    if out != "":
+        atomic_write_json(Path(out) if out else run.path / EVALUATION_JSON, result)
+    return result
+
+
+def evaluate_checkpoint(
+    path: str | os.PathLike,
+    episodes: int = 1,
+    env: str = "two_arm_lift",
+    backend: str = "mujoco",
+    env_kwargs: Mapping[str, Any] | None = None,
+    seed: int | None = 0,
+) -> dict[str, Any]:
+    """Evaluate a bare checkpoint: a centralized ``td3`` zip or a team folder (``manifest.json`` + zips), on the
+    env built from ``env_kwargs`` (default: the hyperparameter file's ``env_kwargs``)."""
+    path = Path(path)
+    env = check_env(env)
+    if not path.exists():
+        raise RunError(f"{path} does not exist")
+    is_team = path.is_dir() and (path / "manifest.json").is_file()
+    if not is_team and not (path.is_file() and path.suffix == ".zip"):
+        raise RunError(f"{path}: expected a run folder, a team folder (manifest.json) or a .zip checkpoint")
+    algo = "aen_td3" if is_team else "td3"
+    if env_kwargs is None:
+        env_kwargs = load_hyperparams(algo, env).env_kwargs
+    if is_team:
+        penv = make_parallel_env(env, backend, env_kwargs)
+        policy: Any = load_team(path, penv)
+        result = evaluate_policy(policy, penv, "team", episodes, seed=seed)
+        penv.close()
+    else:
+        _check_zip_is_single(path)
+        senv = make_single_env(env, backend, env_kwargs)
+        policy = load_single(path, senv)
+        result = evaluate_policy(policy, senv, "single", episodes, seed=seed)
+        senv.close()
+    result.update(run=str(path), algo=algo, env=env, backend=backend, env_kwargs=dict(env_kwargs))
+    return result
+
+
+def _check_zip_is_single(path: Path) -> None:
+    import json
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (zipfile.BadZipFile, KeyError, ValueError) as exc:
+        raise RunError(f"{path}: not an SB3 checkpoint zip ({exc})") from None
+    module = (data.get("policy_class") or {}).get("__module__", "")
+    if module.startswith("sb3_aen.aen_td3"):
+        raise RunError(f"{path} is one agent of a team (AENTD3); evaluate its team folder (with manifest.json) instead")
+
+
+def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The evaluation table printed by ``sb3-aen evaluate``."""
+    headers = ["run", "episodes", "success", "final height (m)", "max height (m)", "max tilt (deg)", "safety violations"]
+    lines = []
+    for r in rows:
+        tilt = r.get("max_tilt")
+        lines.append([
+            str(r.get("run", "")),
+            str(r.get("episodes", "")),
+            f"{r.get('successes', 0)}/{r.get('episodes', 0)} ({100 * (r.get('success') or 0):.0f}%)",
+            _fmt(r.get("final_height")),
+            _fmt(r.get("max_height")),
+            "-" if tilt is None else f"{np.degrees(tilt):.2f}",
+            f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
+        ])
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(headers)]
+    out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths)), "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.ljust(w) for c, w in zip(line, widths)) for line in lines]
+    return "\n".join(out)
+
+
+def _fmt(value: Any) -> str:
+    return "-" if value is None else f"{float(value):.3f}"
+
+
+def read_evaluation(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    file = Path(run_dir) / EVALUATION_JSON
+    return read_json(file) if file.is_file() else None

@@ -1,0 +1,127 @@
+"""Small file helpers: atomic writes (temp file then rename) and an append-only CSV log."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def to_plain(obj: Any) -> Any:
+    """JSON-safe copy of ``obj``: numpy scalars/arrays to Python, NaN/inf to ``None``, other objects to ``repr``."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_plain(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, Path):
+        return str(obj)
+    return repr(obj)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to a temporary file next to ``path`` and rename it into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_json(path: str | os.PathLike, data: Any) -> Path:
+    """``atomic_write_text`` of ``data`` as indented JSON (through :func:`to_plain`)."""
+    return atomic_write_text(path, json.dumps(to_plain(data), indent=2) + "\n")
+
+
+def atomic_write_yaml(path: str | os.PathLike, data: Any) -> Path:
+    import yaml
+
+    return atomic_write_text(path, yaml.safe_dump(to_plain(data), sort_keys=False))
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    with open(path) as f:
+        return json.load(f)
+
+
+class CsvLog:
+    """Append rows to a CSV file, one flushed line at a time (safe to read while training runs).
+
+    :param path: the file; created with a header line, or appended to if it already has the same header.
+    :param fields: column names.
+    """
+
+    def __init__(self, path: str | os.PathLike, fields: Sequence[str]) -> None:
+        self.path = Path(path)
+        self.fields = list(fields)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fresh = not self.path.is_file() or self.path.stat().st_size == 0
+        if not fresh:
+            with open(self.path, newline="") as f:
+                header = next(csv.reader(f), [])
+            if header != self.fields:
+                raise ValueError(f"{self.path}: existing header {header} differs from {self.fields}")
+        self._file = open(self.path, "a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
+        if fresh:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        self._writer.writerow({k: _csv_value(row.get(k)) for k in self.fields})
+        self._file.flush()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _csv_value(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return int(bool(value))
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    return value
+
+
+def read_csv(path: str | os.PathLike) -> list[dict[str, str]]:
+    """Rows of a CSV file as dicts of strings (empty list if the file is missing)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

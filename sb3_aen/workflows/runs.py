@@ -1,0 +1,208 @@
+"""The run folder: what ``sb3-aen train`` / ``finetune`` write, and the checks made before one is read.
+
+A run folder::
+
+    RUN/
+      run.json          manifest: format, version, algo, env, backend, seed, timesteps, status, model location
+      config.json       the exact resolved config (raw hyperparameters after overrides, env kwargs, command)
+      config.yml        the same hyperparameters in rl-zoo3's format ({env_id: {...}}), usable as --hyperparams
+      model.zip         td3: the SB3 zip            | team/  aen_td3, itd3: Coordinator.save folder
+      episodes.csv      one row per training episode (return, length, pot height final/max, tilt, safety, success)
+      evaluations.csv   periodic noise-free evaluations (and evaluations.json, with first_success_timesteps)
+      tb/               TensorBoard logs (one run per agent for a team)
+      evaluation.json   written by ``sb3-aen evaluate``
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sb3_aen.version import __version__
+from sb3_aen.workflows.config import ALGOS, ENVS, ConfigError
+from sb3_aen.workflows.io import atomic_write_json, read_json
+
+RUN_MANIFEST = "run.json"
+RUN_FORMAT = "sb3_aen.run"
+RUN_FORMAT_VERSION = 1
+CONFIG_JSON = "config.json"
+CONFIG_YAML = "config.yml"
+MODEL_ZIP = "model.zip"
+TEAM_DIR = "team"
+EPISODES_CSV = "episodes.csv"
+EVALUATIONS_CSV = "evaluations.csv"
+EVALUATIONS_JSON = "evaluations.json"
+EVALUATION_JSON = "evaluation.json"
+TB_DIR = "tb"
+
+
+class RunError(ConfigError):
+    """A run folder is missing, incomplete, or not readable by this version (printed as one line)."""
+
+
+@dataclass
+class RunInfo:
+    """A checked run folder.
+
+    :param path: the folder.
+    :param manifest: the content of ``run.json``.
+    :param config: the content of ``config.json``.
+    """
+
+    path: Path
+    manifest: dict[str, Any]
+    config: dict[str, Any]
+
+    @property
+    def algo(self) -> str:
+        return str(self.manifest["algo"])
+
+    @property
+    def kind(self) -> str:
+        return ALGOS[self.algo]["kind"]
+
+    @property
+    def env(self) -> str:
+        return str(self.manifest["env"])
+
+    @property
+    def backend(self) -> str:
+        return str(self.manifest.get("backend", "mujoco"))
+
+    @property
+    def seed(self) -> int | None:
+        return self.manifest.get("seed")
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.config.get("env_kwargs") or {})
+
+    @property
+    def model_path(self) -> Path:
+        return self.path / self.manifest["model"]
+
+    @property
+    def status(self) -> str:
+        return str(self.manifest.get("status", "unknown"))
+
+    @property
+    def num_timesteps(self) -> int:
+        return int(self.manifest.get("num_timesteps", 0))
+
+
+def new_manifest(algo: str, env: str, backend: str, seed: int | None, timesteps: int, **extra: Any) -> dict[str, Any]:
+    return {
+        "format": RUN_FORMAT,
+        "format_version": RUN_FORMAT_VERSION,
+        "sb3_aen_version": __version__,
+        "algo": algo,
+        "env": env,
+        "env_id": ENVS[env],
+        "backend": backend,
+        "seed": seed,
+        "timesteps": int(timesteps),
+        "num_timesteps": 0,
+        "model": TEAM_DIR if ALGOS[algo]["kind"] == "team" else MODEL_ZIP,
+        "status": "running",
+        "created_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        **extra,
+    }
+
+
+def write_manifest(path: str | os.PathLike, manifest: dict[str, Any]) -> None:
+    atomic_write_json(Path(path) / RUN_MANIFEST, manifest)
+
+
+def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:
+    """Check and read a run folder; :class:`RunError` names what is wrong (missing files, other version...)."""
+    path = Path(path)
+    if not path.exists():
+        raise RunError(f"run folder {path} does not exist")
+    if not path.is_dir():
+        raise RunError(f"{path} is not a run folder (expected a folder written by `sb3-aen train`)")
+    manifest_file = path / RUN_MANIFEST
+    if not manifest_file.is_file():
+        raise RunError(f"{path} is not a run folder: {RUN_MANIFEST} is missing (was it written by `sb3-aen train`?)")
+    try:
+        manifest = read_json(manifest_file)
+    except ValueError as exc:
+        raise RunError(f"{manifest_file}: not valid JSON ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
+        raise RunError(f"{manifest_file}: not an sb3-aen run manifest (format={manifest.get('format') if isinstance(manifest, dict) else None!r})")
+    version = manifest.get("format_version")
+    if version != RUN_FORMAT_VERSION:
+        raise RunError(
+            f"{path} comes from another sb3-aen version (sb3_aen {manifest.get('sb3_aen_version', '?')}, run format "
+            f"{version}); this sb3-aen {__version__} reads run format {RUN_FORMAT_VERSION}"
+        )
+    for key in ("algo", "env", "model"):
+        if key not in manifest:
+            raise RunError(f"{manifest_file}: the key {key!r} is missing")
+    if manifest["algo"] not in ALGOS:
+        raise RunError(f"{manifest_file}: unknown algorithm {manifest['algo']!r}")
+    if manifest["env"] not in ENVS:
+        raise RunError(f"{manifest_file}: unknown env {manifest['env']!r}")
+    config_file = path / CONFIG_JSON
+    if not config_file.is_file():
+        raise RunError(f"{path}: {CONFIG_JSON} is missing (the run's resolved config)")
+    try:
+        config = read_json(config_file)
+    except ValueError as exc:
+        raise RunError(f"{config_file}: not valid JSON ({exc})") from None
+    info = RunInfo(path=path, manifest=manifest, config=config)
+    if require_model:
+        check_model_files(info)
+    return info
+
+
+def check_model_files(info: RunInfo) -> None:
+    model = info.model_path
+    if info.kind == "team":
+        team_manifest = model / "manifest.json"
+        if not team_manifest.is_file():
+            status = f" (status: {info.status})" if info.status != "complete" else ""
+            raise RunError(f"{info.path}: the team checkpoint {TEAM_DIR}/manifest.json is missing{status}")
+        files = read_json(team_manifest).get("files", {})
+        missing = [entry["model"] for entry in files.values() if not (model / entry["model"]).is_file()]
+        if missing or not files:
+            raise RunError(f"{info.path}: the team checkpoint is missing {', '.join(missing) or 'its agent zips'}")
+    elif not model.is_file():
+        status = f" (status: {info.status})" if info.status != "complete" else ""
+        raise RunError(f"{info.path}: the checkpoint {MODEL_ZIP} is missing{status}")
+
+
+def prepare_run_dir(out_dir: str | os.PathLike, overwrite: bool = False) -> tuple[Path, Path]:
+    """``(final, work)``: where the run ends up and where it is written meanwhile.
+
+    A new folder is written in place (so TensorBoard can follow it). An existing non-empty folder is refused
+    unless ``overwrite``; then the new run is written next to it and swapped in only when complete, so a
+    failed or interrupted run never destroys the old one.
+    """
+    final = Path(out_dir)
+    if final.exists() and not final.is_dir():
+        raise RunError(f"{final} exists and is not a folder")
+    if final.is_dir() and any(final.iterdir()):
+        if not overwrite:
+            raise RunError(f"{final} already exists and is not empty; choose another --out or pass --overwrite")
+        work = final.with_name(f".{final.name}.partial-{os.getpid()}")
+        if work.exists():
+            shutil.rmtree(work)
+        work.mkdir(parents=True)
+        return final, work
+    final.mkdir(parents=True, exist_ok=True)
+    return final, final
+
+
+def commit_run_dir(final: Path, work: Path) -> Path:
+    """Move a run written in ``work`` into ``final`` (replacing the old run there)."""
+    if work == final:
+        return final
+    old = final.with_name(f".{final.name}.old-{os.getpid()}")
+    os.rename(final, old)
+    os.rename(work, final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final

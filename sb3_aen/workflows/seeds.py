@@ -1,0 +1,244 @@
+"""Several seeds of one algorithm in parallel processes, with one summary (the paper: 8 of 10 runs succeed).
+
+Each seed is an ordinary run folder ``<out_root>/<algo>_seed<N>/`` written by :func:`train_run`; the summary
+``<out_root>/seeds_<algo>.json`` is rewritten (atomically) every time a seed finishes. With ``resume=True``
+complete seeds are never rerun, interrupted ones continue from their checkpoint, and broken ones restart.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import statistics
+import sys
+import traceback
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from sb3_aen.workflows.config import ConfigError, check_algo, check_backend, check_env
+from sb3_aen.workflows.io import atomic_write_json
+from sb3_aen.workflows.runs import RunError, read_run
+
+
+def parse_seeds(text: str | Iterable[int]) -> list[int]:
+    """``"0-9"`` -> 0..9, ``"0,3,5-6"`` -> [0, 3, 5, 6]; a list of ints passes through."""
+    if not isinstance(text, str):
+        seeds = [int(s) for s in text]
+    else:
+        seeds = []
+        for part in text.replace(" ", "").split(","):
+            if not part:
+                continue
+            m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            if not m:
+                raise ConfigError(f"--seeds takes numbers and ranges such as 0-9 or 0,2,5-7; got {text!r}")
+            lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+            if hi < lo:
+                raise ConfigError(f"--seeds: empty range {part!r}")
+            seeds.extend(range(lo, hi + 1))
+    if not seeds:
+        raise ConfigError("--seeds is empty")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds lists a seed twice: {seeds}")
+    return seeds
+
+
+def seed_dir(out_root: str | os.PathLike, algo: str, seed: int) -> Path:
+    return Path(out_root) / f"{algo}_seed{seed}"
+
+
+def _run_state(path: Path) -> str:
+    """``missing``, ``complete``, ``interrupted`` or ``broken``."""
+    if not path.exists():
+        return "missing"
+    try:
+        run = read_run(path, require_model=False)
+    except RunError:
+        return "broken"
+    if run.status == "complete":
+        try:
+            read_run(path)
+            return "complete"
+        except RunError:
+            return "broken"
+    if run.status == "interrupted":
+        try:
+            read_run(path)
+            return "interrupted"
+        except RunError:
+            return "broken"
+    return "broken"
+
+
+def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
+    # One seed in its own process: one torch thread, so that --jobs K uses K cores.
+    import torch
+
+    torch.set_num_threads(1)
+    from sb3_aen.workflows.training import remove_partial, resume_run, train_run
+
+    out = Path(kwargs["out_dir"])
+    try:
+        if mode == "resume":
+            resume_run(out, eval_freq=kwargs["eval_freq"], eval_episodes=kwargs["eval_episodes"])
+        else:
+            if mode == "restart":
+                remove_partial(out)
+            train_run(**kwargs)
+        return {"seed": kwargs["seed"], "ok": True}
+    except KeyboardInterrupt:
+        return {"seed": kwargs["seed"], "ok": False, "error": "interrupted"}
+    except Exception as exc:  # reported in the summary; the other seeds go on
+        return {"seed": kwargs["seed"], "ok": False, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc()}
+
+
+def seed_result(path: Path, seed: int) -> dict[str, Any]:
+    """One seed's line of the summary, read from its run folder."""
+    state = _run_state(path)
+    row: dict[str, Any] = {"seed": seed, "run": str(path), "status": state}
+    if state in ("complete", "interrupted"):
+        run = read_run(path, require_model=False)
+        final = run.manifest.get("final_evaluation") or {}
+        row.update(
+            num_timesteps=run.num_timesteps,
+            success=bool(final.get("success")) if final else None,
+            final_height=final.get("final_height"),
+            max_tilt=final.get("max_tilt"),
+            first_success_timesteps=run.manifest.get("first_success_timesteps"),
+            wall_s=run.manifest.get("wall_s"),
+        )
+    return row
+
+
+def summarize_seeds(rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, Any]:
+    done = [r for r in rows if r.get("status") == "complete"]
+    successes = [r for r in done if r.get("success")]
+    firsts = [int(r["first_success_timesteps"]) for r in rows if r.get("first_success_timesteps") is not None]
+    return {
+        "algo": algo,
+        "seeds": [r["seed"] for r in rows],
+        "n": len(rows),
+        "complete": len(done),
+        "successes": len(successes),
+        "success_rate": len(successes) / len(rows) if rows else None,
+        "median_first_success_timesteps": statistics.median(firsts) if firsts else None,
+        "runs": list(rows),
+    }
+
+
+def run_seeds(
+    algo: str,
+    seeds: Sequence[int] | str,
+    out_root: str | os.PathLike,
+    *,
+    jobs: int = 1,
+    timesteps: int | None = None,
+    resume: bool = False,
+    backend: str = "mujoco",
+    env: str = "two_arm_lift",
+    env_kwargs: Mapping[str, Any] | None = None,
+    model_kwargs: Mapping[str, Any] | None = None,
+    hyperparams: str | os.PathLike | None = None,
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+    eval_freq: int = 5000,
+    eval_episodes: int = 1,
+    verbose: int = 1,
+) -> dict[str, Any]:
+    """Train ``algo`` for every seed, ``jobs`` processes at a time; returns (and writes) the summary.
+
+    :param seeds: seeds, or a string such as ``"0-9"``.
+    :param out_root: parent folder of the seed runs (``<algo>_seed<N>``) and of ``seeds_<algo>.json``.
+    :param jobs: parallel processes (each uses one torch thread).
+    :param resume: skip complete seeds, continue interrupted ones, restart broken ones. Without it an
+        existing seed folder is an error (nothing is overwritten).
+    :return: ``{"n", "successes", "success_rate", "median_first_success_timesteps", "runs": [...]}``.
+    Other parameters as in :func:`~sb3_aen.workflows.train_run`.
+    """
+    algo, env, backend = check_algo(algo), check_env(env), check_backend(backend)
+    seeds = parse_seeds(seeds)
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    out_root = Path(out_root)
+    # Validate the config once, here, so that bad input fails before any process starts.
+    from sb3_aen.workflows.training import resolve_run_config
+
+    resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
+    plan: dict[int, str] = {}
+    for seed in seeds:
+        state = _run_state(seed_dir(out_root, algo, seed))
+        if state == "missing":
+            plan[seed] = "train"
+        elif not resume:
+            raise RunError(f"{seed_dir(out_root, algo, seed)} already exists; pass --resume to keep finished seeds and run the rest")
+        elif state == "complete":
+            continue
+        else:
+            plan[seed] = "resume" if state == "interrupted" else "restart"
+    out_root.mkdir(parents=True, exist_ok=True)
+    summary_file = out_root / f"seeds_{algo}.json"
+
+    def write_summary() -> dict[str, Any]:
+        rows = [seed_result(seed_dir(out_root, algo, s), s) for s in seeds]
+        for r in rows:
+            if r["seed"] in errors:
+                r["error"] = errors[r["seed"]]
+        summary = summarize_seeds(rows, algo)
+        atomic_write_json(summary_file, summary)
+        return summary
+
+    errors: dict[int, str] = {}
+    if verbose and len(plan) < len(seeds):
+        print(f"seeds: {len(seeds) - len(plan)} already complete, running {sorted(plan)}")
+    tasks = {
+        seed: dict(
+            algo=algo, seed=seed, timesteps=timesteps, out_dir=str(seed_dir(out_root, algo, seed)), backend=backend,
+            env_kwargs=dict(env_kwargs or {}), model_kwargs=dict(model_kwargs or {}), env=env,
+            hyperparams=str(hyperparams) if hyperparams else None,
+            overrides=dict(overrides) if isinstance(overrides, Mapping) else list(overrides or []),
+            eval_freq=eval_freq, eval_episodes=eval_episodes,
+        )
+        for seed in plan
+    }
+    if tasks:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=get_context("spawn")) as pool:
+            pending = {pool.submit(_worker, tasks[s], plan[s]): s for s in tasks}
+            try:
+                while pending:
+                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        seed = pending.pop(fut)
+                        result = fut.result()
+                        if not result["ok"]:
+                            errors[seed] = result["error"]
+                            if verbose:
+                                print(f"seed {seed}: failed: {result['error']}", file=sys.stderr)
+                        summary = write_summary()
+                        if verbose:
+                            row = next(r for r in summary["runs"] if r["seed"] == seed)
+                            print(f"seed {seed}: {row['status']}, success {row.get('success')}, "
+                                  f"first noise-free success at {row.get('first_success_timesteps')} steps")
+            except KeyboardInterrupt:
+                pool.shutdown(wait=True, cancel_futures=True)
+                write_summary()
+                raise
+    return write_summary()
+
+
+def format_seeds_table(summary: Mapping[str, Any]) -> str:
+    lines = [f"{'seed':>4}  {'status':<11}  {'steps':>8}  {'success':<7}  {'final h (m)':>11}  {'1st success':>11}"]
+    for r in summary["runs"]:
+        fh = r.get("final_height")
+        lines.append(
+            f"{r['seed']:>4}  {r['status']:<11}  {r.get('num_timesteps', '-')!s:>8}  {str(r.get('success', '-')):<7}  "
+            f"{'-' if fh is None else f'{fh:.3f}':>11}  {str(r.get('first_success_timesteps') or '-'):>11}"
+        )
+    med = summary.get("median_first_success_timesteps")
+    lines.append(
+        f"{summary['algo']}: {summary['successes']} of {summary['n']} seeds succeed "
+        f"(noise-free final evaluation); median steps to first noise-free success: {'-' if med is None else int(med)}"
+    )
+    return "\n".join(lines)
