@@ -1,0 +1,94 @@
+"""`sb3-aen export` / `sb3-aen deploy` handlers: happy paths and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import TD3
+
+from sb3_aen.deploy import TeamPolicy, load_manifest
+from sb3_aen.deploy.cli import add_deploy_parser, add_export_parser, main
+
+th.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def zips(tmp_path_factory):
+    from gymnasium import spaces
+
+    from tests.test_export import _ArmView
+
+    try:
+        from sb3_aen import AENTD3
+        from sb3_aen.aen_td3.layout import ObservationLayout
+    except Exception as exc:
+        pytest.skip(f"sb3_aen.AENTD3 is not importable yet: {exc}")
+    folder = tmp_path_factory.mktemp("run")
+    for agent in ("left", "right"):
+        AENTD3("MlpPolicy", _ArmView(), observation_layout=ObservationLayout.consecutive(6, [6]),
+               partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32),
+               policy_kwargs=dict(net_arch=[16]), device="cpu").save(folder / "models" / f"{agent}.zip")
+    TD3("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), device="cpu").save(folder / "pendulum.zip")
+    return folder
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]
+
+
+def test_parsers_mount_on_any_subparsers():
+    parser = argparse.ArgumentParser(prog="sb3-aen")
+    sub = parser.add_subparsers(dest="command")
+    add_export_parser(sub)
+    add_deploy_parser(sub)
+    args = parser.parse_args(["export", "RUN", "--out", "DIR"])
+    assert args.func.__name__ == "run_export" and args.out == "DIR"
+    args = parser.parse_args(["deploy", "DIR", "--sim"])
+    assert args.func.__name__ == "run_deploy" and args.sim and not args.no_interp
+
+
+def test_export_team_run_folder(zips, tmp_path, capsys):
+    assert main(["export", str(zips), "--out", str(tmp_path / "exp")]) == 0
+    assert "exported left, right" in capsys.readouterr().out
+    m = load_manifest(tmp_path / "exp")
+    assert [p.name for p in m.policies] == ["left", "right"] and m.policy_rate_hz == 4.0
+    assert TeamPolicy(tmp_path / "exp").layout.size == 6
+
+
+def test_export_single_zip_generic_fields(zips, tmp_path):
+    assert main(["export", str(zips / "pendulum.zip"), "--out", str(tmp_path / "p")]) == 0
+    (p,) = load_manifest(tmp_path / "p").policies
+    assert p.name == "team" and [f.name for f in p.observation_fields] == ["obs"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["export", "{tmp}/nope", "--out", "{tmp}/x"], "no such file or folder"),
+        (["export", "{zips}/models/left.zip", "--out", "{zips}"], "already exists"),
+        (["export", "{zips}/models/left.zip", "--out", "{zips}", "--overwrite"], "not an sb3-aen export folder"),
+        (["deploy", "{tmp}", "--sim"], "not an export folder"),
+        (["deploy", "--sim"], "an export folder is required"),
+        (["deploy", "{tmp}", "--sim", "--scripted"], "either an export folder or --scripted"),
+        (["deploy", "--ur", "left=1.2.3.4", "--scripted"], "only in the simulator"),
+        (["deploy", "--sim", "--scripted", "--policy-steps", "0"], "--policy-steps must be positive"),
+        (["deploy", "--sim", "--scripted", "--max-delta", "-1"], "max_delta must be positive"),
+        (["deploy", "--sim", "--scripted", "--rate", "18"], "not a whole multiple"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(zips, tmp_path, capsys, argv, message):
+    argv = [a.format(tmp=tmp_path, zips=zips) for a in argv]
+    assert main(argv) == 2
+    assert message in _one_error_line(capsys)
+
+
+def test_team_folder_missing_an_agent(zips, tmp_path, capsys):
+    (tmp_path / "left.zip").write_bytes((zips / "models" / "left.zip").read_bytes())
+    assert main(["export", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
+    assert "missing right.zip" in _one_error_line(capsys)
+    assert not (tmp_path / "x").exists()
