@@ -238,7 +238,7 @@ def test_zoo_optimize_two_trials_then_train_trial_0(tmp_path: Path, conf_file: P
     # fmt: off
     common = ["--algo", "aen_td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file), "-f", str(logs),
               "--num-threads", "1", "--storage", str(storage), "--study-name", "coop"]
-    zoo_main(["train", *common, "-n", "150", "-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "2",
+    zoo_main(["train", *common, "-n", "100", "-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "2",
               "--sampler", "random", "--pruner", "median", "--no-optim-plots", "--seed", "1"])
     # fmt: on
     study = optuna.load_study(
@@ -246,7 +246,7 @@ def test_zoo_optimize_two_trials_then_train_trial_0(tmp_path: Path, conf_file: P
     )
     trials = study.get_trials(states=(optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED))
     assert len(trials) == 2
-    assert list((logs / "aen_td3").glob("report_sb3_aen-CooperativeLift-v0_2-trials-150-random-median_*.csv"))
+    assert list((logs / "aen_td3").glob("report_sb3_aen-CooperativeLift-v0_2-trials-100-random-median_*.csv"))
 
     zoo_main(["train", *common, "-n", "100", "--trial-id", "0", "--eval-freq", "-1", "--seed", "2"])
     expected = convert_aen_td3_params(study.trials[0].params)
