@@ -248,10 +248,17 @@ def test_zoo_optimize_two_trials_then_train_trial_0(tmp_path: Path, conf_file: P
     assert len(trials) == 2
     assert list((logs / "aen_td3").glob("report_sb3_aen-CooperativeLift-v0_2-trials-100-random-median_*.csv"))
 
-    zoo_main(["train", *common, "-n", "100", "--trial-id", "0", "--eval-freq", "-1", "--seed", "2"])
+    # Trial 0's values train a three-agent team: the conf's env_kwargs must reach the eval env too (rl-zoo3
+    # 2.9 alone evaluates on the default two-agent env unless --env-kwargs is given, and predict would fail).
+    three = conf_file.with_name("three.yml")
+    three.write_text(CONF.replace("horizon: 20", "horizon: 20\n    n_agents: 3"))
+    common[common.index(str(conf_file))] = str(three)
+    zoo_main(["train", *common, "-n", "100", "--trial-id", "0", "--eval-freq", "50", "--eval-episodes", "1", "--seed", "2"])
     expected = convert_aen_td3_params(study.trials[0].params)
     run = sorted((logs / "aen_td3").glob("sb3_aen-CooperativeLift-v0_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))[-1]
+    assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [50, 100]
     team = AENTeam.load(run / "sb3_aen-CooperativeLift-v0.zip")
+    assert list(team.models) == ["agent_0", "agent_1", "agent_2"]
     model = team.models["agent_0"]
     assert model.batch_size == expected["batch_size"] and model.gradient_steps == expected["gradient_steps"]
     assert model.policy.net_arch == expected["policy_kwargs"]["net_arch"]

@@ -1,8 +1,12 @@
-"""rl-zoo3's ``ExperimentManager`` with one fix our users hit: ``--trial-id 0``.
+"""rl-zoo3's ``ExperimentManager`` with two fixes our users hit (rl-zoo3 2.9).
 
-rl-zoo3 2.9 loads a stored trial only ``if self.storage and self.study_name and self.trial_id``, so the
-first trial of a study (id 0) is silently ignored and the YAML defaults are trained instead. This subclass
-loads it, and refuses ``--trial-id`` without ``--storage`` and ``--study-name`` instead of ignoring it.
+- ``--trial-id 0``: rl-zoo3 loads a stored trial only ``if self.storage and self.study_name and self.trial_id``,
+  so the first trial of a study is silently ignored and the YAML defaults are trained instead. This subclass
+  loads it, and refuses ``--trial-id`` without ``--storage`` and ``--study-name`` instead of ignoring it.
+- ``env_kwargs`` of the YAML file reach the training env but not the evaluation env unless ``--env-kwargs``
+  is also given (``eval_env_kwargs`` keeps pointing at the empty command-line dict). On the two-arm lift that
+  evaluates on a different observation (``shared_features``) than the team trained on. Here the evaluation
+  env gets the training env's kwargs unless ``--eval-env-kwargs`` says otherwise.
 """
 
 from __future__ import annotations
@@ -26,3 +30,9 @@ class ZooExperimentManager(ExperimentManager):
             # The trial's values first, then -params from the command line on top (rl-zoo3's order).
             self.custom_hyperparams = {**self.load_trial(self.storage, self.study_name, 0), **(self.custom_hyperparams or {})}
         return super().read_hyperparameters()
+
+    def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+        out = super()._preprocess_hyperparams(hyperparams)
+        if self._eval_env_kwargs_args is None:
+            self.eval_env_kwargs = self.env_kwargs
+        return out

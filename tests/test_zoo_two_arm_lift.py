@@ -1,0 +1,40 @@
+"""rl-zoo3 on the paper's task: a short ``aen_td3`` run on ``sb3_aen/TwoArmLift-v0`` (MuJoCo backend) with the
+lead's hyperparameter file, evaluated from the zip it wrote. About 40 s on a loaded 2-core machine: slow."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+pytest.importorskip("rl_zoo3")
+
+from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+
+from sb3_aen.zoo import AENTeam  # noqa: E402
+from sb3_aen.zoo.cli import main as zoo_main  # noqa: E402
+
+th.set_num_threads(1)
+
+
+@pytest.mark.slow
+def test_zoo_trains_and_evaluates_an_aen_td3_team_on_two_arm_lift(tmp_path: Path):
+    logs = tmp_path / "logs"
+    # fmt: off
+    zoo_main([
+        "train", "--algo", "aen_td3", "--env", "sb3_aen/TwoArmLift-v0", "-f", str(logs), "-n", "200",
+        "-params", "learning_starts:100", "buffer_size:5000", "--eval-freq", "200", "--eval-episodes", "1",
+        "--seed", "0", "--num-threads", "1",
+    ])
+    # fmt: on
+    run = logs / "aen_td3" / "sb3_aen-TwoArmLift-v0_1"
+    assert (run / "best_model.zip").is_file() and (run / "sb3_aen-TwoArmLift-v0_team" / "left.zip").is_file()
+    team = AENTeam.load(run / "sb3_aen-TwoArmLift-v0.zip")
+    assert list(team.models) == ["left", "right"]
+    assert team.observation_space.shape == (14,)  # the YAML's shared_features: true, also at evaluation
+    env = gym.make("sb3_aen/TwoArmLift-v0", shared_features=True)
+    mean, _ = evaluate_policy(team, env, n_eval_episodes=1, deterministic=True, warn=False)
+    assert np.isfinite(mean)
