@@ -460,7 +460,10 @@ class Coordinator:
                     model, st = models[agent], states[agent]
                     stage = f"agent {agent!r} ({type(model).__name__}) chose its action"
                     if not st.rollout_open:
-                        model.policy.set_training_mode(False)
+                        # SB3 switches to eval mode at each rollout start; the recursive module walk is the
+                        # loop's largest fixed cost, so skip it when train() has not switched the mode since.
+                        if model.policy.training:
+                            model.policy.set_training_mode(False)
                         st.steps = st.episodes = 0
                         if model.use_sde:
                             model.actor.reset_noise(1)  # type: ignore[operator]
