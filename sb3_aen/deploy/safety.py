@@ -4,8 +4,11 @@
 that may be sent, or a request to stop. In order:
 
 1. **Non-finite** (NaN/inf anywhere): stop. Nothing sensible can be sent.
-2. **Velocity limit**: each joint is clipped to ``+-max_velocity`` (counted as ``velocity_clipped``).
-3. **Change limit** (the paper's acceleration filter): if any joint's command differs from the command
+2. **Gripper-distance margin**: if the state reports ``gripper_dist_dev`` (``|d_t - d_0|``, metres)
+   above ``gripper_delta`` (the training ``delta``, 0.02 / 0.015 / 0.01 m), stop.
+3. **Joint-position limits, hard**: a measured angle outside ``[q_min, q_max]`` stops the robot.
+4. **Velocity limit**: each joint is clipped to ``+-max_velocity`` (counted as ``velocity_clipped``).
+5. **Change limit** (the paper's acceleration filter): if any joint's command differs from the command
    last sent by more than ``max_delta`` (rad/s per tick, i.e. an acceleration of
    ``max_delta * control_rate``), the command is *refused* (counted as ``delta_refused``) and, by
    ``delta_mode``:
@@ -16,12 +19,9 @@ that may be sent, or a request to stop. In order:
    - ``"ramp"``: the last sent command moves toward the proposal by at most ``max_delta`` per joint,
      so the arm still follows, at the allowed acceleration;
    - ``"off"``: nothing is refused, exceedances are only counted (``delta_exceeded``), for comparisons.
-4. **Joint-position limits**: a joint whose measured angle is outside ``[q_min, q_max]`` stops the
-   robot; a joint that would cross a limit within the next tick (``q + u * dt``) has its velocity
-   moved toward zero by at most ``max_delta`` (counted as ``position_limited``), so it decelerates
-   within the change limit instead of jumping to zero.
-5. **Gripper-distance margin**: if the state reports ``gripper_dist_dev`` (``|d_t - d_0|``, metres)
-   above ``gripper_delta`` (the training ``delta``, 0.02 / 0.015 / 0.01 m), stop.
+6. **Joint-position limits, soft**: a joint that would cross a limit within the next tick
+   (``q + u * dt``) has its velocity moved toward zero by at most ``max_delta`` (counted as
+   ``position_limited``), so it decelerates within the change limit instead of jumping to zero.
 
 So every command this filter lets through is finite, within ``+-max_velocity`` and, unless
 ``delta_mode="off"``, within ``max_delta`` of the previous one. A stop is the one exception: it is a
