@@ -1,20 +1,22 @@
 """Control steps per second of the two-arm lift: robosuite backend vs native MuJoCo backend vs bare physics.
 
 All three run the same action sequence (the scripted reference lift, recorded once on the native
-backend) from the same grasped start, one after another in this process, pinned to one CPU core:
+backend) from the same grasped start, in this process, pinned to one CPU core, interleaved step by
+step (so that load from other processes on a shared machine hits all three alike):
 
 - ``robosuite``: ``parallel_env(backend="robosuite").step`` (robosuite's ``env.step`` + the task);
 - ``mujoco``:    ``parallel_env(backend="mujoco").step`` (the native backend + the task);
 - ``bare mj_step``: ``mujoco.mj_step(model, data, nstep=125)`` on the native backend's compiled model,
   writing the same controls: the physics limit of the native backend.
 
-Reset time is ``env.reset()`` (restore of the cached grasped state). Targets (issue 3): mujoco >= 4x
-robosuite, mujoco >= 0.9x bare physics.
+Rates are reported on two clocks: this process's CPU time (what one core delivers; the targets are
+checked on it) and wall time. Reset time is ``env.reset()`` (restore of the cached grasped state).
+Targets (issue 3): mujoco >= 4x robosuite, mujoco >= 0.9x bare physics.
 
 Usage::
 
-    python benchmarks/bench_env.py                 # full: 1 robosuite episode, 3 of the others
-    python benchmarks/bench_env.py --robosuite-steps 40 --repeats 1   # quick
+    python benchmarks/bench_env.py                       # one 200-step episode of each
+    python benchmarks/bench_env.py --robosuite-steps 40  # quick: robosuite times only the first 40
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import sys
 import time
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core: no BLAS thread pools
 
 
 def _pin_one_core() -> str:
@@ -41,7 +45,7 @@ def _pin_one_core() -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robosuite-steps", type=int, default=200, help="control steps timed on robosuite")
-    parser.add_argument("--repeats", type=int, default=3, help="episodes timed on mujoco and bare physics (median)")
+    parser.add_argument("--repeats", type=int, default=1, help="episodes timed (robosuite only up to --robosuite-steps)")
     parser.add_argument("--resets", type=int, default=50, help="resets timed per backend (median)")
     args = parser.parse_args(argv)
     pinned = _pin_one_core()
@@ -72,60 +76,82 @@ def main(argv: list[str] | None = None) -> int:
         obs, *_ = env_mj.step(a)
     n_total = len(actions)
 
-    def time_env(env, n):
-        env.reset()
-        start = time.perf_counter()
-        for a in actions[:n]:
-            env.step(a)
-        return n / (time.perf_counter() - start)
+    # bare physics: a second MjData on the native backend's compiled model, same controls, no env
+    backend = env_mj.backend
+    bare_model, bare_data = backend.model, mujoco.MjData(backend.model)
+    int_ids, vel_ids, nstep = backend.layout.int_actuators, backend.layout.vel_actuators, backend.n_substeps
+    velocities = np.zeros((n_total, 2, 6))
+    for k, a in enumerate(actions):
+        for r, agent in enumerate(AGENTS):
+            velocities[k, r, list(ACTUATED_JOINTS)] = a[agent]
 
-    def time_bare(n):
-        backend = env_mj.backend
-        model = backend.model
-        data = mujoco.MjData(model)
-        backend.start_state.restore(model, data)
-        velocities = np.zeros((n, 2, 6))
-        for k, a in enumerate(actions[:n]):
-            for r, agent in enumerate(AGENTS):
-                velocities[k, r, list(ACTUATED_JOINTS)] = a[agent]
-        int_ids, vel_ids, nstep = backend.layout.int_actuators, backend.layout.vel_actuators, backend.n_substeps
-        start = time.perf_counter()
-        for v in velocities:
-            data.ctrl[int_ids] = v
-            data.ctrl[vel_ids] = v
-            mujoco.mj_step(model, data, nstep=nstep)
-        return n / (time.perf_counter() - start)
+    def bare_step(k):
+        bare_data.ctrl[int_ids] = velocities[k]
+        bare_data.ctrl[vel_ids] = velocities[k]
+        mujoco.mj_step(bare_model, bare_data, nstep=nstep)
+
+    # Interleaved, step by step: the three variants advance through the same episode in lock-step, so
+    # load from other processes on a shared machine hits all three alike. Both clocks are kept: wall
+    # time and this process's CPU time (what one core delivers, unaffected by waiting for the CPU).
+    clocks = {"wall": time.perf_counter, "cpu": time.process_time}
+    spent = {(v, c): 0.0 for v in ("robosuite", "mujoco", "bare") for c in clocks}
+    count = {"robosuite": 0, "mujoco": 0, "bare": 0}
+
+    def timed(variant, fn):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        spent[(variant, "wall")] += time.perf_counter() - w
+        spent[(variant, "cpu")] += time.process_time() - c
+        count[variant] += 1
+
+    n_rs = min(args.robosuite_steps, n_total)
+    for _ in range(args.repeats):
+        env_rs.reset()
+        env_mj.reset()
+        backend.start_state.restore(bare_model, bare_data)
+        for k in range(n_total):
+            if count["robosuite"] < n_rs:
+                timed("robosuite", lambda k=k: env_rs.step(actions[k]))
+            timed("mujoco", lambda k=k: env_mj.step(actions[k]))
+            timed("bare", lambda k=k: bare_step(k))
+
+    def rate(variant, clock):
+        return count[variant] / spent[(variant, clock)]
 
     def time_reset(env):
         samples = []
         for _ in range(args.resets):
-            env.step(actions[0]) if env.agents else None
+            if env.agents:
+                env.step(actions[0])
             start = time.perf_counter()
             env.reset()
             samples.append(time.perf_counter() - start)
         return statistics.median(samples)
 
-    n_rs = min(args.robosuite_steps, n_total)
-    rs = time_env(env_rs, n_rs)
-    mj = statistics.median(time_env(env_mj, n_total) for _ in range(args.repeats))
-    bare = statistics.median(time_bare(n_total) for _ in range(args.repeats))
     reset_rs, reset_mj = time_reset(env_rs), time_reset(env_mj)
 
     print(f"# bench_env: {platform.processor() or platform.machine()}, {pinned}, python {sys.version.split()[0]}, "
-          f"mujoco {mujoco.__version__}")
+          f"mujoco {mujoco.__version__}, load average {os.getloadavg()[0]:.1f}")
     print(f"# action sequence: scripted lift, {n_total} control steps at {env_mj.config.control_freq:g} Hz "
-          f"({env_mj.backend.n_substeps} substeps of 2 ms); robosuite timed on the first {n_rs}")
+          f"({nstep} substeps of 2 ms); {count['robosuite']} robosuite steps, {count['mujoco']} of the others, "
+          "interleaved step by step")
     print()
-    print("| variant | control steps/s | vs robosuite | vs bare mj_step | reset (ms) | build (s) |")
-    print("|---|---:|---:|---:|---:|---:|")
-    print(f"| robosuite backend | {rs:.1f} | 1.00x | {rs / bare:.2f}x | {reset_rs * 1e3:.2f} | {build_rs:.2f} |")
-    print(f"| mujoco backend | {mj:.1f} | {mj / rs:.2f}x | {mj / bare:.2f}x | {reset_mj * 1e3:.3f} | "
-          f"{build_mj:.2f} (first), {build_mj_cached:.2f} (cached) |")
-    print(f"| bare mj_step (same model) | {bare:.1f} | {bare / rs:.2f}x | 1.00x | - | - |")
+    print("| variant | steps/s (CPU time) | vs robosuite | vs bare | steps/s (wall) | vs robosuite | vs bare "
+          "| reset (ms) | build (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    builds = {"robosuite": f"{build_rs:.2f}", "mujoco": f"{build_mj:.2f} first, {build_mj_cached:.3f} cached", "bare": "-"}
+    resets = {"robosuite": f"{reset_rs * 1e3:.2f}", "mujoco": f"{reset_mj * 1e3:.3f}", "bare": "-"}
+    labels = {"robosuite": "robosuite backend", "mujoco": "mujoco backend", "bare": "bare mj_step (same model)"}
+    for v in ("robosuite", "mujoco", "bare"):
+        cells = []
+        for c in ("cpu", "wall"):
+            r = rate(v, c)
+            cells += [f"{r:.1f}", f"{r / rate('robosuite', c):.2f}x", f"{r / rate('bare', c):.2f}x"]
+        print(f"| {labels[v]} | " + " | ".join(cells) + f" | {resets[v]} | {builds[v]} |")
     print()
-    ok_rs, ok_bare = mj >= 4 * rs, mj >= 0.9 * bare
-    print(f"targets: mujoco >= 4x robosuite: {'PASS' if ok_rs else 'FAIL'} ({mj / rs:.2f}x); "
-          f"mujoco >= 0.9x bare: {'PASS' if ok_bare else 'FAIL'} ({mj / bare:.2f}x)")
+    vs_rs, vs_bare = rate("mujoco", "cpu") / rate("robosuite", "cpu"), rate("mujoco", "cpu") / rate("bare", "cpu")
+    print(f"targets (CPU time): mujoco >= 4x robosuite: {'PASS' if vs_rs >= 4 else 'FAIL'} ({vs_rs:.2f}x); "
+          f"mujoco >= 0.9x bare: {'PASS' if vs_bare >= 0.9 else 'FAIL'} ({vs_bare:.2f}x)")
     env_rs.close()
     env_mj.close()
     return 0

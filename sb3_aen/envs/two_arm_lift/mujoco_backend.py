@@ -15,8 +15,10 @@ edits make it step natively and faster, each checked against robosuite by the pa
    negligible in measured trajectories (parity test), and the Coriolis part of ``qfrc_bias``.
 2. **Contacts.** The arm links' geoms (not the grippers') get ``contype = conaffinity = 0``: in the
    lift they never touch anything, and robosuite's own reference run confirms it (parity test counts
-   arm-link contacts in robosuite). Kept: pot-table/floor, gripper-pot, gripper-gripper, gripper-table
-   and the Robotiq linkage's self-contacts, which matter physically.
+   arm-link contacts in robosuite). The floor plane collides only with the pot (a plane is a
+   narrow-phase candidate for every geom it may touch, at any distance; the grippers' meshes cannot
+   reach the floor). Kept: pot-table/floor, gripper-pot, gripper-gripper, gripper-table and the
+   Robotiq linkage's self-contacts, which matter physically.
 3. **Visual-only geoms** (``contype = conaffinity = 0``) are removed from the physics model. Frames
    are rendered from a second, unmodified compile of the same XML (see :mod:`.render`).
 """
@@ -29,11 +31,13 @@ import mujoco
 import numpy as np
 
 from sb3_aen.envs.two_arm_lift.grasp import SimState
-from sb3_aen.envs.two_arm_lift.scene import SceneIndex, arm_joint_names
+from sb3_aen.envs.two_arm_lift.scene import POT_BODY, SceneIndex, arm_joint_names
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED, substeps_per_control_step
 
 PID_KP_SCALE = 3.0  # robosuite JOINT_VELOCITY kp, multiplied by the motor's torque range
 PID_KI_RATIO = 0.005  # robosuite: ki = 0.005 * kp (per substep)
+FLOOR_GEOM = "floor"
+FLOOR_BIT = 2  # collision bit shared only by the floor and the pot (robosuite's geoms use bit 0)
 
 
 @dataclass(frozen=True)
@@ -142,6 +146,7 @@ def _prune(spec: mujoco.MjSpec, reference: mujoco.MjModel) -> None:
     geoms = list(spec.geoms)
     if len(geoms) != reference.ngeom:
         raise RuntimeError("spec and compiled model disagree on the geoms")
+    pot_body = reference.body(POT_BODY).id
     for g, geom in enumerate(geoms):
         # compare with the compiled values: they include defaults inherited from classes
         visual_only = reference.geom_contype[g] == 0 and reference.geom_conaffinity[g] == 0
@@ -150,6 +155,14 @@ def _prune(spec: mujoco.MjSpec, reference: mujoco.MjModel) -> None:
         elif reference.geom_bodyid[g] in arm_bodies:
             geom.contype = 0
             geom.conaffinity = 0
+        elif reference.geom(g).name == FLOOR_GEOM:
+            # a plane is a collision candidate for every geom it may touch, whatever the distance; only
+            # the pot can fall that far, so the floor gets its own bit that only the pot's geoms share
+            geom.contype = FLOOR_BIT
+            geom.conaffinity = FLOOR_BIT
+        elif reference.geom_bodyid[g] == pot_body:
+            geom.contype = int(reference.geom_contype[g]) | FLOOR_BIT
+            geom.conaffinity = int(reference.geom_conaffinity[g]) | FLOOR_BIT
 
 
 class MujocoBackend:
