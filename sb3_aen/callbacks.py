@@ -347,6 +347,9 @@ class TaskMetricsCallback(BaseCallback):
 class PeriodicEvalCallback(BaseCallback):
     """Every ``eval_freq`` timesteps, call ``evaluate(model)`` and log its summary (``eval/...``), CSV and JSON.
 
+    ``first_success_timesteps`` is the first evaluation whose success rate reaches 0.5 (for the deterministic
+    two-arm lift and one episode: the first noise-free success).
+
     ``evaluate`` returns a dict with (some of) :data:`EVAL_FIELDS` (``return``, ``success``, ``final_height``...);
     the workflows pass a noise-free rollout on a separate env instance. One episode suffices for the two-arm
     lift: the env and its reset are deterministic.
@@ -392,7 +395,7 @@ class PeriodicEvalCallback(BaseCallback):
             except (ValueError, AttributeError):
                 self.evaluations = []
             for row in self.evaluations:
-                if row.get("success") and self.first_success_timesteps is None:
+                if _succeeded(row) and self.first_success_timesteps is None:
                     self.first_success_timesteps = int(row["timesteps"])
         if self.csv_path is not None and self._csv is None:
             self._csv = CsvLog(self.csv_path, EVAL_FIELDS)
@@ -421,7 +424,7 @@ class PeriodicEvalCallback(BaseCallback):
         row = {k: result.get(k) for k in EVAL_FIELDS}
         row["timesteps"] = int(self.num_timesteps)
         self.evaluations.append(row)
-        if row.get("success") and self.first_success_timesteps is None:
+        if _succeeded(row) and self.first_success_timesteps is None:
             self.first_success_timesteps = int(self.num_timesteps)
         for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop"):
             if row.get(key) is not None:
@@ -440,6 +443,11 @@ class PeriodicEvalCallback(BaseCallback):
             )
         self.logger.record("time/total_timesteps", int(self.num_timesteps), exclude="tensorboard")
         self.logger.dump(self.num_timesteps)
+
+
+def _succeeded(row: Mapping[str, Any]) -> bool:
+    # ``success`` of an evaluation is a rate over its episodes (0 or 1 for the deterministic two-arm lift)
+    return row.get("success") is not None and float(row["success"]) >= 0.5
 
 
 __all__ = [

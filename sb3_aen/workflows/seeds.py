@@ -103,9 +103,12 @@ def seed_result(path: Path, seed: int) -> dict[str, Any]:
     if state in ("complete", "interrupted"):
         run = read_run(path, require_model=False)
         final = run.manifest.get("final_evaluation") or {}
+        rate = final.get("success") if final else None
         row.update(
             num_timesteps=run.num_timesteps,
-            success=bool(final.get("success")) if final else None,
+            # a seed succeeds when its final noise-free evaluation does (success rate >= 0.5 over its episodes)
+            success=None if rate is None else bool(float(rate) >= 0.5),
+            success_rate=rate,
             final_height=final.get("final_height"),
             max_tilt=final.get("max_tilt"),
             first_success_timesteps=run.manifest.get("first_success_timesteps"),

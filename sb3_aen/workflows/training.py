@@ -447,7 +447,9 @@ def finetune_run(
     kind = run.kind
     raw = copy.deepcopy(run.config.get("hyperparams") or {})
     raw.setdefault("env_kwargs", {})
-    raw["env_kwargs"] = {**raw["env_kwargs"], "delta": deltas[0]}
+    # The run's config holds the final (tightest) limit, which evaluate/export/deploy then use; each stage
+    # sets its own delta on the live envs when it starts.
+    raw["env_kwargs"] = {**raw["env_kwargs"], "delta": deltas[-1]}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
     if kind == "team":
         train_env: Any = make_parallel_env(run.env, run.backend, cfg.env_kwargs)

@@ -1,0 +1,245 @@
+"""sb3_aen.workflows: hyperparameter loading, run folders, train/finetune/resume/evaluate/plot/seeds (tiny budgets)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_aen.workflows import config as cfgmod
+from sb3_aen.workflows.config import ConfigError, load_hyperparams, parse_overrides
+from sb3_aen.workflows.evaluation import evaluate_checkpoint, evaluate_run
+from sb3_aen.workflows.io import read_csv
+from sb3_aen.workflows.plotting import plot_runs
+from sb3_aen.workflows.runs import RunError, read_run
+from sb3_aen.workflows.seeds import parse_seeds, run_seeds
+from sb3_aen.workflows.training import finetune_run, train_run
+
+th.set_num_threads(1)
+
+# Two-arm lift runs: 10-step episodes, a few gradient steps, small nets.
+LIFT = dict(env_kwargs={"horizon": 10}, model_kwargs={"learning_starts": 10, "batch_size": 16, "buffer_size": 1000,
+                                                      "policy_kwargs": {"net_arch": [16]}})
+COOP = dict(env="cooperative", model_kwargs={"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}})
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    td3 = train_run("td3", 0, 30, root / "td3", eval_freq=15, **LIFT)
+    team = train_run("aen_td3", 1, 20, root / "aen", eval_freq=0, **LIFT)
+    return {"root": root, "td3": td3, "team": team}
+
+
+# -- hyperparameters ------------------------------------------------------------------------------------------
+def test_hyperparams_files_are_read_like_rl_zoo3():
+    cfg = load_hyperparams("aen_td3")
+    assert cfg.env_id == "sb3_aen/TwoArmLift-v0" and cfg.timesteps and cfg.policy == "MlpPolicy"
+    assert isinstance(cfg.model_kwargs["policy_kwargs"], dict) and "net_arch" in cfg.model_kwargs["policy_kwargs"]
+    assert "n_timesteps" not in cfg.model_kwargs and "noise_type" not in cfg.model_kwargs and "env_kwargs" not in cfg.model_kwargs
+    assert cfg.env_kwargs.get("shared_features") is True
+    noise = cfg.make_action_noise(3)
+    assert noise is not None and np.allclose(noise._sigma, cfg.noise_std)  # rescaled units, as rl-zoo3
+
+
+def test_overrides_parse_yaml_values_and_reach_nested_keys():
+    over = parse_overrides(["learning_rate=3e-4", "env_kwargs.delta=0.015", "train_freq=[1, episode]",
+                            "policy_kwargs=dict(net_arch=[32])", "noise_type=normal"])
+    assert over["learning_rate"] == 3e-4 and over["env_kwargs.delta"] == 0.015
+    cfg = load_hyperparams("td3", overrides=over)
+    assert cfg.model_kwargs["learning_rate"] == 3e-4
+    assert cfg.env_kwargs["delta"] == 0.015 and cfg.env_kwargs["shared_features"] is True
+    assert cfg.model_kwargs["train_freq"] == (1, "episode")
+    assert cfg.model_kwargs["policy_kwargs"] == {"net_arch": [32]}
+    lin = load_hyperparams("td3", overrides={"learning_rate": "lin_1e-3"}).model_kwargs["learning_rate"]
+    assert lin(0.5) == pytest.approx(5e-4)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["normalize=true"], "normalize"),
+        (["frame_stack=4"], "frame_stack"),
+        (["not_a_param=1"], "unknown hyperparameter"),
+        (["policy_kwargs=dict(net_arch="], "policy_kwargs"),
+        (["noise_type=pink"], "noise_type"),
+        (["novalue"], "key=value"),
+    ],
+)
+def test_bad_hyperparams_are_refused(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        load_hyperparams("aen_td3", overrides=overrides)
+
+
+def test_bad_names_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="unknown algorithm"):
+        load_hyperparams("ppo")
+    with pytest.raises(ConfigError, match="unknown env"):
+        load_hyperparams("td3", env="walker")
+    with pytest.raises(ConfigError, match="unknown backend"):
+        train_run("td3", 0, 10, tmp_path / "x", backend="bullet")
+    assert not (tmp_path / "x").exists()
+    (tmp_path / "h.yml").write_text("other/Env-v0:\n  n_timesteps: 10\n")
+    with pytest.raises(ConfigError, match="no entry"):
+        load_hyperparams("td3", path=tmp_path / "h.yml")
+    with pytest.raises(ConfigError, match="n-envs"):
+        train_run("aen_td3", 0, 10, tmp_path / "y", n_envs=2, **COOP)
+    assert not (tmp_path / "y").exists()
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("0,2,5-6") == [0, 2, 5, 6]
+    for bad in ("a", "3-1", "1,1", ""):
+        with pytest.raises(ConfigError):
+            parse_seeds(bad)
+
+
+# -- run folders ----------------------------------------------------------------------------------------------
+def test_train_writes_a_complete_run_folder(runs):
+    for key, model in (("td3", "model.zip"), ("team", "team")):
+        path = runs[key]
+        for name in ("run.json", "config.json", "config.yml", "episodes.csv", "evaluations.csv", "evaluations.json", model, "tb"):
+            assert (path / name).exists(), (key, name)
+        run = read_run(path)
+        assert run.status == "complete" and run.num_timesteps in (20, 30)
+        rows = read_csv(path / "episodes.csv")
+        assert rows and {"episode", "timesteps", "return", "length", "final_height", "max_height", "max_tilt",
+                         "safety_stop", "success"} <= set(rows[0])
+        cfg = json.loads((path / "config.json").read_text())
+        assert cfg["env_kwargs"]["horizon"] == 10 and cfg["seed"] == run.seed
+    evals = json.loads((runs["td3"] / "evaluations.json").read_text())["evaluations"]
+    assert [e["timesteps"] for e in evals] == [15, 30]
+    assert any(p.name.startswith("train") for p in (runs["team"] / "tb").iterdir())
+    assert (runs["team"] / "team" / "left.zip").is_file() and (runs["team"] / "team" / "right.zip").is_file()
+
+
+def test_config_yml_reproduces_the_run(runs, tmp_path):
+    import yaml
+
+    data = yaml.safe_load((runs["td3"] / "config.yml").read_text())
+    entry = data["sb3_aen/TwoArmLift-v0"]
+    assert entry["env_kwargs"]["horizon"] == 10
+    cfg = load_hyperparams("td3", path=runs["td3"] / "config.yml")
+    assert cfg.env_kwargs["horizon"] == 10
+
+
+def test_existing_run_is_never_overwritten(runs):
+    before = (runs["td3"] / "run.json").read_text()
+    with pytest.raises(RunError, match="already exists"):
+        train_run("td3", 0, 10, runs["td3"], **LIFT)
+    assert (runs["td3"] / "run.json").read_text() == before
+
+
+def test_evaluate_run_and_bare_checkpoints(runs):
+    res = evaluate_run(runs["td3"])
+    assert res["episodes"] == 1 and res["final_height"] > 0.8 and len(res["episode_records"][0]["heights"]) >= 2
+    assert (runs["td3"] / "evaluation.json").is_file()
+    team = evaluate_run(runs["team"], delta=0.01)
+    assert team["delta"] == 0.01 and team["algo"] == "aen_td3"
+    bare = evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": True, "horizon": 5})
+    assert bare["episodes"] == 1
+    with pytest.raises(ConfigError, match="checkpoint observes"):
+        evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": False, "horizon": 5})
+    with pytest.raises(ConfigError, match="does not match"):
+        evaluate_run(runs["team"], env_overrides={"shared_features": False})
+    with pytest.raises(RunError, match="one agent of a team"):
+        evaluate_checkpoint(runs["team"] / "team" / "left.zip")
+
+
+def test_bad_run_folders_are_refused(runs, tmp_path):
+    import shutil
+
+    with pytest.raises(RunError, match="does not exist"):
+        read_run(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RunError, match="run.json is missing"):
+        read_run(tmp_path / "empty")
+    old = tmp_path / "old"
+    shutil.copytree(runs["td3"], old)
+    manifest = json.loads((old / "run.json").read_text())
+    manifest.update(format_version=99, sb3_aen_version="9.0")
+    (old / "run.json").write_text(json.dumps(manifest))
+    with pytest.raises(RunError, match="another sb3-aen version"):
+        read_run(old)
+    broken = tmp_path / "broken"
+    shutil.copytree(runs["team"], broken)
+    os.remove(broken / "team" / "right.zip")
+    with pytest.raises(RunError, match="right.zip"):
+        read_run(broken)
+
+
+def test_finetune_tightens_delta_stage_by_stage(runs, tmp_path):
+    out = finetune_run(runs["td3"], deltas=(0.015, 0.01), timesteps=12, out_dir=tmp_path / "ft", refill_steps=5, eval_freq=0)
+    run = read_run(out)
+    assert run.manifest["parent"] == str(runs["td3"]) and run.num_timesteps == 30 + 24
+    assert [s["delta"] for s in run.manifest["stages"]] == [0.015, 0.01]
+    assert (out / "stages" / "delta_0.015" / "model.zip").is_file()
+    deltas = {float(r["delta"]) for r in read_csv(out / "episodes.csv")}
+    assert deltas <= {0.015, 0.01} and 0.01 in deltas
+    assert run.env_kwargs["delta"] == 0.01  # evaluate/export use the final limit
+    for bad in ((0.0,), (-0.01,), ()):
+        with pytest.raises(ConfigError):
+            finetune_run(runs["td3"], deltas=bad, timesteps=5, out_dir=tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+
+
+def test_finetune_a_team(runs, tmp_path):
+    out = finetune_run(runs["team"], deltas=(0.015,), timesteps=8, out_dir=tmp_path / "ftteam", refill_steps=4, eval_freq=0)
+    assert read_run(out).num_timesteps == 28
+    assert (out / "team" / "manifest.json").is_file()
+
+
+def test_plot_runs_writes_pngs(runs, tmp_path):
+    files = plot_runs([runs["td3"], runs["team"]], tmp_path / "fig", smooth=1, scripted=False)
+    names = {p.name for p in files}
+    assert {"learning_curves.png", "eval_curves.png", "height_trajectories.png"} <= names
+    assert all(p.stat().st_size > 1000 for p in files)
+
+
+def test_seeds_run_in_parallel_and_resume_skips_finished_seeds(tmp_path):
+    summary = run_seeds("aen_td3", "0-1", tmp_path, jobs=2, timesteps=60, eval_freq=0, verbose=0, **COOP)
+    assert summary["n"] == 2 and summary["complete"] == 2
+    assert (tmp_path / "seeds_aen_td3.json").is_file()
+    stamp = (tmp_path / "aen_td3_seed0" / "run.json").stat().st_mtime
+    with pytest.raises(RunError, match="--resume"):
+        run_seeds("aen_td3", "0-1", tmp_path, jobs=1, timesteps=60, verbose=0, **COOP)
+    again = run_seeds("aen_td3", "0-2", tmp_path, jobs=1, timesteps=60, resume=True, eval_freq=0, verbose=0, **COOP)
+    assert again["n"] == 3 and again["complete"] == 3
+    assert (tmp_path / "aen_td3_seed0" / "run.json").stat().st_mtime == stamp
+
+
+def test_resume_an_interrupted_run(tmp_path, monkeypatch):
+    from sb3_aen.workflows import training
+    from sb3_aen.workflows.training import TrainingStopped, resume_run
+
+    calls = {"n": 0}
+    real = training._learn
+
+    def interrupted_once(model, kind, timesteps, callbacks, run_dir, progress_bar, reset):
+        if calls["n"] == 0:
+            calls["n"] += 1
+            real(model, kind, timesteps // 2, callbacks, run_dir, progress_bar, reset)
+            training.save_model(model, kind, run_dir, replay_buffer=True)
+            raise TrainingStopped(run_dir)
+        return real(model, kind, timesteps, callbacks, run_dir, progress_bar, reset)
+
+    monkeypatch.setattr(training, "_learn", interrupted_once)
+    with pytest.raises(TrainingStopped):
+        train_run("td3", 0, 80, tmp_path / "r", eval_freq=0, **COOP)
+    run = read_run(tmp_path / "r")
+    assert run.status == "interrupted" and run.num_timesteps == 40
+    resume_run(tmp_path / "r", eval_freq=0)
+    run = read_run(tmp_path / "r")
+    assert run.status == "complete" and run.num_timesteps == 80
+    assert not (tmp_path / "r" / "replay_buffer.pkl").exists()
+    with pytest.raises(RunError, match="complete"):
+        resume_run(tmp_path / "r")
+
+
+def test_module_constants_are_consistent():
+    assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "td3"}
+    assert cfgmod.BACKENDS == ("mujoco", "robosuite")
