@@ -26,7 +26,7 @@ import tempfile
 import warnings
 import zipfile
 from collections.abc import Mapping, Sequence
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import Any
 
@@ -153,7 +153,9 @@ def _coerce_fields(fields: Sequence[Any] | None, default_name: str, dim: int, wh
     return tuple(out)
 
 
-def lift_fields(agent: str | None, agents: Sequence[str], obs_dim: int, action_dim: int) -> tuple[tuple[Field, ...], tuple[Field, ...]]:
+def lift_fields(
+    agent: str | None, agents: Sequence[str], obs_dim: int, action_dim: int
+) -> tuple[tuple[Field, ...], tuple[Field, ...]]:
     """Observation and action fields of the two-arm lift (any number of arms).
 
     :param agent: the agent whose view this is (own joints first, then the partners in ``agents``
@@ -343,7 +345,7 @@ def export_team(
             entries.append(_entry(model, zip_path, name, onnx_file, tmp, ofields, afields, vn))
         commanded = {f.arm for e in entries for f in e.action_fields if f.arm is not None}
         arm_joints = {a: {"joints": list((arms or {}).get(a, UR_JOINTS))} for a in sorted(commanded)}
-        meta = {"exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), **dict(extra or {})}
+        meta = {"exported_at": datetime.now(UTC).isoformat(timespec="seconds"), **dict(extra or {})}
         manifest = Manifest(policies=tuple(entries), policy_rate_hz=float(policy_rate_hz), arms=arm_joints,
                             versions=_versions(opset), extra=meta)
         manifest.write(tmp)

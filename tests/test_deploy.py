@@ -38,7 +38,7 @@ def test_tick_ratio_accepts_dividing_rates(policy, control, ratio):
 
 @pytest.mark.parametrize("policy, control", [(6, 20), (4, 10), (20, 4), (0, 20), (-4, 20), (4, math.inf), (math.nan, 20)])
 def test_tick_ratio_rejects_rates_that_do_not_divide(policy, control):
-    with pytest.raises(ValueError, match="multiple|positive"):
+    with pytest.raises(ValueError, match=r"multiple|positive"):
         tick_ratio(policy, control)
 
 
@@ -340,7 +340,7 @@ def fake_ur():
 
 
 def test_ur_backend_maps_to_speedj_and_speedstop(fake_ur):
-    backend, calls, arms = fake_ur
+    backend, calls, _arms = fake_ur
     clock = FakeClock()
     layout = lift_layout()
     loop = ControlLoop(backend, lambda s: np.full(6, 0.01), layout, Interpolator(6, 4, 20), SafetyFilter(6), LoopConfig(),
@@ -349,7 +349,7 @@ def test_ur_backend_maps_to_speedj_and_speedstop(fake_ur):
     assert rep.ticks == 10 and not rep.safe_stopped
     speedj = [c for c in calls if c[1] == "speedJ" and c[0] == "10.0.0.1"]
     assert len(speedj) == 10
-    host, _, qd, acc, t = speedj[-1]
+    _host, _, qd, acc, t = speedj[-1]
     assert qd == pytest.approx([0, 0.01, 0.01, 0.01, 0, 0]) and acc == 0.4 and t == 0.0
     assert ("10.0.0.1", "speedStop", 1.5) in calls and ("10.0.0.2", "speedStop", 1.5) in calls
     backend.close()

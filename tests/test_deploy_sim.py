@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from sb3_aen.deploy.cli import main as cli_main  # noqa: E402
-from sb3_aen.deploy.controller import ScriptedLiftPolicy, replay_in_sim  # noqa: E402
-from sb3_aen.deploy.safety import SafetyLimits  # noqa: E402
+from sb3_aen.deploy.cli import main as cli_main
+from sb3_aen.deploy.controller import ScriptedLiftPolicy, replay_in_sim
+from sb3_aen.deploy.safety import SafetyLimits
 
 
 def test_scripted_lift_at_20hz_through_the_controller_lifts_the_pot():

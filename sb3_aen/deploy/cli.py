@@ -160,43 +160,61 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
         print("  ".join(str(r[k]).ljust(widths[k]) for k in keys))
 
 
+def _check_deploy_args(args: argparse.Namespace) -> None:
+    if args.scripted and args.export_dir:
+        raise CliError("give either an export folder or --scripted, not both")
+    if not args.scripted:
+        if not args.export_dir:
+            raise CliError("an export folder is required (or --scripted with --sim)")
+        if not (Path(args.export_dir) / MANIFEST_NAME).is_file():
+            raise CliError(f"{args.export_dir}: not an export folder (no {MANIFEST_NAME}); run `sb3-aen export` first")
+    if args.scripted and not args.sim:
+        raise CliError("--scripted replays only in the simulator (--sim)")
+    if args.policy_steps < 1:
+        raise CliError(f"--policy-steps must be positive, got {args.policy_steps}")
+
+
+def _sim_runs(args: argparse.Namespace, policy: Any, limits: Any) -> list[Any]:
+    from dataclasses import replace
+
+    from sb3_aen.deploy.controller import replay_in_sim
+    from sb3_aen.deploy.policy import TeamPolicy
+
+    if policy != "scripted":
+        policy = TeamPolicy(policy)  # load once; validates the manifest before the simulator starts
+    runs = [replay_in_sim(policy, label="20 Hz interpolated" if not args.no_interp else "zero-order hold",
+                          control_rate_hz=args.rate, interpolate=not args.no_interp, limits=limits,
+                          policy_steps=args.policy_steps, realtime=args.realtime)]
+    if args.compare:
+        # The comparison counts, but does not act on, the change limit: with it enforced the hold
+        # profile is refused at its first jump and there would be nothing to compare.
+        runs.append(replay_in_sim(policy, label="4 Hz hold (no interpolation)", control_rate_hz=args.rate,
+                                  interpolate=False, limits=replace(limits, delta_mode="off"),
+                                  policy_steps=args.policy_steps, realtime=args.realtime))
+    return runs
+
+
+def _why_failed(run: Any) -> str:
+    if run.report.safe_stopped:
+        return "safety stop: " + run.report.end_reason
+    if run.env_safety_stop:
+        return "env safety stop (gripper margin)"
+    return f"pot reached only {run.final_pot_height:.3f} m"
+
+
 def run_deploy(args: argparse.Namespace) -> int:
     """Handler of ``sb3-aen deploy``."""
     from sb3_aen.deploy.runlog import plot_runs
 
     try:
-        if args.scripted and args.export_dir:
-            raise CliError("give either an export folder or --scripted, not both")
-        if not args.scripted:
-            if not args.export_dir:
-                raise CliError("an export folder is required (or --scripted with --sim)")
-            if not (Path(args.export_dir) / MANIFEST_NAME).is_file():
-                raise CliError(f"{args.export_dir}: not an export folder (no {MANIFEST_NAME}); run `sb3-aen export` first")
-        if args.scripted and not args.sim:
-            raise CliError("--scripted replays only in the simulator (--sim)")
-        if args.policy_steps < 1:
-            raise CliError(f"--policy-steps must be positive, got {args.policy_steps}")
+        _check_deploy_args(args)
         limits = _limits(args)
-        out = Path(args.out) if args.out else (Path(args.export_dir) / "deploy_runs" if args.export_dir else Path("deploy_runs"))
+        default_out = Path(args.export_dir) / "deploy_runs" if args.export_dir else Path("deploy_runs")
+        out = Path(args.out) if args.out else default_out
         policy: Any = "scripted" if args.scripted else args.export_dir
         if args.ur:
             return _deploy_ur(args, policy, limits, out)
-        from sb3_aen.deploy.controller import replay_in_sim
-        from sb3_aen.deploy.policy import TeamPolicy
-
-        if policy != "scripted":
-            policy = TeamPolicy(policy)  # load once; validates the manifest before the simulator starts
-        runs = [replay_in_sim(policy, label="20 Hz interpolated" if not args.no_interp else "zero-order hold",
-                              control_rate_hz=args.rate, interpolate=not args.no_interp, limits=limits,
-                              policy_steps=args.policy_steps, realtime=args.realtime)]
-        if args.compare:
-            from dataclasses import replace
-
-            # The comparison counts, but does not act on, the change limit: with it enforced the hold
-            # profile is refused at its first jump and there would be nothing to compare.
-            runs.append(replay_in_sim(policy, label="4 Hz hold (no interpolation)", control_rate_hz=args.rate,
-                                      interpolate=False, limits=replace(limits, delta_mode="off"),
-                                      policy_steps=args.policy_steps, realtime=args.realtime))
+        runs = _sim_runs(args, policy, limits)
     except (CliError, ManifestError, ValueError, ImportError) as exc:
         return _fail(str(exc))
     out.mkdir(parents=True, exist_ok=True)
@@ -208,12 +226,8 @@ def run_deploy(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps({"runs": rows, "timing_s": runs[0].report.timing_table()}, indent=2))
     _print_table(rows)
     print(f"run logs, {plot.name} and summary.json in {out}")
-    main_run = runs[0]
-    if not main_run.success:
-        why = ("safety stop: " + main_run.report.end_reason) if main_run.report.safe_stopped else (
-            "env safety stop (gripper margin)" if main_run.env_safety_stop else
-            f"pot reached only {main_run.final_pot_height:.3f} m")
-        print(f"replay failed: {why}", file=sys.stderr)
+    if not runs[0].success:
+        print(f"replay failed: {_why_failed(runs[0])}", file=sys.stderr)
         return 1
     return 0
 
@@ -228,12 +242,16 @@ def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) ->
         if not sep or not arm or not ip:
             raise CliError(f"--ur takes ARM=IP pairs, got {item!r}")
         hosts[arm] = ip
-    with URBackend(hosts) as backend:
+    try:
+        backend = URBackend(hosts)
+    except (RuntimeError, OSError) as exc:  # ur_rtde raises RuntimeError when it cannot connect
+        raise CliError(f"could not connect to the UR arms {hosts}: {exc}") from None
+    with backend:
         loop, log = build_controller(policy, backend, control_rate_hz=args.rate, interpolate=not args.no_interp,
                                      limits=limits)
         seconds = args.duration if args.duration is not None else args.policy_steps / loop.interpolator.policy_rate_hz
         try:
-            report = loop.run(max_ticks=int(round(seconds * args.rate)))
+            report = loop.run(max_ticks=round(seconds * args.rate))
         finally:
             out.mkdir(parents=True, exist_ok=True)
             log.write_csv(out / "ur_run.csv")
@@ -249,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     add_export_parser(sub)
     add_deploy_parser(sub)
     args = parser.parse_args(argv)
-    return int(args.func(args))
+    return args.func(args)
 
 
 if __name__ == "__main__":

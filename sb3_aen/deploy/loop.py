@@ -29,7 +29,7 @@ import numpy as np
 
 from sb3_aen.deploy.interpolator import Interpolator
 from sb3_aen.deploy.policy import CommandLayout
-from sb3_aen.deploy.robots import RobotBackend
+from sb3_aen.deploy.robots import RobotBackend, RobotState
 from sb3_aen.deploy.runlog import RunLog
 from sb3_aen.deploy.safety import SafetyFilter
 
@@ -173,6 +173,54 @@ class ControlLoop:
             if self.log is not None:
                 self.log.event(self.clock(), self.report.ticks, "safe_stop", reason)
 
+    def _check_state(self, state: RobotState, now: float) -> None:
+        """Raise :class:`SafeStop` if the reading must not be acted on."""
+        if not state.ok:
+            raise SafeStop(f"robot_not_ok: {state.reason}")
+        if self._last_stamp is None or state.timestamp != self._last_stamp:
+            self._last_stamp, self._last_change = state.timestamp, now
+        elif now - self._last_change > self.config.max_state_age_s:
+            raise SafeStop(f"stale_state: no new reading for {now - self._last_change:.3f} s")
+        if not all(np.all(np.isfinite(q)) for q in state.q.values()):
+            raise SafeStop("nonfinite_state")
+
+    def _tick(self, k: int, now: float, t0: float) -> bool:
+        """One control tick: read, (maybe) infer, interpolate, filter, send. False when the episode is over."""
+        rep, perf = self.report, time.perf_counter
+        c0 = perf()
+        state = self.backend.read_state()
+        if state.done:
+            return False
+        self._check_state(state, now)
+        p0 = perf()
+        new_action = None
+        if self.interpolator.needs_action:
+            new_action = np.asarray(self.policy(state.signals()), dtype=np.float64)
+            rep.policy_calls += 1
+            if not np.all(np.isfinite(new_action)):
+                raise SafeStop("policy_nonfinite")
+        p1 = perf()
+        if new_action is not None:
+            self.interpolator.push(new_action)
+        proposal = self.interpolator.step()
+        p2 = perf()
+        q_cmd = self.layout.gather(state.q)
+        result = self.safety.filter(proposal, q=q_cmd, gripper_dist_dev=state.extras.get("gripper_dist_dev"))
+        p3 = perf()
+        if result.stop:
+            raise SafeStop(f"safety_{result.reason}")
+        self.backend.send_joint_velocities(self.layout.to_arm_velocities(result.command))
+        rep.ticks += 1
+        if new_action is not None:
+            rep.policy_s.append(p1 - p0)
+        rep.interp_s.append(p2 - p1)
+        rep.safety_s.append(p3 - p2)
+        rep.compute_s.append(perf() - c0)
+        if self.log is not None:
+            self.log.record(now - t0, k, result.command, proposal, q_cmd, state.extras,
+                            result.refused, result.reason, new_action)
+        return True
+
     def run(self, max_ticks: int | None = None) -> LoopReport:
         """Run until the episode ends, ``max_ticks`` commands were sent, or a safe stop.
 
@@ -180,14 +228,13 @@ class ControlLoop:
             until the backend reports ``done`` or a safe stop happens.
         """
         self.report = rep = LoopReport()
-        cfg, period, clock = self.config, self.period, self.clock
-        perf = time.perf_counter
+        period, clock = self.period, self.clock
         t0 = clock()
-        k = 0
-        streak = 0
-        last_stamp: float | None = None
-        last_change = t0
+        k = streak = 0
+        self._last_stamp: float | None = None
+        self._last_change = t0
         try:
+            rep.end_reason = "max_ticks"
             while max_ticks is None or rep.ticks < max_ticks:
                 scheduled = t0 + k * period
                 now = clock()
@@ -195,64 +242,21 @@ class ControlLoop:
                     self.sleep(scheduled - now)
                     now = clock()
                 rep.jitter_s.append(max(0.0, now - scheduled))
-                c0 = perf()
-
-                state = self.backend.read_state()
-                if state.done:
+                if not self._tick(k, now, t0):
                     rep.end_reason = "done"
                     break
-                if not state.ok:
-                    raise SafeStop(f"robot_not_ok: {state.reason}")
-                if last_stamp is None or state.timestamp != last_stamp:
-                    last_stamp, last_change = state.timestamp, now
-                elif now - last_change > cfg.max_state_age_s:
-                    raise SafeStop(f"stale_state: no new reading for {now - last_change:.3f} s")
-                if not all(np.all(np.isfinite(q)) for q in state.q.values()):
-                    raise SafeStop("nonfinite_state")
-
-                p0 = perf()
-                new_action = None
-                if self.interpolator.needs_action:
-                    new_action = np.asarray(self.policy(state.signals()), dtype=np.float64)
-                    rep.policy_calls += 1
-                    if not np.all(np.isfinite(new_action)):
-                        raise SafeStop("policy_nonfinite")
-                p1 = perf()
-                if new_action is not None:
-                    self.interpolator.push(new_action)
-                proposal = self.interpolator.step()
-                p2 = perf()
-                q_cmd = self.layout.gather(state.q)
-                result = self.safety.filter(proposal, q=q_cmd, gripper_dist_dev=state.extras.get("gripper_dist_dev"))
-                p3 = perf()
-                if result.stop:
-                    raise SafeStop(f"safety_{result.reason}")
-                self.backend.send_joint_velocities(self.layout.to_arm_velocities(result.command))
-                rep.ticks += 1
-                if new_action is not None:
-                    rep.policy_s.append(p1 - p0)
-                rep.interp_s.append(p2 - p1)
-                rep.safety_s.append(p3 - p2)
-                rep.compute_s.append(perf() - c0)
-                if self.log is not None:
-                    self.log.record(now - t0, k, result.command, proposal, q_cmd, state.extras,
-                                    result.refused, result.reason, new_action)
-
                 k += 1
                 end = clock()
-                deadline = scheduled + period
-                if end > deadline + 1e-9:
+                if end > scheduled + period + 1e-9:
                     rep.deadline_misses += 1
                     streak += 1
                     rep.max_deadline_streak = max(rep.max_deadline_streak, streak)
-                    if streak >= cfg.max_deadline_streak:
+                    if streak >= self.config.max_deadline_streak:
                         raise SafeStop(f"deadline_streak: {streak} ticks late in a row")
                     # Skip to the next slot on the grid rather than run late ticks back to back.
                     k = max(k, math.ceil((end - t0) / period - 1e-9))
                 else:
                     streak = 0
-            else:
-                rep.end_reason = "max_ticks"
             if rep.end_reason == "max_ticks":
                 self.backend.stop()
         except SafeStop as stop:

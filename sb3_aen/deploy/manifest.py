@@ -265,6 +265,9 @@ class Manifest:
         names = [p.name for p in self.policies]
         if len(set(names)) != len(names):
             raise ManifestError(f"manifest.policies: duplicate names {names}")
+        self._validate_commands()
+
+    def _validate_commands(self) -> None:
         commanded: dict[tuple[str, str], str] = {}
         for p in self.policies:
             for f in p.action_fields:

@@ -90,7 +90,8 @@ class OnnxPolicy:
         if single:
             x = x[None]
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"policy '{self.entry.name}' takes observations of size {self.obs_dim}, got shape {np.shape(obs)}")
+            raise ValueError(
+                f"policy '{self.entry.name}' takes observations of size {self.obs_dim}, got shape {np.shape(obs)}")
         if self.entry.normalization is not None:
             x = self.entry.normalization.apply(x)
         (a,) = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})

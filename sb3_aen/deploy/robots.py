@@ -75,7 +75,7 @@ class RobotBackend(abc.ABC):
     def stop(self) -> None:
         """Bring every arm to rest now. Must be safe to call repeatedly and after errors."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: most backends hold nothing to release
         """Release connections; the default does nothing."""
 
     #: A backend with its own notion of time (a simulator) sets these; the loop then runs on it

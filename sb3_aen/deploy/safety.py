@@ -137,6 +137,54 @@ class SafetyFilter:
         self.notify_stopped()
         return SafetyResult(command=np.zeros(self.size), stop=True, reason=reason)
 
+    def _hard_stop(self, u: np.ndarray, q: np.ndarray | None, gripper_dist_dev: float | None) -> str:
+        """The reason to stop now, or ``""``."""
+        if not np.all(np.isfinite(u)):
+            return "nonfinite"
+        gd = self.limits.gripper_delta
+        if gripper_dist_dev is not None and gd is not None and not (math.isfinite(gripper_dist_dev)
+                                                                     and gripper_dist_dev <= gd):
+            return "gripper_margin"
+        if q is not None and self._qmin is not None:
+            if not np.all(np.isfinite(q)) or np.any(q < self._qmin) or np.any(q > self._qmax):
+                return "position_limit"
+        return ""
+
+    def _change_limit(self, u: np.ndarray, result: SafetyResult) -> np.ndarray | None:
+        """Apply the change limit; ``None`` means the refusal streak calls for a stop."""
+        step = u - self.last_sent
+        # DELTA_TOL: 0.04 - 0.03 is 0.010000000000000002 in floats; a step of exactly max_delta passes.
+        if not np.any(np.abs(step) > self._dmax + DELTA_TOL):
+            self.refusal_streak = 0
+            return u
+        self.counts["delta_exceeded"] += 1
+        mode = self.limits.delta_mode
+        if mode == "off":
+            return u
+        self.counts["delta_refused"] += 1
+        result.refused, result.reason = True, "delta"
+        if mode == "ramp":
+            return self.last_sent + np.clip(step, -self._dmax, self._dmax)
+        self.refusal_streak += 1
+        if self.refusal_streak > self.limits.max_refusal_streak:
+            return None
+        return self.last_sent.copy()
+
+    def _slow_near_limits(self, u: np.ndarray, q: np.ndarray, result: SafetyResult) -> np.ndarray:
+        q_next = q + u * self.dt
+        crossing = ((q_next > self._qmax) & (u > 0)) | ((q_next < self._qmin) & (u < 0))
+        if not np.any(crossing):
+            return u
+        self.counts["position_limited"] += 1
+        result.notes.append("position_limited")
+        if self.limits.delta_mode == "off":
+            return np.where(crossing, 0.0, u)
+        # Decelerate toward zero within the change limit rather than jump: the jump would be the very
+        # acceleration spike the change limit exists to prevent.
+        slowed = self.last_sent + np.clip(-self.last_sent, -self._dmax, self._dmax)
+        # Never let the slowed value push harder than the proposal did.
+        return np.where(crossing & (np.abs(slowed) < np.abs(u)), slowed, u)
+
     def filter(
         self,
         proposal: np.ndarray,
@@ -149,61 +197,26 @@ class SafetyFilter:
         :param q: measured positions of the commanded joints (rad), for the position limits.
         :param gripper_dist_dev: measured ``|d_t - d_0|`` (m), for the gripper margin.
         """
-        lim = self.limits
         u = np.asarray(proposal, dtype=np.float64).reshape(-1)
         if u.shape != (self.size,):
             raise ValueError(f"command has {u.size} values, the filter was built for {self.size}")
-        self.counts["ticks"] += 1
-        if not np.all(np.isfinite(u)):
-            return self._stop("nonfinite")
-        if gripper_dist_dev is not None and lim.gripper_delta is not None:
-            if not math.isfinite(gripper_dist_dev) or gripper_dist_dev > lim.gripper_delta:
-                return self._stop("gripper_margin")
-        if q is not None and self._qmin is not None:
+        if q is not None:
             q = np.asarray(q, dtype=np.float64).reshape(-1)
-            if not np.all(np.isfinite(q)) or np.any(q < self._qmin) or np.any(q > self._qmax):
-                return self._stop("position_limit")
+        self.counts["ticks"] += 1
+        reason = self._hard_stop(u, q, gripper_dist_dev)
+        if reason:
+            return self._stop(reason)
 
         result = SafetyResult(command=u)
         clipped = np.clip(u, -self._vmax, self._vmax)
         if np.any(clipped != u):
             self.counts["velocity_clipped"] += 1
             result.notes.append("velocity_clipped")
-        u = clipped
-
-        step = u - self.last_sent
-        # DELTA_TOL: 0.04 - 0.03 is 0.010000000000000002 in floats; a step of exactly max_delta passes.
-        if np.any(np.abs(step) > self._dmax + DELTA_TOL):
-            self.counts["delta_exceeded"] += 1
-            if lim.delta_mode == "hold":
-                self.counts["delta_refused"] += 1
-                self.refusal_streak += 1
-                if self.refusal_streak > lim.max_refusal_streak:
-                    return self._stop("refusal_streak")
-                u = self.last_sent.copy()
-                result.refused, result.reason = True, "delta"
-            elif lim.delta_mode == "ramp":
-                self.counts["delta_refused"] += 1
-                u = self.last_sent + np.clip(step, -self._dmax, self._dmax)
-                result.refused, result.reason = True, "delta"
-        else:
-            self.refusal_streak = 0
-
+        limited = self._change_limit(clipped, result)
+        if limited is None:
+            return self._stop("refusal_streak")
         if q is not None and self._qmin is not None:
-            q_next = q + u * self.dt
-            crossing = ((q_next > self._qmax) & (u > 0)) | ((q_next < self._qmin) & (u < 0))
-            if np.any(crossing):
-                self.counts["position_limited"] += 1
-                result.notes.append("position_limited")
-                # Decelerate toward zero within the change limit rather than jump: the jump would be
-                # the very acceleration spike the change limit exists to prevent.
-                toward_zero = np.clip(-self.last_sent, -self._dmax, self._dmax)
-                slowed = self.last_sent + toward_zero
-                # Never let the slowed value keep pushing harder than the proposal did.
-                u = np.where(crossing, np.where(np.abs(slowed) < np.abs(u), slowed, u), u)
-                if lim.delta_mode == "off":
-                    u = np.where(crossing, 0.0, u)
-
-        self.last_sent = u.copy()
-        result.command = u
+            limited = self._slow_near_limits(limited, q, result)
+        self.last_sent = limited.copy()
+        result.command = limited
         return result
