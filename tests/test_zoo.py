@@ -186,7 +186,9 @@ def test_facade_refuses_what_it_cannot_train(tmp_path: Path):
     with pytest.raises(ValueError, match="differ from the team's"):
         AENTeam.load(_team().save(tmp_path / "m"), env=gym.make(COOPERATIVE_LIFT_ID, n_agents=3))
     view = make_views(gym.make(COOPERATIVE_LIFT_ID).unwrapped.parallel)["agent_0"]
-    single = AENTD3("MlpPolicy", view, observation_layout=view.observation_layout, partner_action_space=view.partner_action_space)
+    single = AENTD3(
+        "MlpPolicy", view, observation_layout=view.observation_layout, partner_action_space=view.partner_action_space
+    )
     single.save(tmp_path / "single.zip")
     with pytest.raises(ValueError, match="not an sb3_aen team zip"):
         AENTeam.load(tmp_path / "single.zip")

@@ -39,6 +39,10 @@ NET_ARCHS: dict[str, list[int]] = {
     "400x300": [400, 300],
 }
 WARMUP_ACTION_STDS: list[float | None] = [None, 0.05, 0.1, 0.3]
+#: the names of the trial parameters (``trial.params``) of this search space
+SEARCH_SPACE = (
+    "learning_rate", "batch_size_pow", "one_minus_gamma", "tau", "train_freq", "noise_std", "warmup_action_std", "net_arch",
+)  # fmt: skip
 
 
 def _suggest(trial: optuna.Trial) -> dict[str, Any]:
@@ -55,9 +59,12 @@ def _suggest(trial: optuna.Trial) -> dict[str, Any]:
 
 
 def _core(params: dict[str, Any]) -> dict[str, Any]:
-    unknown = sorted(set(params) - {"learning_rate", "batch_size_pow", "one_minus_gamma", "tau", "train_freq", "noise_std", "warmup_action_std", "net_arch"})
+    unknown = sorted(set(params) - set(SEARCH_SPACE))
     if unknown:
-        raise ValueError(f"trial parameters {unknown} are not of the sb3_aen search space (was the study made with another sampler?)")
+        raise ValueError(
+            f"trial parameters {unknown} are not of the sb3_aen search space {list(SEARCH_SPACE)} "
+            "(was the study made with another sampler?)"
+        )
     out: dict[str, Any] = {}
     if "learning_rate" in params:
         out["learning_rate"] = float(params["learning_rate"])

@@ -70,7 +70,8 @@ class TeamStructure:
         return sum(s.shape[0] for s in self.action_spaces.values())
 
     def _bounds(self, parts: list[spaces.Box]) -> tuple[np.ndarray, np.ndarray]:
-        return np.concatenate([p.low for p in parts]).astype(np.float32), np.concatenate([p.high for p in parts]).astype(np.float32)
+        low = np.concatenate([p.low for p in parts]).astype(np.float32)
+        return low, np.concatenate([p.high for p in parts]).astype(np.float32)
 
     def joint_observation_space(self) -> spaces.Box:
         parts = [self.observation_spaces[a] for a in self.agents] + ([self.shared_space] if self.shared_space else [])
@@ -83,7 +84,9 @@ class TeamStructure:
 
     def check_centralized(self, observation_space: Any, action_space: Any, what: str) -> None:
         """Raise ``ValueError`` unless ``what``'s spaces are the joint spaces this structure describes."""
-        sizes = ", ".join(f"{a}: obs {self.observation_spaces[a].shape[0]} / act {self.action_spaces[a].shape[0]}" for a in self.agents)
+        sizes = ", ".join(
+            f"{a}: obs {self.observation_spaces[a].shape[0]} / act {self.action_spaces[a].shape[0]}" for a in self.agents
+        )
         shared = f", shared {self.shared_space.shape[0]}" if self.shared_space is not None else ""
         expected_obs, expected_act = self.joint_observation_space(), self.joint_action_space()
         for name, got, expected in (("observation", observation_space, expected_obs), ("action", action_space, expected_act)):
@@ -95,7 +98,9 @@ class TeamStructure:
                     + " (a gymnasium wrapper that changes the observation cannot be used with a team)"
                 )
             if not (np.allclose(got.low, expected.low) and np.allclose(got.high, expected.high)):
-                raise ValueError(f"{what}: its {name} bounds differ from the agents' joint {name} bounds ({list(self.agents)} order)")
+                raise ValueError(
+                    f"{what}: its {name} bounds differ from the agents' joint {name} bounds ({list(self.agents)} order)"
+                )
 
     # -- conversion ---------------------------------------------------------------------------------------
     def split_observation(self, joint_obs: Any) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
@@ -117,7 +122,9 @@ class TeamStructure:
     def split_action(self, joint_action: Any) -> dict[str, np.ndarray]:
         act = np.asarray(joint_action, dtype=np.float32)
         if act.shape[-1:] != (self.action_dim,):
-            raise ValueError(f"joint action has shape {act.shape}; expected (..., {self.action_dim}) ({list(self.agents)} order)")
+            raise ValueError(
+                f"joint action has shape {act.shape}; expected (..., {self.action_dim}) ({list(self.agents)} order)"
+            )
         out, start = {}, 0
         for agent in self.agents:
             n = self.action_spaces[agent].shape[0]

@@ -92,7 +92,9 @@ def _single_gym_env(env: Any) -> tuple[gym.Env, VecEnv]:
         return env.envs[0], env
     if isinstance(env, gym.Env):
         return env, DummyVecEnv([lambda: env])
-    raise TypeError(f"env must be a gymnasium env id, env or single-env DummyVecEnv (or a PettingZoo ParallelEnv), got {env!r}")
+    raise TypeError(
+        f"env must be a gymnasium env id, env or single-env DummyVecEnv (or a PettingZoo ParallelEnv), got {env!r}"
+    )
 
 
 class JointEnvAsParallel(ParallelEnv):
@@ -211,7 +213,7 @@ class _FacadeCallback(BaseCallback):
         extra = {
             "self": self.facade,
             "dones": np.array([bool(locals_.get("done", False))]),
-            "rewards": np.array([float(np.mean([rewards[a] for a in agents if a in rewards]))] if rewards else [0.0], dtype=np.float32),
+            "rewards": np.array([np.mean([rewards[a] for a in agents if a in rewards]) if rewards else 0.0], dtype=np.float32),
             "infos": [dict(infos.get(agents[0], {}))],
         }
         if locals_.get("joint_actions"):
@@ -283,7 +285,12 @@ def split_action_noise(noise: Any, structure: TeamStructure) -> dict[str, Action
     for agent in agents:
         if isinstance(noise, OrnsteinUhlenbeckActionNoise):
             out[agent] = OrnsteinUhlenbeckActionNoise(
-                part(mu), part(sigma), theta=noise._theta, dt=noise._dt, initial_noise=part(noise.initial_noise), dtype=noise._dtype
+                part(mu),
+                part(sigma),
+                theta=noise._theta,
+                dt=noise._dt,
+                initial_noise=part(noise.initial_noise),
+                dtype=noise._dtype,
             )
         else:
             out[agent] = NormalActionNoise(part(mu), part(sigma), dtype=noise._dtype)
@@ -355,7 +362,9 @@ class AENTeam:
         per_agent = {a: {"action_noise": noises[a], **dict((agent_kwargs or {}).get(a, {}))} for a in self.structure.agents}
         unknown = [a for a in (agent_kwargs or {}) if a not in per_agent]
         if unknown:
-            raise ValueError(f"agent_kwargs names unknown agents {unknown}; the team's agents are {list(self.structure.agents)}")
+            raise ValueError(
+                f"agent_kwargs names unknown agents {unknown}; the team's agents are {list(self.structure.agents)}"
+            )
         self.coordinator: Coordinator = make_team(
             self._parallel,
             self.algorithm,
