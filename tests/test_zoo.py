@@ -175,6 +175,22 @@ def test_facade_learns_predicts_saves_and_loads(tmp_path: Path):
     assert on_env.models["agent_0"].replay_buffer.size() == team.models["agent_0"].replay_buffer.size()
 
 
+def test_sb3_callbacks_see_the_facade_and_can_stop_the_team():
+    from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+
+    seen = {}
+
+    def spy(locals_, globals_):
+        seen.setdefault("model", locals_["self"])
+        seen["infos"] = locals_["infos"]
+        return True
+
+    team = _team()
+    team.learn(10_000, callback=[spy, StopTrainingOnMaxEpisodes(max_episodes=1)])
+    assert seen["model"] is team and isinstance(seen["infos"], list)
+    assert 0 < team.num_timesteps <= 40  # stopped after the first episode (horizon 40)
+
+
 def test_facade_refuses_what_it_cannot_train(tmp_path: Path):
     make = lambda: gym.make(COOPERATIVE_LIFT_ID)  # noqa: E731
     with pytest.raises(ValueError, match="n_envs: 1"):
@@ -233,6 +249,18 @@ def test_zoo_train_with_rl_zoo3_options_then_load_and_enjoy(tmp_path: Path, conf
     assert "Mean reward:" in out
     lengths = [int(line.split()[-1]) for line in out.splitlines() if line.startswith("Episode Length")]
     assert lengths and max(lengths) <= 25
+
+
+def test_zoo_trains_the_centralized_td3_baseline(tmp_path: Path, conf_file: Path):
+    from stable_baselines3 import TD3 as SB3TD3
+
+    logs = tmp_path / "logs"
+    zoo_main(["train", "--algo", "td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file), "-f", str(logs),
+              "-n", "100", "--eval-freq", "-1", "--seed", "0", "--num-threads", "1"])  # fmt: skip
+    final = _run_dir(logs, "td3") / "sb3_aen-CooperativeLift-v0.zip"
+    model = sb3_aen.TD3.load(final)
+    assert model.warmup_action_std == 0.3 and model.observation_space.shape == (6,)
+    assert isinstance(SB3TD3.load(final), SB3TD3)  # an ordinary TD3 zip
 
 
 def test_zoo_optimize_two_trials_then_train_trial_0(tmp_path: Path, conf_file: Path):

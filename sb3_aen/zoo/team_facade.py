@@ -472,7 +472,7 @@ class AENTeam:
         if isinstance(self._parallel, SpacesOnlyParallelEnv):
             raise RuntimeError(f"{type(self).__name__} was loaded without an env; call set_env(env) before learn()")
         if isinstance(callback, list):
-            callback = CallbackList(callback)
+            callback = CallbackList([c if isinstance(c, BaseCallback) else ConvertCallback(c) for c in callback])
         elif callback is None:
             callback = CallbackList([])
         elif not isinstance(callback, BaseCallback):
