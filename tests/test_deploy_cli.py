@@ -27,6 +27,7 @@ def zips(tmp_path_factory):
     except Exception as exc:
         pytest.skip(f"sb3_aen.AENTD3 is not importable yet: {exc}")
     folder = tmp_path_factory.mktemp("run")
+    (folder / "models").mkdir()
     for agent in ("left", "right"):
         AENTD3("MlpPolicy", _ArmView(), observation_layout=ObservationLayout.consecutive(6, [6]),
                partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32),

@@ -222,10 +222,11 @@ def run_deploy(args: argparse.Namespace) -> int:
         run.log.write_csv(out / f"run{i}_{'interp' if run.label.startswith('20') else 'hold'}.csv")
     plot = plot_runs({r.label: r.log for r in runs}, out / "command_profile.png",
                      title="commanded joint velocity: interpolated vs hold" if len(runs) > 1 else "")
+    plot_runs({r.label: r.log for r in runs}, out / "command_profile_start.png", title="first 2 s", window=(0.0, 2.0))
     rows = [r.row() for r in runs]
     (out / "summary.json").write_text(json.dumps({"runs": rows, "timing_s": runs[0].report.timing_table()}, indent=2))
     _print_table(rows)
-    print(f"run logs, {plot.name} and summary.json in {out}")
+    print(f"run logs, {plot.name} (and _start.png, the first 2 s) and summary.json in {out}")
     if not runs[0].success:
         print(f"replay failed: {_why_failed(runs[0])}", file=sys.stderr)
         return 1

@@ -92,11 +92,14 @@ def read_csv(path: str | Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def plot_runs(runs: Mapping[str, RunLog], path: str | Path, title: str = "") -> Path:
+def plot_runs(runs: Mapping[str, RunLog], path: str | Path, title: str = "",
+              window: tuple[float, float] | None = None) -> Path:
     """One figure: commanded velocity of each joint, pot height, and command change per tick, per run.
 
     :param runs: label -> run log (e.g. ``{"20 Hz interpolated": a, "4 Hz hold": b}``).
     :param path: PNG to write.
+    :param title: figure title.
+    :param window: ``(t_start, t_end)`` in seconds to zoom on (the 5-tick ramps are invisible over 50 s).
     """
     import matplotlib
 
@@ -119,6 +122,8 @@ def plot_runs(runs: Mapping[str, RunLog], path: str | Path, title: str = "") -> 
     axes[n].axhline(1.3, color="k", ls=":", lw=0.8)
     axes[n + 1].set_ylabel("max |du| per\ntick (rad/s)", fontsize=7)
     axes[n + 1].set_xlabel("time (s)")
+    if window is not None:
+        axes[0].set_xlim(*window)
     axes[0].legend(fontsize=7, loc="upper right")
     if title:
         fig.suptitle(title)
