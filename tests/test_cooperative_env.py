@@ -60,7 +60,7 @@ def test_reward_depends_on_partner_action():
 def test_unequal_speeds_tilt_the_bar_and_terminate():
     env = parallel_env(speeds=[1.0, 0.5], max_tilt=0.25)
     env.reset(seed=0)
-    for t in range(40):
+    for _ in range(40):
         _, r, term, trunc, info = env.step({a: np.array([1.0]) for a in env.agents})
         if term["agent_0"]:
             break
@@ -81,7 +81,7 @@ def test_coordinated_policy_succeeds_and_truncates():
         while env.agents:
             # both ends move at the slow actuator's pace: agent_0 commands half as much
             up = np.clip(4 * (obs["agent_0"][1] - obs["agent_0"][0]), -1, 1)
-            obs, r, term, trunc, info = env.step({"agent_0": np.array([0.5 * up]), "agent_1": np.array([up])})
+            obs, _, term, trunc, info = env.step({"agent_0": np.array([0.5 * up]), "agent_1": np.array([up])})
         assert trunc["agent_0"] and not term["agent_0"]
         successes.append(info["agent_0"]["is_success"])
     assert np.mean(successes) >= 0.9

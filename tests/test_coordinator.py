@@ -88,7 +88,7 @@ def test_centralized_env_is_the_joint_view():
     assert env.observation_space.shape == (3 * 2 + 2,)
     assert env.action_space.shape == (3,)
     obs, _ = env.reset(seed=0)
-    obs, r, term, trunc, _ = env.step(np.zeros(3, dtype=np.float32))
+    obs, r, _, _, _ = env.step(np.zeros(3, dtype=np.float32))
     assert env.observation_space.contains(obs) and isinstance(r, float)
 
 
@@ -111,7 +111,7 @@ def test_mismatched_spaces():
     views = make_views(env)
     wrong_obs = TD3("MlpPolicy", make_views(parallel_env(n_agents=3))["agent_1"], **tiny())
     ok = TD3("MlpPolicy", views["agent_0"], **tiny())
-    with pytest.raises(ValueError, match="agent 'agent_1'.*observation space"):
+    with pytest.raises(ValueError, match=r"agent 'agent_1'.*observation space"):
         Coordinator(env, {"agent_0": ok, "agent_1": wrong_obs})
     no_shared = TD3("MlpPolicy", make_views(env, include_shared=False)["agent_1"], **tiny())
     with pytest.raises(ValueError, match="shared features"):
@@ -125,7 +125,7 @@ def test_on_policy_is_not_supported():
     env = parallel_env()
     views = make_views(env)
     ppo = PPO("MlpPolicy", views["agent_1"], n_steps=64, batch_size=32)
-    with pytest.raises(TypeError, match="on-policy.*not support"):
+    with pytest.raises(TypeError, match=r"on-policy.*not support"):
         Coordinator(env, {"agent_0": TD3("MlpPolicy", views["agent_0"], **tiny()), "agent_1": ppo})
     with pytest.raises(TypeError, match="on-policy"):
         make_team(env, "PPO")
@@ -143,7 +143,7 @@ class DiscreteEnv(ParallelEnv):
 
 
 def test_env_without_box_spaces():
-    with pytest.raises(TypeError, match="action space of agent 'a'.*Box"):
+    with pytest.raises(TypeError, match=r"action space of agent 'a'.*Box"):
         make_views(DiscreteEnv())
     with pytest.raises(TypeError, match="PettingZoo ParallelEnv"):
         make_views(object())
@@ -286,6 +286,14 @@ def test_team_eval_callback_and_progress_bar(tmp_path):
     assert Coordinator.read_manifest(tmp_path / "best")["num_timesteps"] in (50, 100)
 
 
+def test_team_checkpoint_callback(tmp_path):
+    team = tiny_team()
+    team.learn(100, callback=TeamCheckpointCallback(save_freq=40, save_path=tmp_path, save_replay_buffers=True))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["team_40_steps", "team_80_steps"]
+    restored = Coordinator.load(tmp_path / "team_80_steps", parallel_env())
+    assert restored.num_timesteps == 80 and restored.models["agent_1"].replay_buffer.size() == 80
+
+
 def test_tensorboard_per_agent(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -350,7 +358,7 @@ def test_exception_in_a_learner_propagates_unchanged():
     with pytest.raises(FloatingPointError, match="critic diverged") as info:
         team.learn(200)
     notes = " ".join(getattr(info.value, "__notes__", []))
-    assert "agent 'agent_1'" in notes and "trained" in notes
+    assert "while agent 'agent_1' (TD3) was training" in notes
     assert team.num_timesteps == 51  # first train after learning_starts
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     del model.train  # the team is usable again afterwards
@@ -373,7 +381,7 @@ def test_exception_in_the_env_propagates_unchanged():
     env.step = step
     with pytest.raises(ConnectionError, match="simulator died") as info:
         team.learn(100)
-    assert "the env stepped" in " ".join(getattr(info.value, "__notes__", []))
+    assert "env.step()" in " ".join(getattr(info.value, "__notes__", []))
     assert all(m.num_timesteps == 29 for m in team.models.values())
 
 

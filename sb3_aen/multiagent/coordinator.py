@@ -23,9 +23,10 @@ import tempfile
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -35,6 +36,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
+from sb3_aen.aen_td3.layout import ObservationLayout
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 
 MANIFEST = "manifest.json"
@@ -87,20 +89,47 @@ class _TeamLogger(Logger):
             model.logger.dump(step=model.num_timesteps)
 
 
+class _JointStep(NamedTuple):
+    """What one ``env.step`` returned, plus the observation the next step starts from (a reset's, at an end)."""
+
+    obs: dict[str, np.ndarray]
+    shared: np.ndarray | None
+    rewards: dict[str, float]
+    terminations: dict[str, bool]
+    truncations: dict[str, bool]
+    infos: dict[str, dict]
+    done: bool
+    next_obs: dict[str, np.ndarray]
+    next_shared: np.ndarray | None
+
+    def locals(self) -> dict[str, Any]:
+        return {
+            "new_joint_obs": self.obs,
+            "rewards": self.rewards,
+            "terminations": self.terminations,
+            "truncations": self.truncations,
+            "infos": self.infos,
+            "done": self.done,
+        }
+
+
 class _AgentState:
     """Per-agent bookkeeping of one ``learn`` call: what SB3 keeps in ``collect_rollouts``' local variables."""
 
-    __slots__ = ("callback", "diag_obs", "diag_true", "ep_len", "ep_return", "episodes", "rollout_open", "steps")
+    __slots__ = (
+        "callback", "diag_obs", "diag_true", "ep_len", "ep_return", "episodes", "rollout_open", "steps", "track_aen",
+    )
 
-    def __init__(self, callback: BaseCallback) -> None:
+    def __init__(self, callback: BaseCallback, track_aen: bool) -> None:
         self.callback = callback
+        self.track_aen = track_aen
         self.rollout_open = False
         self.steps = 0
         self.episodes = 0
         self.ep_return = 0.0
         self.ep_len = 0
-        self.diag_obs: list[np.ndarray] = []
-        self.diag_true: list[np.ndarray] = []
+        self.diag_obs: deque[np.ndarray] = deque(maxlen=_AEN_DIAG_WINDOW)
+        self.diag_true: deque[np.ndarray] = deque(maxlen=_AEN_DIAG_WINDOW)
 
 
 def _note(exc: BaseException, text: str) -> None:
@@ -184,6 +213,8 @@ class Coordinator:
         self._last_shared: np.ndarray | None = None
         self._seed_pending = seed is not None
         self._interrupt_signum: int | None = None
+        self._stage: tuple[str, str | None] = ("start", None)
+        self._t_start = time.time()
         self._logger = _TeamLogger(self)
 
     # -- validation ----------------------------------------------------------------------------------
@@ -198,54 +229,51 @@ class Coordinator:
                 f"missing {missing}, extra (unknown agents) {extra}"
             )
         seen: dict[int, str] = {}
-        out = {}
         for agent in self.agents:
-            model = models[agent]
-            if id(model) in seen:
-                raise ValueError(f"agents {seen[id(model)]!r} and {agent!r} share one model object; give each its own")
-            seen[id(model)] = agent
-            if isinstance(model, OnPolicyAlgorithm):
-                raise TypeError(
-                    f"agent {agent!r}: {type(model).__name__} is an on-policy algorithm, which the Coordinator does not "
-                    "support (it drives SB3's off-policy loop: replay buffer, train_freq). Use an off-policy algorithm "
-                    "such as AENTD3, TD3, SAC, TQC or DDPG."
-                )
-            if not isinstance(model, OffPolicyAlgorithm):
-                raise TypeError(
-                    f"agent {agent!r}: expected an SB3 OffPolicyAlgorithm (AENTD3, TD3, SAC, ...), got {type(model).__name__}"
-                )
-            spec = self.specs[agent]
-            if model.observation_space != spec.observation_space:
-                raise ValueError(
-                    f"agent {agent!r}: the model's observation space {model.observation_space} does not match its view "
-                    f"{spec.observation_space} (own obs, then partners {list(spec.partners)}"
-                    f"{', then shared features' if spec.layout.shared else ''}). Build the model on "
-                    f"make_views(env)[{agent!r}]" + ("" if self.include_shared else " with include_shared=False")
-                )
-            if model.action_space != spec.action_space:
-                raise ValueError(
-                    f"agent {agent!r}: the model's action space {model.action_space} does not match the env's "
-                    f"action space for that agent {spec.action_space}"
-                )
-            if getattr(model, "n_envs", 1) != 1:
-                raise ValueError(f"agent {agent!r}: the model was built on {model.n_envs} envs; a team model uses one")
-            layout = getattr(model, "observation_layout", None)
-            if layout is not None:
-                from sb3_aen.aen_td3.layout import ObservationLayout
+            if id(models[agent]) in seen:
+                raise ValueError(f"agents {seen[id(models[agent])]!r} and {agent!r} share one model object; give each its own")
+            seen[id(models[agent])] = agent
+            self._check_model(agent, models[agent])
+        return {agent: models[agent] for agent in self.agents}
 
-                if ObservationLayout.coerce(layout) != spec.layout:
-                    raise ValueError(
-                        f"agent {agent!r}: the model's observation_layout {ObservationLayout.coerce(layout).to_dict()} "
-                        f"does not match its view's layout {spec.layout.to_dict()}"
-                    )
-            partner_space = getattr(model, "partner_action_space", None)
-            if partner_space is not None and partner_space != spec.partner_action_space:
-                raise ValueError(
-                    f"agent {agent!r}: the model's partner_action_space {partner_space} does not match the partners' "
-                    f"actions {list(spec.partners)} in the env {spec.partner_action_space}"
-                )
-            out[agent] = model
-        return out
+    def _check_model(self, agent: str, model: BaseAlgorithm) -> None:
+        if isinstance(model, OnPolicyAlgorithm):
+            raise TypeError(
+                f"agent {agent!r}: {type(model).__name__} is an on-policy algorithm, which the Coordinator does not "
+                "support (it drives SB3's off-policy loop: replay buffer, train_freq). Use an off-policy algorithm "
+                "such as AENTD3, TD3, SAC, TQC or DDPG."
+            )
+        if not isinstance(model, OffPolicyAlgorithm):
+            raise TypeError(
+                f"agent {agent!r}: expected an SB3 OffPolicyAlgorithm (AENTD3, TD3, SAC, ...), got {type(model).__name__}"
+            )
+        spec = self.specs[agent]
+        if model.observation_space != spec.observation_space:
+            raise ValueError(
+                f"agent {agent!r}: the model's observation space {model.observation_space} does not match its view "
+                f"{spec.observation_space} (own obs, then partners {list(spec.partners)}"
+                f"{', then shared features' if spec.layout.shared else ''}). Build the model on "
+                f"make_views(env)[{agent!r}]" + ("" if self.include_shared else " with include_shared=False")
+            )
+        if model.action_space != spec.action_space:
+            raise ValueError(
+                f"agent {agent!r}: the model's action space {model.action_space} does not match the env's "
+                f"action space for that agent {spec.action_space}"
+            )
+        if getattr(model, "n_envs", 1) != 1:
+            raise ValueError(f"agent {agent!r}: the model was built on {model.n_envs} envs; a team model uses one")
+        layout = getattr(model, "observation_layout", None)
+        if layout is not None and ObservationLayout.coerce(layout) != spec.layout:
+            raise ValueError(
+                f"agent {agent!r}: the model's observation_layout {ObservationLayout.coerce(layout).to_dict()} "
+                f"does not match its view's layout {spec.layout.to_dict()}"
+            )
+        partner_space = getattr(model, "partner_action_space", None)
+        if partner_space is not None and partner_space != spec.partner_action_space:
+            raise ValueError(
+                f"agent {agent!r}: the model's partner_action_space {partner_space} does not match the partners' "
+                f"actions {list(spec.partners)} in the env {spec.partner_action_space}"
+            )
 
     # -- the SB3 "model" face that team-level callbacks see --------------------------------------------
     @property
@@ -342,15 +370,7 @@ class Coordinator:
                 # SB3's _setup_learn then calls model.env.reset(), i.e. this agent's view of the fresh episode.
                 model._last_obs = None  # type: ignore[assignment]
 
-        states: dict[str, _AgentState] = {}
-        for agent, model in self.models.items():
-            total_i, cb = model._setup_learn(
-                int(total_timesteps), agent_callbacks.get(agent), reset_num_timesteps, f"{tb_log_name}_{agent}", False
-            )
-            states[agent] = _AgentState(cb)
-            states[agent].callback.on_training_start(
-                {"self": model, "total_timesteps": total_i, "callback": cb, "log_interval": log_interval}, globals()
-            )
+        states = self._setup_agents(int(total_timesteps), agent_callbacks, reset_num_timesteps, tb_log_name, log_interval)
         team_cb = self._init_team_callback(callback, progress_bar)
         team_cb.on_training_start(
             {"self": self, "total_timesteps": self._total_timesteps, "callback": team_cb, "log_interval": log_interval},
@@ -370,6 +390,29 @@ class Coordinator:
             raise
         finally:
             restore()
+        self._finish(states, team_cb)
+        if self._interrupt_signum is not None:
+            self._raise_interrupted(checkpoint_dir)
+        return self
+
+    def _setup_agents(
+        self, total_timesteps: int, agent_callbacks: dict, reset_num_timesteps: bool, tb_log_name: str, log_interval: int
+    ) -> dict[str, _AgentState]:
+        """Each model's own ``_setup_learn`` (counters, logger, its callbacks), then its ``on_training_start``."""
+        states: dict[str, _AgentState] = {}
+        for agent, model in self.models.items():
+            total_i, cb = model._setup_learn(
+                total_timesteps, agent_callbacks.get(agent), reset_num_timesteps, f"{tb_log_name}_{agent}", False
+            )
+            # Models with an AEN get the aen/mse_vs_true diagnostic (the ITD3 ablation has none).
+            track = hasattr(model, "estimate_partner_actions") and getattr(model, "has_aen", True)
+            states[agent] = _AgentState(cb, track)
+            cb.on_training_start({"self": model, "total_timesteps": total_i, "callback": cb, "log_interval": log_interval},
+                                 globals())
+        return states
+
+    @staticmethod
+    def _finish(states: dict[str, _AgentState], team_cb: BaseCallback) -> None:
         for st in states.values():
             if st.rollout_open:
                 st.callback.on_rollout_end()
@@ -379,15 +422,15 @@ class Coordinator:
             st.callback.on_training_end()
         team_cb.on_training_end()
 
-        if self._interrupt_signum is not None:
-            signum, self._interrupt_signum = self._interrupt_signum, None
-            path = None
-            if checkpoint_dir is not None:
-                path = str(self.save(checkpoint_dir, include_replay_buffers=True))
-                if self.verbose:
-                    print(f"Coordinator: interrupted by {signal.Signals(signum).name}; checkpoint saved to {path}")
-            raise TrainingInterrupted(signum, path)
-        return self
+    def _raise_interrupted(self, checkpoint_dir: str | os.PathLike | None) -> None:
+        signum, self._interrupt_signum = self._interrupt_signum, None
+        assert signum is not None
+        path = None
+        if checkpoint_dir is not None:
+            path = str(self.save(checkpoint_dir, include_replay_buffers=True))
+            if self.verbose:
+                print(f"Coordinator: interrupted by {signal.Signals(signum).name}; checkpoint saved to {path}")
+        raise TrainingInterrupted(signum, path)
 
     def _init_team_callback(self, callback: Any, progress_bar: bool) -> BaseCallback:
         from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
@@ -446,158 +489,159 @@ class Coordinator:
 
         return restore
 
-    def _run(self, states: dict[str, _AgentState], team_cb: BaseCallback, log_interval: int | None) -> bool:
-        env, models, specs, agents = self.env, self.models, self.specs, self.agents
-        shared_on = self._shared_on
-        start_time = time.time()
-        stage = "starting"
+    _STAGES = {
+        "act": "agent {agent!r} ({algo}) was choosing its action",
+        "env": "env.step() was running",
+        "reset": "env.reset() was running",
+        "store": "agent {agent!r} ({algo}) was storing its transition (or its callbacks were running)",
+        "team": "a team callback was running",
+        "train": "agent {agent!r} ({algo}) was training",
+    }
+
+    def _describe_stage(self) -> str:
+        kind, agent = self._stage
+        algo = type(self.models[agent]).__name__ if agent is not None else ""
+        what = self._STAGES.get(kind, "the team was starting").format(agent=agent, algo=algo)
+        return f"sb3_aen.Coordinator.learn stopped the team at joint step {self.num_timesteps}, while {what}"
+
+    def _run(self, states: dict[str, _AgentState], team_cb: BaseCallback, log_interval: int | None) -> None:
+        """The lock-step loop: SB3's ``collect_rollouts`` body, run for all models around one env step."""
+        self._t_start = time.time()
+        self._stage = ("start", None)
         try:
             while self.num_timesteps < self._total_timesteps:
-                # 1. every model acts on its own view, as in its own collect_rollouts
-                joint_actions: dict[str, np.ndarray] = {}
-                buffer_actions: dict[str, np.ndarray] = {}
-                for agent in agents:
-                    model, st = models[agent], states[agent]
-                    stage = f"agent {agent!r} ({type(model).__name__}) chose its action"
-                    if not st.rollout_open:
-                        # SB3 switches to eval mode at each rollout start; the recursive module walk is the
-                        # loop's largest fixed cost, so skip it when train() has not switched the mode since.
-                        if model.policy.training:
-                            model.policy.set_training_mode(False)
-                        st.steps = st.episodes = 0
-                        if model.use_sde:
-                            model.actor.reset_noise(1)  # type: ignore[operator]
-                        st.callback.on_rollout_start()
-                        st.rollout_open = True
-                    if model.use_sde and model.sde_sample_freq > 0 and st.steps % model.sde_sample_freq == 0:
-                        model.actor.reset_noise(1)  # type: ignore[operator]
-                    action, buffer_action = model._sample_action(model.learning_starts, model.action_noise, 1)
-                    joint_actions[agent] = action[0]
-                    buffer_actions[agent] = buffer_action
-
-                # 2. the joint action steps the env once
-                stage = "the env stepped"
                 joint_obs = self._last_joint_obs
-                assert joint_obs is not None
-                new_obs, rewards, terms, truncs, infos = env.step(joint_actions)
-                self.num_timesteps += 1
-                self._check_joint(new_obs, "step")
-                done = any(terms.get(a, False) or truncs.get(a, False) for a in agents)
-                final_shared = self._shared_now() if shared_on else None
-                next_obs, next_shared = new_obs, final_shared
-                if done:
-                    self._episode_num += 1
-                    stage = "the env reset"
-                    self._reset_env()
-                    next_obs, next_shared = self._last_joint_obs, self._last_shared  # type: ignore[assignment]
-                else:
-                    self._last_joint_obs, self._last_shared = new_obs, final_shared
-
-                # 3. every model records its transition, with SB3's callback/bookkeeping order
-                stop = False
-                for agent in agents:
-                    model, st, spec = models[agent], states[agent], specs[agent]
-                    stage = f"agent {agent!r} ({type(model).__name__}) stored its transition"
-                    reward = float(rewards.get(agent, 0.0))
-                    st.ep_return += reward
-                    st.ep_len += 1
-                    info = dict(infos.get(agent, {}))
-                    view_next = spec.observation(next_obs, next_shared)[None]
-                    if done:
-                        terminated = bool(terms.get(agent, False))
-                        info["terminal_observation"] = spec.observation(new_obs, final_shared)
-                        # An agent whose episode ended only because the team's did is cut off, not terminal.
-                        info["TimeLimit.truncated"] = not terminated
-                        info["episode"] = {"r": round(st.ep_return, 6), "l": st.ep_len, "t": round(time.time() - start_time, 6)}
-                        st.ep_return, st.ep_len = 0.0, 0
-                    dones = np.array([done])
-                    if hasattr(model, "estimate_partner_actions") and getattr(model, "has_aen", True):
-                        st.diag_obs.append(model._last_obs[0])  # type: ignore[index]
-                        st.diag_true.append(spec.partner_actions(joint_actions))
-                        if len(st.diag_obs) > _AEN_DIAG_WINDOW:
-                            del st.diag_obs[0], st.diag_true[0]
-
-                    model.num_timesteps += 1
-                    st.steps += 1
-                    cb = st.callback
-                    cb.update_locals(
-                        {
-                            "self": model,
-                            "env": model.env,
-                            "actions": joint_actions[agent][None],
-                            "buffer_actions": buffer_actions[agent],
-                            "new_obs": view_next,
-                            "rewards": np.array([reward], dtype=np.float32),
-                            "dones": dones,
-                            "infos": [info],
-                            "num_collected_steps": st.steps,
-                            "num_collected_episodes": st.episodes,
-                            "callback": cb,
-                        }
-                    )
-                    if not cb.on_step():
-                        # As in SB3: a stopping callback ends the rollout before the transition is stored.
-                        stop = True
-                        continue
-                    model._update_info_buffer([info], dones)
-                    model._store_transition(
-                        model.replay_buffer,  # type: ignore[arg-type]
-                        buffer_actions[agent],
-                        view_next,
-                        np.array([reward], dtype=np.float32),
-                        dones,
-                        [info],
-                    )
-                    model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
-                    model._on_step()
-                    if done:
-                        st.episodes += 1
-                        model._episode_num += 1
-                        if model.action_noise is not None:
-                            model.action_noise.reset()
-                        if log_interval is not None and model._episode_num % log_interval == 0:
-                            self._record_aen_error(model, st)
-                            model.dump_logs()
-
-                # 4. team-level callbacks see the joint step
-                stage = "a team callback ran"
-                team_cb.update_locals(
-                    {
-                        "self": self,
-                        "joint_obs": joint_obs,
-                        "joint_actions": joint_actions,
-                        "rewards": rewards,
-                        "terminations": terms,
-                        "truncations": truncs,
-                        "infos": infos,
-                        "new_joint_obs": new_obs,
-                        "done": done,
-                    }
-                )
-                if not team_cb.on_step():
-                    stop = True
-                if stop:
-                    return False
-
-                # 5. each model trains on its own schedule (train_freq, gradient_steps, learning_starts)
-                for agent in agents:
-                    model, st = models[agent], states[agent]
-                    if should_collect_more_steps(model.train_freq, st.steps, st.episodes):  # type: ignore[arg-type]
-                        continue
-                    st.callback.on_rollout_end()
-                    st.rollout_open = False
-                    if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
-                        gradient_steps = model.gradient_steps if model.gradient_steps >= 0 else st.steps
-                        if gradient_steps > 0:
-                            stage = f"agent {agent!r} ({type(model).__name__}) trained"
-                            model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
-
+                joint_actions, buffer_actions = {}, {}
+                for agent in self.agents:
+                    joint_actions[agent], buffer_actions[agent] = self._act(agent, states[agent])
+                step = self._step_env(joint_actions)
+                keep_going = True
+                for agent in self.agents:
+                    keep_going &= self._record(agent, states[agent], step, joint_actions, buffer_actions[agent], log_interval)
+                self._stage = ("team", None)
+                team_cb.update_locals({"self": self, "joint_obs": joint_obs, "joint_actions": joint_actions, **step.locals()})
+                keep_going &= bool(team_cb.on_step())
+                if not keep_going:
+                    return
+                for agent in self.agents:
+                    self._maybe_train(agent, states[agent])
                 if self._interrupt_signum is not None:
-                    return False
+                    return
         except Exception as exc:
-            _note(exc, f"sb3_aen.Coordinator.learn stopped the team at joint step {self.num_timesteps}: raised after {stage}")
+            _note(exc, self._describe_stage())
             raise
+
+    def _act(self, agent: str, st: _AgentState) -> tuple[np.ndarray, np.ndarray]:
+        """The model picks its action on its own view (its noise; random before ``learning_starts``)."""
+        model = self.models[agent]
+        self._stage = ("act", agent)
+        if not st.rollout_open:
+            # SB3 switches to eval mode at each rollout start; the recursive module walk is the loop's
+            # largest fixed cost, so skip it when train() has not switched the mode since.
+            if model.policy.training:
+                model.policy.set_training_mode(False)
+            st.steps = st.episodes = 0
+            if model.use_sde:
+                model.actor.reset_noise(1)  # type: ignore[operator]
+            st.callback.on_rollout_start()
+            st.rollout_open = True
+        if model.use_sde and model.sde_sample_freq > 0 and st.steps % model.sde_sample_freq == 0:
+            model.actor.reset_noise(1)  # type: ignore[operator]
+        action, buffer_action = model._sample_action(model.learning_starts, model.action_noise, 1)
+        return action[0], buffer_action
+
+    def _step_env(self, joint_actions: dict[str, np.ndarray]) -> _JointStep:
+        """Step the joint env once; on the end of an episode reset it (the next observation is the reset's)."""
+        self._stage = ("env", None)
+        new_obs, rewards, terms, truncs, infos = self.env.step(joint_actions)
+        self.num_timesteps += 1
+        self._check_joint(new_obs, "step")
+        done = any(terms.get(a, False) or truncs.get(a, False) for a in self.agents)
+        final_shared = self._shared_now()
+        if done:
+            self._episode_num += 1
+            self._stage = ("reset", None)
+            self._reset_env()
+        else:
+            self._last_joint_obs, self._last_shared = new_obs, final_shared
+        return _JointStep(new_obs, final_shared, rewards, terms, truncs, infos, done,
+                          self._last_joint_obs, self._last_shared)  # type: ignore[arg-type]
+
+    def _record(
+        self,
+        agent: str,
+        st: _AgentState,
+        step: _JointStep,
+        joint_actions: dict[str, np.ndarray],
+        buffer_action: np.ndarray,
+        log_interval: int | None,
+    ) -> bool:
+        """One agent's share of SB3's step bookkeeping, in SB3's order; False if its callbacks stop it."""
+        model, spec = self.models[agent], self.specs[agent]
+        self._stage = ("store", agent)
+        reward = float(step.rewards.get(agent, 0.0))
+        st.ep_return += reward
+        st.ep_len += 1
+        info = dict(step.infos.get(agent, {}))
+        new_obs = spec.observation(step.next_obs, step.next_shared)[None]
+        if step.done:
+            info["terminal_observation"] = spec.observation(step.obs, step.shared)
+            # An agent whose episode ended only because the team's did is cut off, not terminal.
+            info["TimeLimit.truncated"] = not bool(step.terminations.get(agent, False))
+            info["episode"] = {"r": round(st.ep_return, 6), "l": st.ep_len, "t": round(time.time() - self._t_start, 6)}
+            st.ep_return, st.ep_len = 0.0, 0
+        dones = np.array([step.done])
+        rewards = np.array([reward], dtype=np.float32)
+        if st.track_aen:
+            st.diag_obs.append(model._last_obs[0])  # type: ignore[index]
+            st.diag_true.append(spec.partner_actions(joint_actions))
+
+        model.num_timesteps += 1
+        st.steps += 1
+        st.callback.update_locals(
+            {
+                "self": model,
+                "env": model.env,
+                "actions": joint_actions[agent][None],
+                "buffer_actions": buffer_action,
+                "new_obs": new_obs,
+                "rewards": rewards,
+                "dones": dones,
+                "infos": [info],
+                "num_collected_steps": st.steps,
+                "num_collected_episodes": st.episodes,
+                "callback": st.callback,
+            }
+        )
+        if not st.callback.on_step():
+            # As in SB3: a stopping callback ends the rollout before the transition is stored.
+            return False
+        model._update_info_buffer([info], dones)
+        model._store_transition(model.replay_buffer, buffer_action, new_obs, rewards, dones, [info])  # type: ignore[arg-type]
+        model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
+        model._on_step()
+        if step.done:
+            st.episodes += 1
+            model._episode_num += 1
+            if model.action_noise is not None:
+                model.action_noise.reset()
+            if log_interval is not None and model._episode_num % log_interval == 0:
+                self._record_aen_error(model, st)
+                model.dump_logs()
         return True
+
+    def _maybe_train(self, agent: str, st: _AgentState) -> None:
+        """Train when the model's rollout is complete (its train_freq), past its learning_starts, as SB3 does."""
+        model = self.models[agent]
+        if should_collect_more_steps(model.train_freq, st.steps, st.episodes):  # type: ignore[arg-type]
+            return
+        st.callback.on_rollout_end()
+        st.rollout_open = False
+        if model.num_timesteps > 0 and model.num_timesteps > model.learning_starts:
+            gradient_steps = model.gradient_steps if model.gradient_steps >= 0 else st.steps
+            if gradient_steps > 0:
+                self._stage = ("train", agent)
+                model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
 
     def _record_aen_error(self, model: BaseAlgorithm, st: _AgentState) -> None:
         """Log ``aen/mse_vs_true``: the AEN's error against the partners' true actions, which only the team knows."""
@@ -768,7 +812,9 @@ class Coordinator:
             if load_replay_buffers and entry.get("replay_buffer"):
                 model.load_replay_buffer(Path(path) / entry["replay_buffer"])
             models[agent] = model
-        team = cls(env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose)
+        team = cls(
+            env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose
+        )
         # The checkpoint's env state is not saved, so a resumed run starts a new episode (seeded only on a
         # fresh team's first reset).
         team._seed_pending = False
