@@ -159,13 +159,16 @@ def test_facade_learns_predicts_saves_and_loads(tmp_path: Path):
     np.testing.assert_allclose(loaded.predict(batch, deterministic=True)[0], actions, atol=1e-6)
     with pytest.raises(RuntimeError, match="loaded without an env"):
         loaded.learn(10)
+    loaded.set_env(gym.make(COOPERATIVE_LIFT_ID))
+    loaded.learn(20, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 140 and loaded.models["agent_1"].num_timesteps == 140
     # the per-agent zips load as ordinary models, the folder as a Coordinator
     assert isinstance(AENTD3.load(folder / "agent_1.zip"), AENTD3)
     assert isinstance(Coordinator.load(folder, env=team._parallel), Coordinator)
 
     # load onto an env, evaluate with SB3, continue training
     on_env = AENTeam.load(path, env=COOPERATIVE_LIFT_ID, seed=1)
-    mean, _ = evaluate_policy(on_env, on_env.get_env(), n_eval_episodes=2, deterministic=True)
+    mean, _ = evaluate_policy(on_env, on_env.get_env(), n_eval_episodes=2, deterministic=True, warn=False)
     assert np.isfinite(mean)
     on_env.learn(30, reset_num_timesteps=False)
     assert on_env.num_timesteps == 150
@@ -240,7 +243,7 @@ def test_zoo_train_with_rl_zoo3_options_then_load_and_enjoy(tmp_path: Path, conf
     team = AENTeam.load(final, env=gym.make(COOPERATIVE_LIFT_ID, horizon=25))
     model = team.models["agent_0"]
     assert model.batch_size == 32 and model.warmup_action_std == 0.3 and model.policy.net_arch == [32, 32]
-    mean, _ = evaluate_policy(team, team.get_env(), n_eval_episodes=3, deterministic=True)
+    mean, _ = evaluate_policy(team, team.get_env(), n_eval_episodes=3, deterministic=True, warn=False)
     assert np.isfinite(mean)
 
     capsys.readouterr()

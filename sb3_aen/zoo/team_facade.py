@@ -402,9 +402,10 @@ class AENTeam:
         self.coordinator = Coordinator(
             self._parallel, old.models, seed=old.seed, include_shared=old.include_shared, verbose=old.verbose
         )
+        # The new env starts a fresh episode, unseeded (as after Coordinator.load); counters carry over.
         self.coordinator._seed_pending = False
         self.coordinator.num_timesteps = old.num_timesteps
-        self.coordinator._episode_num = old._episode_num
+        self.coordinator._episode_num = getattr(old, "_episode_num", 0)
 
     def get_vec_normalize_env(self) -> None:
         return None
