@@ -272,10 +272,19 @@ def test_changed_onnx_file_is_detected(pendulum_zip, tmp_path):
 def test_deploy_imports_without_torch_or_sb3(pendulum_zip, tmp_path):
     """Run the controller side in a fresh interpreter where torch and SB3 cannot even be imported."""
     out = export_policy(pendulum_zip, tmp_path / "exp", parity_samples=0)
+
+    class Central(_ArmView):
+        def __init__(self):
+            super().__init__()
+            self.action_space = spaces.Box(-0.04, 0.04, shape=(6,), dtype=np.float32)
+
+    lift_out = export_policy(TD3("MlpPolicy", Central(), policy_kwargs=dict(net_arch=[16]), device="cpu"),
+                             tmp_path / "lift", name="team", observation_fields="two_arm_lift", parity_samples=0)
     script = textwrap.dedent(f"""
         import sys
         class Block:
-            BLOCKED = ("torch", "stable_baselines3", "matplotlib", "mujoco", "robosuite", "rtde_control")
+            BLOCKED = ("torch", "stable_baselines3", "gymnasium", "pettingzoo", "matplotlib", "mujoco", "robosuite",
+                       "rtde_control", "rtde_receive")
             def find_spec(self, name, path=None, target=None):
                 if name.split(".")[0] in self.BLOCKED:
                     raise ImportError(f"blocked in this test: {{name}}")
@@ -286,7 +295,14 @@ def test_deploy_imports_without_torch_or_sb3(pendulum_zip, tmp_path):
         p = d.OnnxPolicy.from_folder({str(out)!r})
         a = p(np.zeros(3, dtype=np.float32))
         assert a.shape == (1,)
-        heavy = [m for m in ("torch", "stable_baselines3", "matplotlib", "mujoco") if m in sys.modules]
+        # The whole controller runs too: policy -> interpolator -> safety filter -> backend -> CSV log.
+        from sb3_aen.deploy.controller import lift_layout
+        lift = d.TeamPolicy({str(lift_out)!r})
+        backend = d.KinematicBackend({{"left": [0.0] * 6, "right": [0.0] * 6}}, virtual_time=True)
+        loop, log = d.build_controller(lift, backend)
+        assert loop.run(max_ticks=20).ticks == 20 and lift.layout == lift_layout()
+        log.write_csv({str(tmp_path / "run.csv")!r})
+        heavy = [m for m in ("torch", "stable_baselines3", "gymnasium", "matplotlib", "mujoco") if m in sys.modules]
         assert not heavy, heavy
         print("ok")
     """)
@@ -294,3 +310,12 @@ def test_deploy_imports_without_torch_or_sb3(pendulum_zip, tmp_path):
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().endswith("ok")
+
+
+def test_plain_import_of_deploy_leaves_torch_and_sb3_unloaded():
+    """With everything installed, ``import sb3_aen.deploy`` alone must not pull in the learners."""
+    script = "import sys, sb3_aen.deploy; print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "[]"
