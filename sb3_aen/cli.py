@@ -157,7 +157,8 @@ def _video(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.video import record_run_video
 
     info = record_run_video(args.run, args.out, backend=args.backend, delta=args.delta, width=args.width,
-                            height=args.height, camera=args.camera, max_steps=args.max_steps)
+                            height=args.height, camera=args.camera, max_steps=args.max_steps,
+                            frame_every=args.frame_every)
     print(f"written: {info['path']} ({info['frames']} frames; final pot height {info.get('pot_height', float('nan')):.3f} m, "
           f"success {info.get('is_success')})")
     return 0
@@ -286,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=_positive_int, default=360)
     p.add_argument("--camera", default="frontview", help="robosuite camera (frontview, agentview, birdview, ...)")
     p.add_argument("--max-steps", type=_positive_int, default=None, help="stop after this many steps")
+    p.add_argument("--frame-every", type=_positive_int, default=1,
+                   help="keep every k-th frame (CPU rendering takes ~0.2-0.6 s a frame; default 1)")
     p.set_defaults(func=_video)
 
     p = sub.add_parser("seeds", help="several seeds in parallel processes, one summary (successes out of N)",

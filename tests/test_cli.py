@@ -97,7 +97,6 @@ def test_export_and_deploy_are_mounted(lift_run, tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     assert main(["export", str(lift_run), "--out", str(tmp_path / "exp"), "--parity-samples", "16"]) == 0
     assert (tmp_path / "exp" / "manifest.json").is_file()
-    assert main(["deploy", "--help"]) if False else True  # mounted: parsed below
     with pytest.raises(SystemExit):
         main(["deploy", "--help"])
     assert "--sim" in capsys.readouterr().out

@@ -144,7 +144,7 @@ def test_evaluate_run_and_bare_checkpoints(runs):
     assert bare["episodes"] == 1
     with pytest.raises(ConfigError, match="checkpoint observes"):
         evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": False, "horizon": 5})
-    with pytest.raises(ConfigError, match="does not match"):
+    with pytest.raises(ConfigError, match=r"agent 'left': the checkpoint observes Box\(14,\).*Box\(12,\)"):
         evaluate_run(runs["team"], env_overrides={"shared_features": False})
     with pytest.raises(RunError, match="one agent of a team"):
         evaluate_checkpoint(runs["team"] / "team" / "left.zip")
@@ -207,9 +207,12 @@ def test_seeds_run_in_parallel_and_resume_skips_finished_seeds(tmp_path):
     stamp = (tmp_path / "aen_td3_seed0" / "run.json").stat().st_mtime
     with pytest.raises(RunError, match="--resume"):
         run_seeds("aen_td3", "0-1", tmp_path, jobs=1, timesteps=60, verbose=0, **COOP)
-    again = run_seeds("aen_td3", "0-2", tmp_path, jobs=1, timesteps=60, resume=True, eval_freq=0, verbose=0, **COOP)
-    assert again["n"] == 3 and again["complete"] == 3
+    # a broken seed (no checkpoint) is rerun, the finished one is kept as it is
+    os.remove(tmp_path / "aen_td3_seed1" / "team" / "left.zip")
+    again = run_seeds("aen_td3", "0-1", tmp_path, jobs=1, timesteps=60, resume=True, eval_freq=0, verbose=0, **COOP)
+    assert again["n"] == 2 and again["complete"] == 2 and again["successes"] in (0, 1, 2)
     assert (tmp_path / "aen_td3_seed0" / "run.json").stat().st_mtime == stamp
+    assert (tmp_path / "aen_td3_seed1" / "team" / "left.zip").is_file()
 
 
 def test_resume_an_interrupted_run(tmp_path, monkeypatch):

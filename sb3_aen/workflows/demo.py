@@ -207,7 +207,7 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
         best = shipped.get("aen_td3") or shipped.get("td3")
         try:
             if best is not None:
-                _cli(log, ["video", best, "--out", out / "video.gif", "--width", 320, "--height", 240])
+                _cli(log, ["video", best, "--out", out / "video.gif", "--width", 240, "--height", 180, "--frame-every", 4])
             else:
                 _scripted_video(out / "video.gif")
                 log.note(f"written: {out / 'video.gif'} (scripted reference lift; no shipped checkpoint to film)")
@@ -255,12 +255,13 @@ def _replay_summary(folder: Path) -> dict[str, Any]:
 
 
 def _scripted_video(path: Path) -> None:
-    from sb3_aen.envs.two_arm_lift import ScriptedLift, record_episode
+    from sb3_aen.envs.two_arm_lift import ScriptedLift
     from sb3_aen.workflows.envs import make_parallel_env
+    from sb3_aen.workflows.video import record_policy_video
 
-    env = make_parallel_env("two_arm_lift", "mujoco", {"render_mode": "rgb_array", "render_width": 320, "render_height": 240})
+    env = make_parallel_env("two_arm_lift", "mujoco", {"render_mode": "rgb_array", "render_width": 240, "render_height": 180})
     try:
-        record_episode(env, ScriptedLift(env.model), path)
+        record_policy_video(env, ScriptedLift(env.model), path, frame_every=4)
     finally:
         env.close()
 

@@ -156,10 +156,33 @@ def load_team(path: str | os.PathLike, env: Any) -> Any:
     except FileNotFoundError as exc:
         raise RunError(str(exc)) from None
     except ValueError as exc:
-        text = str(exc).split("\n")[0]
-        if "does not match" in text:
-            raise SpaceMismatchError(f"{path}: {text}") from None
-        raise RunError(f"{path}: {text}") from None
+        if "does not match" in str(exc):
+            raise SpaceMismatchError(_team_mismatch(path, env) or f"{path}: {' '.join(str(exc).split())}") from None
+        raise RunError(f"{path}: {' '.join(str(exc).split())}") from None
+
+
+def _team_mismatch(path: str | os.PathLike, env: Any) -> str | None:
+    """A one-line account of which agent's spaces do not fit ``env`` (shapes only)."""
+    from sb3_aen.multiagent import Coordinator, make_view_specs
+    from sb3_aen.multiagent.coordinator import _import_qualname
+
+    try:
+        manifest = Coordinator.read_manifest(path)
+        specs = make_view_specs(env, include_shared=manifest.get("include_shared", True))
+        for agent in manifest["agents"]:
+            model = _import_qualname(manifest["algorithms"][agent]).load(Path(path) / manifest["files"][agent]["model"], device="cpu")
+            spec = specs.get(agent)
+            if spec is None:
+                return f"{path}: the env has no agent {agent!r} (it has {list(specs)})"
+            if model.observation_space.shape != spec.observation_space.shape or model.action_space.shape != spec.action_space.shape:
+                return (
+                    f"{path}: agent {agent!r}: the checkpoint observes {_space_text(model.observation_space)} and acts in "
+                    f"{_space_text(model.action_space)}, but its view of the env gives {_space_text(spec.observation_space)} / "
+                    f"{_space_text(spec.action_space)} (check env_kwargs such as shared_features)"
+                )
+    except Exception:  # the generic message is still right
+        return None
+    return None
 
 
 def run_env_kwargs(

@@ -40,6 +40,34 @@ class _TeamPolicy:
         return self.team.predict(obs, deterministic=True, shared_obs=shared)
 
 
+def record_policy_video(
+    env: Any, policy: Any, path: str | os.PathLike, frame_every: int = 1, fps: float | None = None,
+    max_steps: int | None = None,
+) -> dict[str, Any]:
+    """One episode of ``policy`` (``{agent: obs} -> {agent: action}``) on a rendering PettingZoo env, keeping every
+    ``frame_every``-th frame (software rendering costs ~0.2-0.6 s a frame on a CPU); played back at the env's
+    rate by default (``fps = render_fps / frame_every``)."""
+    from sb3_aen.envs.two_arm_lift import write_video
+
+    if frame_every < 1:
+        raise ConfigError(f"frame_every must be >= 1, got {frame_every}")
+    obs, infos = env.reset()
+    if hasattr(policy, "reset"):
+        policy.reset()
+    frames = [env.render()]
+    last = next(iter(infos.values()), {})
+    steps = 0
+    while env.agents and (max_steps is None or steps < max_steps):
+        obs, _, _, _, infos = env.step(policy(obs))
+        last = next(iter(infos.values()), last)
+        steps += 1
+        if steps % frame_every == 0 or not env.agents:
+            frames.append(env.render())
+    rate = fps or env.metadata.get("render_fps", 4) / frame_every
+    out = write_video(frames, path, fps=rate)
+    return {**last, "path": str(out), "frames": len(frames), "steps": steps}
+
+
 def record_run_video(
     run_dir: str | os.PathLike,
     out_file: str | os.PathLike,
@@ -50,13 +78,13 @@ def record_run_video(
     camera: str = "frontview",
     fps: float | None = None,
     max_steps: int | None = None,
+    frame_every: int = 1,
 ) -> dict[str, Any]:
-    """Render one noise-free episode of the run's policy to ``out_file`` (``.gif`` or ``.mp4``).
+    """Render one noise-free episode of the run's policy to ``out_file`` (``.gif`` or ``.mp4``); ``frame_every=k``
+    keeps every k-th step's frame (faster to render, played back at the same speed).
 
     :return: the last step's info (``pot_height``, ``is_success``, ...) plus ``path`` and ``frames``.
     """
-    from sb3_aen.envs.two_arm_lift import record_episode
-
     run = read_run(run_dir)
     if run.env != "two_arm_lift":
         raise ConfigError(f"{run.path}: the {run.env} env does not render; videos exist for the two-arm lift only")
@@ -76,6 +104,6 @@ def record_run_video(
             model = load_single(run.model_path, probe)
             probe.close()
             policy = _CentralizedPolicy(model, env)
-        return record_episode(env, policy, out_file, fps=fps, max_steps=max_steps)
+        return record_policy_video(env, policy, out_file, frame_every=frame_every, fps=fps, max_steps=max_steps)
     finally:
         env.close()
