@@ -42,6 +42,90 @@ def _pin_one_core() -> str:
         return "not pinned"
 
 
+VARIANTS = ("robosuite", "mujoco", "bare")
+LABELS = {"robosuite": "robosuite backend", "mujoco": "mujoco backend", "bare": "bare mj_step (same model)"}
+
+
+def scripted_actions(env) -> list[dict]:
+    """The action sequence: the scripted reference lift, closed loop on ``env``."""
+    from sb3_aen.envs.two_arm_lift import ScriptedLift
+
+    obs, _ = env.reset()
+    controller = ScriptedLift(env.model)
+    actions = []
+    while env.agents:
+        actions.append(controller(obs))
+        obs, *_ = env.step(actions[-1])
+    return actions
+
+
+class BarePhysics:
+    """``mj_step(model, data, nstep)`` on the native backend's compiled model with the same controls."""
+
+    def __init__(self, backend, actions: list[dict]) -> None:
+        import mujoco
+        import numpy as np
+
+        from sb3_aen.envs.two_arm_lift.task import ACTUATED_JOINTS, AGENTS
+
+        self.mujoco, self.backend = mujoco, backend
+        self.model, self.data = backend.model, mujoco.MjData(backend.model)
+        self.velocities = np.zeros((len(actions), 2, 6))
+        for k, a in enumerate(actions):
+            for r, agent in enumerate(AGENTS):
+                self.velocities[k, r, list(ACTUATED_JOINTS)] = a[agent]
+
+    def reset(self) -> None:
+        self.backend.start_state.restore(self.model, self.data)
+
+    def step(self, k: int) -> None:
+        layout = self.backend.layout
+        self.data.ctrl[layout.int_actuators] = self.velocities[k]
+        self.data.ctrl[layout.vel_actuators] = self.velocities[k]
+        self.mujoco.mj_step(self.model, self.data, nstep=self.backend.n_substeps)
+
+
+def time_interleaved(env_rs, env_mj, bare: BarePhysics, actions, robosuite_steps: int, repeats: int):
+    """Seconds spent and steps taken per (variant, clock).
+
+    The three variants advance through the same episode in lock-step, so load from other processes on
+    a shared machine hits all three alike. Two clocks: wall time, and this process's CPU time (what
+    one core delivers, unaffected by waiting for the CPU).
+    """
+    spent = {(v, c): 0.0 for v in VARIANTS for c in ("wall", "cpu")}
+    count = dict.fromkeys(VARIANTS, 0)
+
+    def timed(variant, fn, *args):
+        wall, cpu = time.perf_counter(), time.process_time()
+        fn(*args)
+        spent[(variant, "wall")] += time.perf_counter() - wall
+        spent[(variant, "cpu")] += time.process_time() - cpu
+        count[variant] += 1
+
+    for _ in range(repeats):
+        env_rs.reset()
+        env_mj.reset()
+        bare.reset()
+        for k, action in enumerate(actions):
+            if count["robosuite"] < robosuite_steps:
+                timed("robosuite", env_rs.step, action)
+            timed("mujoco", env_mj.step, action)
+            timed("bare", bare.step, k)
+    return spent, count
+
+
+def time_reset(env, action, resets: int) -> float:
+    """Median seconds of ``env.reset()`` after one step."""
+    samples = []
+    for _ in range(resets):
+        if env.agents:
+            env.step(action)
+        start = time.perf_counter()
+        env.reset()
+        samples.append(time.perf_counter() - start)
+    return statistics.median(samples)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robosuite-steps", type=int, default=200, help="control steps timed on robosuite")
@@ -51,10 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     pinned = _pin_one_core()
 
     import mujoco
-    import numpy as np
 
-    from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env
-    from sb3_aen.envs.two_arm_lift.task import ACTUATED_JOINTS, AGENTS
+    from sb3_aen.envs.two_arm_lift import parallel_env
 
     t0 = time.perf_counter()
     env_mj = parallel_env(backend="mujoco")
@@ -66,88 +148,31 @@ def main(argv: list[str] | None = None) -> int:
     parallel_env(backend="mujoco").close()
     build_mj_cached = time.perf_counter() - t0
 
-    # the action sequence: the scripted lift on the native backend
-    obs, _ = env_mj.reset()
-    ctl = ScriptedLift(env_mj.model)
-    actions = []
-    while env_mj.agents:
-        a = ctl(obs)
-        actions.append(a)
-        obs, *_ = env_mj.step(a)
-    n_total = len(actions)
-
-    # bare physics: a second MjData on the native backend's compiled model, same controls, no env
-    backend = env_mj.backend
-    bare_model, bare_data = backend.model, mujoco.MjData(backend.model)
-    int_ids, vel_ids, nstep = backend.layout.int_actuators, backend.layout.vel_actuators, backend.n_substeps
-    velocities = np.zeros((n_total, 2, 6))
-    for k, a in enumerate(actions):
-        for r, agent in enumerate(AGENTS):
-            velocities[k, r, list(ACTUATED_JOINTS)] = a[agent]
-
-    def bare_step(k):
-        bare_data.ctrl[int_ids] = velocities[k]
-        bare_data.ctrl[vel_ids] = velocities[k]
-        mujoco.mj_step(bare_model, bare_data, nstep=nstep)
-
-    # Interleaved, step by step: the three variants advance through the same episode in lock-step, so
-    # load from other processes on a shared machine hits all three alike. Both clocks are kept: wall
-    # time and this process's CPU time (what one core delivers, unaffected by waiting for the CPU).
-    clocks = {"wall": time.perf_counter, "cpu": time.process_time}
-    spent = {(v, c): 0.0 for v in ("robosuite", "mujoco", "bare") for c in clocks}
-    count = {"robosuite": 0, "mujoco": 0, "bare": 0}
-
-    def timed(variant, fn):
-        w, c = time.perf_counter(), time.process_time()
-        fn()
-        spent[(variant, "wall")] += time.perf_counter() - w
-        spent[(variant, "cpu")] += time.process_time() - c
-        count[variant] += 1
-
-    n_rs = min(args.robosuite_steps, n_total)
-    for _ in range(args.repeats):
-        env_rs.reset()
-        env_mj.reset()
-        backend.start_state.restore(bare_model, bare_data)
-        for k in range(n_total):
-            if count["robosuite"] < n_rs:
-                timed("robosuite", lambda k=k: env_rs.step(actions[k]))
-            timed("mujoco", lambda k=k: env_mj.step(actions[k]))
-            timed("bare", lambda k=k: bare_step(k))
+    actions = scripted_actions(env_mj)
+    bare = BarePhysics(env_mj.backend, actions)
+    spent, count = time_interleaved(env_rs, env_mj, bare, actions, min(args.robosuite_steps, len(actions)), args.repeats)
+    reset_rs, reset_mj = time_reset(env_rs, actions[0], args.resets), time_reset(env_mj, actions[0], args.resets)
 
     def rate(variant, clock):
         return count[variant] / spent[(variant, clock)]
 
-    def time_reset(env):
-        samples = []
-        for _ in range(args.resets):
-            if env.agents:
-                env.step(actions[0])
-            start = time.perf_counter()
-            env.reset()
-            samples.append(time.perf_counter() - start)
-        return statistics.median(samples)
-
-    reset_rs, reset_mj = time_reset(env_rs), time_reset(env_mj)
-
     print(f"# bench_env: {platform.processor() or platform.machine()}, {pinned}, python {sys.version.split()[0]}, "
           f"mujoco {mujoco.__version__}, load average {os.getloadavg()[0]:.1f}")
-    print(f"# action sequence: scripted lift, {n_total} control steps at {env_mj.config.control_freq:g} Hz "
-          f"({nstep} substeps of 2 ms); {count['robosuite']} robosuite steps, {count['mujoco']} of the others, "
-          "interleaved step by step")
+    print(f"# action sequence: scripted lift, {len(actions)} control steps at {env_mj.config.control_freq:g} Hz "
+          f"({env_mj.backend.n_substeps} substeps of 2 ms); {count['robosuite']} robosuite steps, "
+          f"{count['mujoco']} of the others, interleaved step by step")
     print()
     print("| variant | steps/s (CPU time) | vs robosuite | vs bare | steps/s (wall) | vs robosuite | vs bare "
           "| reset (ms) | build (s) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     builds = {"robosuite": f"{build_rs:.2f}", "mujoco": f"{build_mj:.2f} first, {build_mj_cached:.3f} cached", "bare": "-"}
     resets = {"robosuite": f"{reset_rs * 1e3:.2f}", "mujoco": f"{reset_mj * 1e3:.3f}", "bare": "-"}
-    labels = {"robosuite": "robosuite backend", "mujoco": "mujoco backend", "bare": "bare mj_step (same model)"}
-    for v in ("robosuite", "mujoco", "bare"):
+    for v in VARIANTS:
         cells = []
         for c in ("cpu", "wall"):
             r = rate(v, c)
             cells += [f"{r:.1f}", f"{r / rate('robosuite', c):.2f}x", f"{r / rate('bare', c):.2f}x"]
-        print(f"| {labels[v]} | " + " | ".join(cells) + f" | {resets[v]} | {builds[v]} |")
+        print(f"| {LABELS[v]} | " + " | ".join(cells) + f" | {resets[v]} | {builds[v]} |")
     print()
     vs_rs, vs_bare = rate("mujoco", "cpu") / rate("robosuite", "cpu"), rate("mujoco", "cpu") / rate("bare", "cpu")
     print(f"targets (CPU time): mujoco >= 4x robosuite: {'PASS' if vs_rs >= 4 else 'FAIL'} ({vs_rs:.2f}x); "

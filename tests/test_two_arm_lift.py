@@ -18,8 +18,13 @@ from pettingzoo.test import parallel_api_test
 
 from sb3_aen.envs.two_arm_lift import AGENTS, CentralizedTwoArmLift, ScriptedLift, parallel_env
 from sb3_aen.envs.two_arm_lift.task import TwoArmLiftConfig, evaluate_step, tilt_from_quat
-from tests.two_arm_lift_fixtures import *  # noqa: F403
-from tests.two_arm_lift_fixtures import mujoco_env, robosuite_env, robosuite_scripted, run_episode  # noqa: F401
+from tests import two_arm_lift_fixtures as fixtures
+from tests.two_arm_lift_fixtures import run_episode
+
+# session fixtures shared by the two-arm lift test modules (pytest finds them as module attributes)
+mujoco_env = fixtures.mujoco_env
+robosuite_env = fixtures.robosuite_env
+robosuite_scripted = fixtures.robosuite_scripted
 
 PAPER_GRASP_Q = np.array([-0.337, -1.430, 2.397, -2.538, -1.571, -0.337])
 INFO_KEYS = {"pot_height", "tilt", "tilt_deg", "gripper_dist_dev", "r_height", "r_angle", "safety_stop", "action_clipped"}
@@ -202,14 +207,14 @@ def test_scripted_lift_mujoco(mujoco_env):
     _check_successful_lift(run_episode(mujoco_env, ScriptedLift(mujoco_env.model)))
 
 
-def test_scripted_lift_robosuite(robosuite_scripted):
+def test_scripted_lift_robosuite_and_parity(robosuite_scripted, mujoco_env):
+    """The scripted lift succeeds on robosuite; the same action sequence on the native backend agrees
+    with it within 1 mm (pot height) and 1 mrad (joint angles) at every step.
+
+    One test, so that the (slow) robosuite episode runs once even when pytest-xdist spreads tests."""
     _check_successful_lift(robosuite_scripted)
     # the native backend drops arm-link contacts: robosuite confirms there are none in the lift
     assert robosuite_scripted.arm_contacts == 0
-
-
-def test_parity_robosuite_vs_mujoco(robosuite_scripted, mujoco_env):
-    """Same action sequence on both backends: pot height within 1 mm, joint angles within 1 mrad, every step."""
     native = run_episode(mujoco_env, actions=robosuite_scripted.actions)
     assert len(native.rewards) == len(robosuite_scripted.rewards) == 200
     dh = np.abs(np.array(native.pot_height) - np.array(robosuite_scripted.pot_height))
@@ -294,25 +299,29 @@ def test_gymnasium_registration_and_checker():
     env.unwrapped.delta = 0.015
     assert env.unwrapped.delta == 0.015 and env.unwrapped.parallel.delta == 0.015
     obs, info = env.reset(seed=0)
-    obs, reward, terminated, truncated, info = env.step(np.zeros(6, np.float32))
+    obs, reward, terminated, _, info = env.step(np.zeros(6, np.float32))
     assert obs.shape == (12,) and isinstance(reward, float) and not terminated
     assert INFO_KEYS <= set(info)
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3))
 
 
-def test_centralized_shared_features_and_scripted_success():
-    env = CentralizedTwoArmLift(shared_features=True)
-    assert env.observation_space.shape == (14,)
-    obs, _ = env.reset()
-    ctl = ScriptedLift(env.model)
-    total, info, done = 0.0, {}, False
-    while not done:
-        act = ctl({"left": obs[:6], "right": obs[6:12]})
-        obs, r, term, trunc, info = env.step(np.concatenate([act["left"], act["right"]]))
-        total += r
-        done = term or trunc
-    assert info["is_success"] is True and obs[12] == pytest.approx(info["pot_height"], abs=1e-6)
+def test_centralized_view_matches_parallel_env():
+    """The 12/14-dim joint view is exactly the two agents' observations (+ shared features)."""
+    central = CentralizedTwoArmLift(shared_features=True)
+    par = parallel_env(shared_features=True)
+    assert central.observation_space.shape == (14,)
+    obs, _ = central.reset()
+    par_obs, _ = par.reset()
+    ctl = ScriptedLift(par.model)
+    for _ in range(10):
+        act = ctl(par_obs)
+        obs, r, term, trunc, info = central.step(np.concatenate([act["left"], act["right"]]))
+        par_obs, par_r, _, _, par_info = par.step(act)
+        np.testing.assert_array_equal(obs[:12], np.concatenate([par_obs["left"], par_obs["right"]]))
+        np.testing.assert_array_equal(obs[12:], par.shared_observation())
+        assert r == par_r["left"] and info["pot_height"] == par_info["left"]["pot_height"]
+        assert not (term or trunc)
 
 
 # -- rendering ---------------------------------------------------------------------------------------
@@ -325,14 +334,17 @@ def test_render_frames_and_video(tmp_path):
 
     env = parallel_env(render_mode="rgb_array", render_width=96, render_height=80, horizon=3)
     env.reset()
-    frame = env.render()
+    try:
+        frame = env.render()
+    except RuntimeError as exc:  # no OSMesa on this machine (the Makefile installs libosmesa6)
+        pytest.skip(f"offscreen rendering unavailable: {exc}")
     assert frame.shape == (80, 96, 3) and frame.dtype == np.uint8 and frame.std() > 5
     info = record_episode(env, lambda obs: zeros(), tmp_path / "lift.gif")
     assert info["frames"] == 4 and (tmp_path / "lift.gif").stat().st_size > 0
     assert len(imageio.mimread(tmp_path / "lift.gif")) == 4
     mp4 = write_video([frame] * 3, tmp_path / "lift.mp4", fps=4)
     assert mp4.stat().st_size > 0
-    with pytest.raises(ValueError, match=".gif or .mp4"):
+    with pytest.raises(ValueError, match=r"\.gif or \.mp4"):
         write_video([frame], tmp_path / "lift.avi")
     assert not list(tmp_path.glob(".*tmp*"))  # nothing half-written left behind
     with pytest.warns(UserWarning, match="render_mode=None"):

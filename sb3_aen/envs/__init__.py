@@ -12,7 +12,7 @@ import sys
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
 TWO_ARM_LIFT_ID = "sb3_aen/TwoArmLift-v0"
 

@@ -8,7 +8,6 @@ reported with ``infos[agent]["action_clipped"] = True``.
 
 from __future__ import annotations
 
-import functools
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -80,7 +79,9 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         self.d0 = index.gripper_distance(self.backend.data)
         self._steps = 0
         self._renderer = None
-        self._np_random_seed = self.config.seed
+        if self.config.seed is not None:
+            self._observation_space.seed(self.config.seed)
+            self._action_space.seed(self.config.seed)
 
     # -- configuration --------------------------------------------------------------------------------
     @property
@@ -106,12 +107,11 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         return self.backend.model
 
     # -- spaces ---------------------------------------------------------------------------------------
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo requires the same object every call
+    # the same space object on every call (PettingZoo's API test checks it; seeding relies on it)
     def observation_space(self, agent: str) -> spaces.Box:
         self._check_agent_name(agent)
         return self._observation_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         self._check_agent_name(agent)
         return self._action_space
@@ -169,7 +169,8 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         unknown = [a for a in actions if a not in self.agents]
         if missing or unknown:
-            parts = ([f"missing actions for {missing}"] if missing else []) + ([f"unknown agents {unknown}"] if unknown else [])
+            parts = [f"missing actions for {missing}"] if missing else []
+            parts += [f"unknown agents {unknown}"] if unknown else []
             raise ValueError(f"{'; '.join(parts)}; expected exactly {self.agents}")
         velocities = np.zeros((2, 6))
         clipped = {}
