@@ -290,6 +290,22 @@ def _entry(model: Any, zip_path: Path | None, name: str, onnx_file: str, folder:
         onnx_sha256=sha256_file(folder / onnx_file))
 
 
+def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_dim: int) -> tuple[Any, Any]:
+    """``(observation_fields, action_fields)`` of member ``name`` under :func:`export_team`'s ``fields``."""
+    if fields in ("two_arm_lift", "auto"):
+        try:
+            return lift_fields(None if name == "team" else name, agents, obs_dim, act_dim)
+        except ExportError:
+            if fields == "two_arm_lift":
+                raise
+            return None, None  # "auto": not shaped like the lift, export generic fields
+    if isinstance(fields, Mapping):
+        return fields.get(name, (None, None))
+    if fields is None:
+        return None, None
+    raise ExportError(f"fields must be 'two_arm_lift', 'auto', a mapping or None, got {fields!r}")
+
+
 def export_team(
     members: Mapping[str, Any],
     out_dir: str | Path,
@@ -311,8 +327,9 @@ def export_team(
     :param out_dir: destination folder (created atomically).
     :param policy_rate_hz: the control frequency the policies were trained at.
     :param fields: ``"two_arm_lift"`` to derive robot fields for the lift task (arms = the member names,
-        or ``left``/``right`` for a centralized policy), or name -> ``(observation_fields, action_fields)``,
-        or ``None`` for generic ``obs``/``action`` fields (exported policies then cannot drive a robot).
+        or ``left``/``right`` for a centralized policy), ``"auto"`` for those where the shapes fit and
+        generic fields otherwise, name -> ``(observation_fields, action_fields)``, or ``None`` for
+        generic ``obs``/``action`` fields (exported policies then cannot drive a robot).
     :param arms: arm name -> joint names (default UR5e joints for every arm the fields command).
     :param vec_normalize: name -> ``VecNormalize`` (or its pickle path) for policies trained with one.
     :param algo: algorithm class to load zips with (default: read from the zip).
@@ -331,14 +348,7 @@ def export_team(
         agents = [n for n in members if n != "team"] or ["left", "right"]
         for name, (model, zip_path) in loaded.items():
             obs_dim, act_dim = _check_spaces(model.policy, name)
-            if fields == "two_arm_lift":
-                ofields, afields = lift_fields(None if name == "team" else name, agents, obs_dim, act_dim)
-            elif isinstance(fields, Mapping):
-                ofields, afields = fields.get(name, (None, None))
-            elif fields is None:
-                ofields = afields = None
-            else:
-                raise ExportError(f"fields must be 'two_arm_lift', a mapping or None, got {fields!r}")
+            ofields, afields = _member_fields(name, fields, agents, obs_dim, act_dim)
             onnx_file = f"{name}.onnx"
             _export_onnx(model, tmp / onnx_file, obs_dim, opset)
             vn = (vec_normalize or {}).get(name)

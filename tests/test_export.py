@@ -117,7 +117,8 @@ def test_vecnormalize_statistics_go_to_the_manifest_and_parity_holds(tmp_path):
                 device="cpu")
     model.learn(100)
     assert not np.allclose(venv.obs_rms.mean, 0.0)
-    out = export_policy(model, tmp_path / "exp", vec_normalize=venv)
+    venv.save(tmp_path / "vecnormalize.pkl")
+    out = export_policy(model, tmp_path / "exp", vec_normalize=tmp_path / "vecnormalize.pkl")
     (p,) = load_manifest(out).policies
     np.testing.assert_allclose(p.normalization.mean, venv.obs_rms.mean)
     assert p.normalization.clip == 5.0

@@ -88,22 +88,14 @@ def run_export(args: argparse.Namespace) -> int:
     """Handler of ``sb3-aen export``."""
     try:
         members = _find_members(Path(args.run))
-        from sb3_aen.export import ExportError, export_team, load_model, lift_fields  # lazy: torch
+        from sb3_aen.export import export_team  # lazy: torch
 
         vec_normalize = {}
         for name, path in members.items():
             stats = path.parent / "vecnormalize.pkl"  # rl-zoo3's name for VecNormalize statistics
             if stats.is_file():
                 vec_normalize[name] = stats
-        fields: Any = None if args.fields == "generic" else "two_arm_lift"
-        loaded = {n: load_model(p)[0] for n, p in members.items()}
-        if args.fields == "auto":
-            try:
-                for n, m in loaded.items():
-                    lift_fields(None if n == "team" else n, list(AGENT_NAMES),
-                                m.observation_space.shape[0], m.action_space.shape[0])
-            except ExportError:
-                fields = None
+        fields = None if args.fields == "generic" else args.fields
         out = export_team(members, args.out, policy_rate_hz=args.policy_rate, fields=fields, overwrite=args.overwrite,
                           vec_normalize=vec_normalize or None, parity_samples=args.parity_samples,
                           extra={"run": str(Path(args.run).absolute())})

@@ -159,7 +159,7 @@ def replay_in_sim(
     heights = log.column("pot_height") if log.rows else np.array([np.nan])
     final_h = float(final.extras.get("pot_height", heights[-1]))
     max_h = float(np.nanmax(np.append(heights, final_h)))
-    env_stop = bool(final.extras.get("safety_stop", 0.0)) or any(r.get("reason") == "env_safety_stop" for r in log.rows)
+    env_stop = bool(final.extras.get("safety_stop", 0.0))
     success = (final_h > success_height) and not env_stop and not report.safe_stopped
     return SimRun(label=label or ("interpolated" if interpolate else "hold"), report=report, log=log,
                   max_pot_height=max_h, final_pot_height=final_h, env_safety_stop=env_stop, success=success,

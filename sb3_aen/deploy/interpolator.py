@@ -81,11 +81,6 @@ class Interpolator:
         """True at a period boundary: the loop must :meth:`push` a new action before the next :meth:`step`."""
         return self._k >= self.ratio
 
-    @property
-    def last_command(self) -> np.ndarray:
-        """The command the last :meth:`step` returned (or the initial one)."""
-        return self._current().copy()
-
     def _check(self, a: np.ndarray, name: str) -> np.ndarray:
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         if a.shape != (self.size,):

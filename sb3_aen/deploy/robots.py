@@ -101,7 +101,7 @@ class KinematicBackend(RobotBackend):
     """
 
     def __init__(self, q0: Mapping[str, Sequence[float]], dt: float = 0.05, virtual_time: bool = False) -> None:
-        self.arms = {arm: UR_JOINTS[: len(q)] if len(q) <= len(UR_JOINTS) else tuple(f"j{i}" for i in range(len(q)))
+        self.arms = {arm: UR_JOINTS if len(q) == len(UR_JOINTS) else tuple(f"joint{i}" for i in range(len(q)))
                      for arm, q in q0.items()}
         self.q = {arm: np.asarray(q, dtype=np.float64).copy() for arm, q in q0.items()}
         self.dt = float(dt)
