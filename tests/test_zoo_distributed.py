@@ -25,7 +25,7 @@ def _worker(tmp_path: Path, storage: str, seed: int) -> subprocess.Popen:
     # fmt: off
     cmd = [
         sys.executable, "-m", "sb3_aen.zoo", "train", "--algo", "aen_td3", "--env", "sb3_aen/CooperativeLift-v0",
-        "-f", str(tmp_path / "logs"), "-n", "80", "-params", "learning_starts:40", "buffer_size:5000",
+        "-f", str(tmp_path / "logs"), "-n", "60", "-params", "learning_starts:30", "buffer_size:5000",
         "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--sampler", "tpe",
         "--pruner", "median", "--storage", storage, "--study-name", "shared", "--seed", str(seed),
         "--num-threads", "1", "--no-optim-plots",
