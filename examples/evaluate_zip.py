@@ -19,8 +19,16 @@ paths = [Path(p) for p in sys.argv[1:]]
 if not paths:
     paths = [p for p in (Path("checkpoints/td3"), Path("checkpoints/aen_td3")) if p.is_dir()]
 if not paths:
-    run = train_run("td3", 0, 200, "runs/example_eval", env_kwargs={"horizon": 50},
-                    model_kwargs={"learning_starts": 100}, eval_freq=0, overwrite=True)
+    run = train_run(
+        "td3",
+        0,
+        200,
+        "runs/example_eval",
+        env_kwargs={"horizon": 50},
+        model_kwargs={"learning_starts": 100},
+        eval_freq=0,
+        overwrite=True,
+    )
     paths = [run / "model.zip"]
 
 rows = []

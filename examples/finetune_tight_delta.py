@@ -24,8 +24,16 @@ parser.add_argument("run", nargs="?", help="a run folder from `sb3-aen train` (d
 parser.add_argument("--timesteps", type=int, default=200, help="steps per delta stage (the paper: 200000)")
 args = parser.parse_args()
 
-run = args.run or train_run("td3", 0, 300, "runs/example_ft_parent", env_kwargs={"horizon": 50},
-                            model_kwargs={"learning_starts": 100}, eval_freq=0, overwrite=True)
+run = args.run or train_run(
+    "td3",
+    0,
+    300,
+    "runs/example_ft_parent",
+    env_kwargs={"horizon": 50},
+    model_kwargs={"learning_starts": 100},
+    eval_freq=0,
+    overwrite=True,
+)
 tight = finetune_run(run, deltas=(0.015, 0.01), timesteps=args.timesteps, out_dir=f"{run}_ft", overwrite=True, eval_freq=0)
 for delta in (0.02, 0.015, 0.01):
     r = evaluate_run(tight, delta=delta, out="")

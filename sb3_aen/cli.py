@@ -66,15 +66,28 @@ def _train(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import resume_run, train_run
 
     if args.resume:
-        path = resume_run(args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes)
+        path = resume_run(
+            args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes
+        )
     else:
         if not args.algo:
             return _fail("train needs --algo (aen_td3, itd3 or td3), or --resume RUN")
         out = args.out or os.path.join("runs", f"{args.algo}_seed{args.seed}")
         path = train_run(
-            args.algo, args.seed, args.timesteps, out, backend=args.backend, env=args.env, n_envs=args.n_envs,
-            hyperparams=args.hyperparams, overrides=args.set, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
-            progress_bar=args.progress_bar, overwrite=args.overwrite, verbose=args.verbose,
+            args.algo,
+            args.seed,
+            args.timesteps,
+            out,
+            backend=args.backend,
+            env=args.env,
+            n_envs=args.n_envs,
+            hyperparams=args.hyperparams,
+            overrides=args.set,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            progress_bar=args.progress_bar,
+            overwrite=args.overwrite,
+            verbose=args.verbose,
         )
     _print_run(path)
     return 0
@@ -98,57 +111,75 @@ def _finetune(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import finetune_run
 
     path = finetune_run(
-        args.run, deltas=args.delta, timesteps=args.timesteps, out_dir=args.out, refill_steps=args.refill_steps,
-        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, progress_bar=args.progress_bar,
-        overwrite=args.overwrite, verbose=args.verbose,
+        args.run,
+        deltas=args.delta,
+        timesteps=args.timesteps,
+        out_dir=args.out,
+        refill_steps=args.refill_steps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        progress_bar=args.progress_bar,
+        overwrite=args.overwrite,
+        verbose=args.verbose,
     )
     from sb3_aen.workflows.runs import read_run
 
     for stage in read_run(path).manifest.get("stages", []):
         ev = stage.get("evaluation") or {}
-        print(f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: success {ev.get('success')}, "
-              f"final height {ev.get('final_height')}, safety stop {ev.get('safety_stop')}")
+        print(
+            f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: success {ev.get('success')}, "
+            f"final height {ev.get('final_height')}, safety stop {ev.get('safety_stop')}"
+        )
     _print_run(path)
     return 0
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from sb3_aen.workflows.config import parse_overrides
-    from sb3_aen.workflows.evaluation import evaluate_checkpoint, evaluate_run, format_table
+    from sb3_aen.workflows.config import load_hyperparams, parse_overrides
+    from sb3_aen.workflows.evaluation import evaluate_checkpoint, evaluate_run, evaluation_filename, format_table
     from sb3_aen.workflows.io import atomic_write_json
-    from sb3_aen.workflows.runs import RUN_MANIFEST
+    from sb3_aen.workflows.runs import RUN_MANIFEST, read_run
 
     overrides = parse_overrides(args.set)
-    rows = []
+    rows, written = [], []
     for target in args.runs:
         p = Path(target)
-        if p.is_dir() and (p / RUN_MANIFEST).is_file() or not (p.is_file() or (p / "manifest.json").is_file()):
-            out = "" if args.json and len(args.runs) > 1 else (args.json if args.json else None)
-            result = evaluate_run(p, episodes=args.episodes, backend=args.backend, delta=args.delta,
-                                  env_overrides=overrides, out=out)
-        else:
-            from sb3_aen.workflows.config import load_hyperparams
-
-            kwargs = {**load_hyperparams("td3" if p.is_file() else "aen_td3", args.env).env_kwargs, **overrides}
+        bare = p.suffix == ".zip" or ((p / "manifest.json").is_file() and not (p / RUN_MANIFEST).is_file())
+        if not bare:  # a run folder (read_run names what is wrong with it otherwise)
+            result = evaluate_run(
+                p,
+                episodes=args.episodes,
+                backend=args.backend,
+                delta=args.delta,
+                env_overrides=overrides,
+                out="" if args.json else None,
+            )
+            if not args.json:
+                run = read_run(p)
+                written.append(str(p / evaluation_filename(run, args.backend or run.backend, args.delta, overrides)))
+        else:  # a bare checkpoint: the env comes from the hyperparameter file's env_kwargs
+            kwargs = {**load_hyperparams("td3" if p.suffix == ".zip" else "aen_td3", args.env).env_kwargs, **overrides}
             if args.delta is not None:
                 kwargs["delta"] = args.delta
-            result = evaluate_checkpoint(p, episodes=args.episodes, env=args.env, backend=args.backend or "mujoco",
-                                         env_kwargs=kwargs)
+            result = evaluate_checkpoint(
+                p, episodes=args.episodes, env=args.env, backend=args.backend or "mujoco", env_kwargs=kwargs
+            )
         rows.append(result)
     print(format_table(rows))
-    if args.json and (len(args.runs) > 1 or not (Path(args.runs[0]) / RUN_MANIFEST).is_file()):
+    if args.json:
         atomic_write_json(args.json, {"evaluations": rows} if len(rows) > 1 else rows[0])
-    written = args.json or ("each run's evaluation.json" if all((Path(r) / RUN_MANIFEST).is_file() for r in args.runs) else None)
+        written = [args.json]
     if written:
-        print(f"written: {written}")
+        print(f"written: {', '.join(written)}")
     return 0
 
 
 def _plot(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.plotting import plot_runs
 
-    for path in plot_runs(args.runs, args.out, x=args.x, smooth=args.smooth, trajectories=not args.no_trajectories,
-                          scripted=args.scripted):
+    for path in plot_runs(
+        args.runs, args.out, x=args.x, smooth=args.smooth, trajectories=not args.no_trajectories, scripted=args.scripted
+    ):
         print(f"written: {path}")
     return 0
 
@@ -156,11 +187,21 @@ def _plot(args: argparse.Namespace) -> int:
 def _video(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.video import record_run_video
 
-    info = record_run_video(args.run, args.out, backend=args.backend, delta=args.delta, width=args.width,
-                            height=args.height, camera=args.camera, max_steps=args.max_steps,
-                            frame_every=args.frame_every)
-    print(f"written: {info['path']} ({info['frames']} frames; final pot height {info.get('pot_height', float('nan')):.3f} m, "
-          f"success {info.get('is_success')})")
+    info = record_run_video(
+        args.run,
+        args.out,
+        backend=args.backend,
+        delta=args.delta,
+        width=args.width,
+        height=args.height,
+        camera=args.camera,
+        max_steps=args.max_steps,
+        frame_every=args.frame_every,
+    )
+    print(
+        f"written: {info['path']} ({info['frames']} frames; final pot height {info.get('pot_height', float('nan')):.3f} m, "
+        f"success {info.get('is_success')})"
+    )
     return 0
 
 
@@ -168,9 +209,18 @@ def _seeds(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.seeds import format_seeds_table, run_seeds
 
     summary = run_seeds(
-        args.algo, args.seeds, args.out, jobs=args.jobs, timesteps=args.timesteps, resume=args.resume,
-        backend=args.backend, env=args.env, hyperparams=args.hyperparams, overrides=args.set,
-        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+        args.algo,
+        args.seeds,
+        args.out,
+        jobs=args.jobs,
+        timesteps=args.timesteps,
+        resume=args.resume,
+        backend=args.backend,
+        env=args.env,
+        hyperparams=args.hyperparams,
+        overrides=args.set,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
     )
     print(format_seeds_table(summary))
     print(f"written: {Path(args.out) / ('seeds_' + summary['algo'] + '.json')}")
@@ -187,10 +237,19 @@ def _demo(args: argparse.Namespace) -> int:
 
 # -- the parser --------------------------------------------------------------------------------------------------------
 def _training_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--eval-freq", type=int, default=5000, metavar="STEPS",
-                   help="noise-free evaluation every STEPS steps, logged to evaluations.csv/json (default 5000)")
-    p.add_argument("--eval-episodes", type=_positive_int, default=1,
-                   help="episodes per evaluation (default 1: the two-arm lift is deterministic)")
+    p.add_argument(
+        "--eval-freq",
+        type=int,
+        default=5000,
+        metavar="STEPS",
+        help="noise-free evaluation every STEPS steps, logged to evaluations.csv/json (default 5000)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=_positive_int,
+        default=1,
+        help="episodes per evaluation (default 1: the two-arm lift is deterministic)",
+    )
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder (once the new run completes)")
     p.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
@@ -220,46 +279,79 @@ def build_parser() -> argparse.ArgumentParser:
 
     algos, backends, envs = list(ALGOS), list(BACKENDS), list(ENVS)
 
-    p = sub.add_parser("train", help="train one run (writes a run folder)",
-                       description="Train a run and write its folder: the checkpoint (model.zip for td3, team/ for a team), "
-                       "run.json, the resolved config (config.json, config.yml), episodes.csv, evaluations.csv/json "
-                       "(periodic noise-free evaluations) and TensorBoard logs (tb/). Hyperparameters come from "
-                       "zoo_hyperparams/<algo>.yml (rl-zoo3 format); --set overrides single keys.")
-    p.add_argument("--algo", choices=algos, help="aen_td3: AEN-TD3 team (one model per arm); itd3: independent TD3 team "
-                   "(the ablation); td3: centralized TD3 on the joint view (the paper's baseline)")
+    p = sub.add_parser(
+        "train",
+        help="train one run (writes a run folder)",
+        description="Train a run and write its folder: the checkpoint (model.zip for td3, team/ for a team), "
+        "run.json, the resolved config (config.json, config.yml), episodes.csv, evaluations.csv/json "
+        "(periodic noise-free evaluations) and TensorBoard logs (tb/). Hyperparameters come from "
+        "zoo_hyperparams/<algo>.yml (rl-zoo3 format); --set overrides single keys.",
+    )
+    p.add_argument(
+        "--algo",
+        choices=algos,
+        help="aen_td3: AEN-TD3 team (one model per arm); itd3: independent TD3 team "
+        "(the ablation); td3: centralized TD3 on the joint view (the paper's baseline)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--timesteps", type=_positive_int, default=None, help="env steps (default: n_timesteps of the file)")
     p.add_argument("--backend", choices=backends, default="mujoco", help="mujoco (fast, default) or robosuite (the reference)")
-    p.add_argument("--env", choices=envs, default="two_arm_lift", help="two_arm_lift (default) or cooperative (the fast bar-lift)")
+    p.add_argument(
+        "--env", choices=envs, default="two_arm_lift", help="two_arm_lift (default) or cooperative (the fast bar-lift)"
+    )
     p.add_argument("--n-envs", type=_positive_int, default=None, help="parallel envs in subprocesses (td3 only)")
     p.add_argument("--out", help="run folder (default runs/<algo>_seed<N>)")
     p.add_argument("--hyperparams", metavar="FILE", help="rl-zoo3 hyperparameter file (default zoo_hyperparams/<algo>.yml)")
-    p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[],
-                   help="override hyperparameters, e.g. --set learning_rate=3e-4 env_kwargs.horizon=100")
+    p.add_argument(
+        "--set",
+        nargs="+",
+        action="extend",
+        metavar="KEY=VALUE",
+        default=[],
+        help="override hyperparameters, e.g. --set learning_rate=3e-4 env_kwargs.horizon=100",
+    )
     p.add_argument("--resume", metavar="RUN", help="continue an interrupted run folder instead of starting one")
     _training_options(p)
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("finetune", help="continue a trained run under tighter safety limits (delta schedule)",
-                       description="The tightened-delta stage of the paper: continue RUN's checkpoint for --timesteps steps "
-                       "at each --delta in turn (default 0.015 then 0.01 m, 200000 steps each), changing delta on the live "
-                       "env. Writes a new run folder (default RUN_ft<deltas>) with each stage's checkpoint under stages/.")
+    p = sub.add_parser(
+        "finetune",
+        help="continue a trained run under tighter safety limits (delta schedule)",
+        description="The tightened-delta stage of the paper: continue RUN's checkpoint for --timesteps steps "
+        "at each --delta in turn (default 0.015 then 0.01 m, 200000 steps each), changing delta on the live "
+        "env. Writes a new run folder (default RUN_ft<deltas>) with each stage's checkpoint under stages/.",
+    )
     p.add_argument("run", help="a run folder written by `sb3-aen train`")
-    p.add_argument("--delta", type=_delta, nargs="+", default=[0.015, 0.01], metavar="METRES",
-                   help="safety limits |d_t - d_0| <= delta, one stage each (default 0.015 0.01)")
+    p.add_argument(
+        "--delta",
+        type=_delta,
+        nargs="+",
+        default=[0.015, 0.01],
+        metavar="METRES",
+        help="safety limits |d_t - d_0| <= delta, one stage each (default 0.015 0.01)",
+    )
     p.add_argument("--timesteps", type=_positive_int, default=200_000, help="steps per stage (default 200000)")
     p.add_argument("--out", help="new run folder (default <run>_ft<deltas>)")
-    p.add_argument("--refill-steps", type=int, default=None,
-                   help="steps collected with the trained policy before gradient steps resume (default: learning_starts)")
+    p.add_argument(
+        "--refill-steps",
+        type=int,
+        default=None,
+        help="steps collected with the trained policy before gradient steps resume (default: learning_starts)",
+    )
     _training_options(p)
     p.set_defaults(func=_finetune)
 
-    p = sub.add_parser("evaluate", help="noise-free evaluation of checkpoints: table + JSON",
-                       description="Deterministic episodes of each run's checkpoint (a run folder, a team folder or a td3 "
-                       "zip) on the env rebuilt from the run's config. Prints success rate, final height, max tilt and "
-                       "safety violations; writes RUN/evaluation.json (or --json).")
+    p = sub.add_parser(
+        "evaluate",
+        help="noise-free evaluation of checkpoints: table + JSON",
+        description="Deterministic episodes of each run's checkpoint (a run folder, a team folder or a td3 "
+        "zip) on the env rebuilt from the run's config. Prints success rate, final height, max tilt and "
+        "safety violations; writes RUN/evaluation.json (or --json).",
+    )
     p.add_argument("runs", nargs="+", metavar="RUN", help="run folder(s), team folder(s) or .zip checkpoint(s)")
-    p.add_argument("--episodes", type=_positive_int, default=1, help="episodes per checkpoint (default 1; the task is deterministic)")
+    p.add_argument(
+        "--episodes", type=_positive_int, default=1, help="episodes per checkpoint (default 1; the task is deterministic)"
+    )
     p.add_argument("--backend", choices=backends, default=None, help="evaluate on this backend (default: the run's)")
     p.add_argument("--delta", type=_delta, default=None, help="evaluate under this safety limit (m; default: the run's)")
     p.add_argument("--env", choices=envs, default="two_arm_lift", help="env of a bare zip/team folder (default two_arm_lift)")
@@ -267,12 +359,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the results here instead of RUN/evaluation.json")
     p.set_defaults(func=_evaluate)
 
-    p = sub.add_parser("plot", help="learning curves (Figs 5-6) and pot-height trajectories (Fig 8) as PNG",
-                       description="Learning curves (episode return, mean and spread over the seeds of each algorithm), the "
-                       "noise-free evaluations during training, and the pot height over a noise-free episode of each run.")
+    p = sub.add_parser(
+        "plot",
+        help="learning curves (Figs 5-6) and pot-height trajectories (Fig 8) as PNG",
+        description="Learning curves (episode return, mean and spread over the seeds of each algorithm), the "
+        "noise-free evaluations during training, and the pot height over a noise-free episode of each run.",
+    )
     p.add_argument("runs", nargs="+", metavar="RUN", help="run folders (seeds of one algorithm are averaged)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
-    p.add_argument("--x", choices=("episode", "timesteps"), default="episode", help="x axis of the learning curves (default episode)")
+    p.add_argument(
+        "--x", choices=("episode", "timesteps"), default="episode", help="x axis of the learning curves (default episode)"
+    )
     p.add_argument("--smooth", type=int, default=20, help="moving-mean window in episodes (default 20)")
     p.add_argument("--no-trajectories", action="store_true", help="skip the pot-height figure (it may need a rollout per run)")
     p.add_argument("--scripted", action="store_true", help="add the scripted reference lift to the pot-height figure")
@@ -287,14 +384,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=_positive_int, default=360)
     p.add_argument("--camera", default="frontview", help="robosuite camera (frontview, agentview, birdview, ...)")
     p.add_argument("--max-steps", type=_positive_int, default=None, help="stop after this many steps")
-    p.add_argument("--frame-every", type=_positive_int, default=1,
-                   help="keep every k-th frame (CPU rendering takes ~0.2-0.6 s a frame; default 1)")
+    p.add_argument(
+        "--frame-every",
+        type=_positive_int,
+        default=1,
+        help="keep every k-th frame (CPU rendering takes ~0.2-0.6 s a frame; default 1)",
+    )
     p.set_defaults(func=_video)
 
-    p = sub.add_parser("seeds", help="several seeds in parallel processes, one summary (successes out of N)",
-                       description="Train --algo for each seed, --jobs processes at a time. Each seed is a run folder "
-                       "OUT/<algo>_seed<N>; OUT/seeds_<algo>.json is updated whenever a seed finishes. --resume skips "
-                       "finished seeds and continues interrupted ones.")
+    p = sub.add_parser(
+        "seeds",
+        help="several seeds in parallel processes, one summary (successes out of N)",
+        description="Train --algo for each seed, --jobs processes at a time. Each seed is a run folder "
+        "OUT/<algo>_seed<N>; OUT/seeds_<algo>.json is updated whenever a seed finishes. --resume skips "
+        "finished seeds and continues interrupted ones.",
+    )
     p.add_argument("--algo", choices=algos, required=True)
     p.add_argument("--seeds", default="0-9", help="seeds: ranges and lists such as 0-9 or 0,2,5-7 (default 0-9)")
     p.add_argument("--jobs", type=_positive_int, default=1, help="parallel processes (default 1)")
@@ -309,11 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=_positive_int, default=1)
     p.set_defaults(func=_seeds)
 
-    p = sub.add_parser("demo", help="the end-to-end demo: train briefly, evaluate, plot, export, replay at 20 Hz",
-                       description="A few minutes on 2 CPU cores: AEN-TD3 and centralized TD3 learn the fast cooperative "
-                       "bar-lift (visible learning), a short two-arm lift run, evaluation, plots, export and a 20 Hz "
-                       "controller replay in the simulator; shipped checkpoints under checkpoints/ are evaluated and "
-                       "replayed too. Everything goes to --out, with a README.md summary.")
+    p = sub.add_parser(
+        "demo",
+        help="the end-to-end demo: train briefly, evaluate, plot, export, replay at 20 Hz",
+        description="A few minutes on 2 CPU cores: AEN-TD3 and centralized TD3 learn the fast cooperative "
+        "bar-lift (visible learning), a short two-arm lift run, evaluation, plots, export and a 20 Hz "
+        "controller replay in the simulator; shipped checkpoints under checkpoints/ are evaluated and "
+        "replayed too. Everything goes to --out, with a README.md summary.",
+    )
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--quick", action="store_true", help="smaller budgets (for tests)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing demo folder")

@@ -31,7 +31,9 @@ HORIZON = 8
 TIGHT = 1e-6  # below the drift of any moving arm: every episode that starts after the change trips it
 # No gradient steps (learning_starts beyond the budget) and small Gaussian warm-up actions: episodes at
 # delta 0.02 run to the horizon, so any early end is the schedule's doing.
-NO_LEARNING = dict(learning_starts=10**6, warmup_action_std=0.2, buffer_size=1000, policy_kwargs={"net_arch": [8]}, device="cpu")
+NO_LEARNING = dict(
+    learning_starts=10**6, warmup_action_std=0.2, buffer_size=1000, policy_kwargs={"net_arch": [8]}, device="cpu"
+)
 
 
 def _lift_env():
@@ -106,8 +108,15 @@ def test_delta_schedule_on_a_team_and_task_metrics_in_every_agent_logger(tmp_pat
         with open(tmp_path / agent / "progress.csv") as f:
             rows = list(csv.DictReader(f))
         keys = set(rows[-1])
-        assert {"task/pot_height_max", "task/pot_height_final", "task/tilt_max", "task/gripper_dist_dev_max",
-                "task/success_rate", "task/safety_violation_rate", "task/delta"} <= keys
+        assert {
+            "task/pot_height_max",
+            "task/pot_height_final",
+            "task/tilt_max",
+            "task/gripper_dist_dev_max",
+            "task/success_rate",
+            "task/safety_violation_rate",
+            "task/delta",
+        } <= keys
         assert float(rows[-1]["task/delta"]) == TIGHT
         assert float(rows[-1]["task/safety_violation_rate"]) > 0
 
@@ -158,4 +167,5 @@ def test_periodic_eval_callback_logs_and_writes(tmp_path, lift_env):
 
     data = json.loads((tmp_path / "ev.json").read_text())
     assert data["first_success_timesteps"] == 8 and len(data["evaluations"]) == 3
-    assert np.isclose(float(list(csv.DictReader(open(tmp_path / "ev.csv")))[0]["final_height"]), 0.9)
+    with open(tmp_path / "ev.csv") as f:
+        assert np.isclose(float(next(iter(csv.DictReader(f)))["final_height"]), 0.9)

@@ -30,8 +30,21 @@ def _error_line(capsys) -> str:
 @pytest.fixture(scope="module")
 def lift_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "td3"
-    rc = main(["train", "--algo", "td3", "--timesteps", "24", "--out", str(out), "--eval-freq", "12", "--no-progress-bar",
-               *LIFT_TINY])
+    rc = main(
+        [
+            "train",
+            "--algo",
+            "td3",
+            "--timesteps",
+            "24",
+            "--out",
+            str(out),
+            "--eval-freq",
+            "12",
+            "--no-progress-bar",
+            *LIFT_TINY,
+        ]
+    )
     assert rc == 0
     return out
 
@@ -39,8 +52,25 @@ def lift_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def coop_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "aen"
-    rc = main(["train", "--algo", "aen_td3", "--env", "cooperative", "--timesteps", "100", "--out", str(out),
-               "--eval-freq", "50", "--eval-episodes", "2", "--no-progress-bar", *TINY])
+    rc = main(
+        [
+            "train",
+            "--algo",
+            "aen_td3",
+            "--env",
+            "cooperative",
+            "--timesteps",
+            "100",
+            "--out",
+            str(out),
+            "--eval-freq",
+            "50",
+            "--eval-episodes",
+            "2",
+            "--no-progress-bar",
+            *TINY,
+        ]
+    )
     assert rc == 0
     return out
 
@@ -79,8 +109,27 @@ def test_evaluate_prints_a_table_and_writes_json(lift_run, coop_run, capsys, tmp
 
 def test_finetune_plot_video(lift_run, coop_run, tmp_path, capsys):
     ft = tmp_path / "ft"
-    assert main(["finetune", str(lift_run), "--delta", "0.015", "0.01", "--timesteps", "8", "--out", str(ft),
-                 "--refill-steps", "4", "--eval-freq", "0", "--no-progress-bar"]) == 0
+    assert (
+        main(
+            [
+                "finetune",
+                str(lift_run),
+                "--delta",
+                "0.015",
+                "0.01",
+                "--timesteps",
+                "8",
+                "--out",
+                str(ft),
+                "--refill-steps",
+                "4",
+                "--eval-freq",
+                "0",
+                "--no-progress-bar",
+            ]
+        )
+        == 0
+    )
     assert "delta 0.015" in capsys.readouterr().out
     assert main(["plot", str(lift_run), str(ft), str(coop_run), "--out", str(tmp_path / "fig"), "--smooth", "1"]) == 0
     assert (tmp_path / "fig" / "learning_curves.png").is_file()
@@ -168,8 +217,26 @@ def test_bad_hyperparameters_give_one_line(tmp_path, capsys):
 
 
 def test_seeds_summary(tmp_path, capsys):
-    rc = main(["seeds", "--algo", "td3", "--env", "cooperative", "--seeds", "0-1", "--jobs", "2", "--timesteps", "60",
-               "--out", str(tmp_path), "--eval-freq", "0", *TINY])
+    rc = main(
+        [
+            "seeds",
+            "--algo",
+            "td3",
+            "--env",
+            "cooperative",
+            "--seeds",
+            "0-1",
+            "--jobs",
+            "2",
+            "--timesteps",
+            "60",
+            "--out",
+            str(tmp_path),
+            "--eval-freq",
+            "0",
+            *TINY,
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     assert "of 2 seeds succeed" in out

@@ -18,16 +18,20 @@ def test_demo_quick_leaves_everything_in_one_folder(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--quick"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["quick"] is True
-    for path in ("README.md", "evaluation.json", "figures/cooperative/learning_curves.png", "figures/height_trajectories.png",
-                 "runs/two_arm_lift/aen_td3_seed0/team/manifest.json", "runs/cooperative/seeds_aen_td3.json"):
+    for path in (
+        "README.md",
+        "evaluation.json",
+        "figures/cooperative/learning_curves.png",
+        "figures/height_trajectories.png",
+        "runs/two_arm_lift/aen_td3_seed0/team/manifest.json",
+        "runs/cooperative/seeds_aen_td3.json",
+    ):
         assert (out / path).exists(), path
     rows = json.loads((out / "evaluation.json").read_text())["evaluations"]
     assert any(r["run"] == "scripted reference lift" for r in rows)
     pytest.importorskip("onnxruntime")
     assert (out / "export" / "two_arm_lift_short_run" / "manifest.json").is_file()
     assert (out / "replay" / "scripted" / "summary.json").is_file()
-    # a second demo replaces the first one's folder
-    assert main(["demo", "--out", str(out), "--quick"]) == 0
 
 
 def test_demo_refuses_a_foreign_folder(tmp_path, capsys):

@@ -21,8 +21,10 @@ from sb3_aen.workflows.training import finetune_run, train_run
 th.set_num_threads(1)
 
 # Two-arm lift runs: 10-step episodes, a few gradient steps, small nets.
-LIFT = dict(env_kwargs={"horizon": 10}, model_kwargs={"learning_starts": 10, "batch_size": 16, "buffer_size": 1000,
-                                                      "policy_kwargs": {"net_arch": [16]}})
+LIFT = dict(
+    env_kwargs={"horizon": 10},
+    model_kwargs={"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}},
+)
 COOP = dict(env="cooperative", model_kwargs={"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}})
 
 
@@ -39,15 +41,24 @@ def test_hyperparams_files_are_read_like_rl_zoo3():
     cfg = load_hyperparams("aen_td3")
     assert cfg.env_id == "sb3_aen/TwoArmLift-v0" and cfg.timesteps and cfg.policy == "MlpPolicy"
     assert isinstance(cfg.model_kwargs["policy_kwargs"], dict) and "net_arch" in cfg.model_kwargs["policy_kwargs"]
-    assert "n_timesteps" not in cfg.model_kwargs and "noise_type" not in cfg.model_kwargs and "env_kwargs" not in cfg.model_kwargs
+    assert (
+        "n_timesteps" not in cfg.model_kwargs and "noise_type" not in cfg.model_kwargs and "env_kwargs" not in cfg.model_kwargs
+    )
     assert cfg.env_kwargs.get("shared_features") is True
     noise = cfg.make_action_noise(3)
     assert noise is not None and np.allclose(noise._sigma, cfg.noise_std)  # rescaled units, as rl-zoo3
 
 
 def test_overrides_parse_yaml_values_and_reach_nested_keys():
-    over = parse_overrides(["learning_rate=3e-4", "env_kwargs.delta=0.015", "train_freq=[1, episode]",
-                            "policy_kwargs=dict(net_arch=[32])", "noise_type=normal"])
+    over = parse_overrides(
+        [
+            "learning_rate=3e-4",
+            "env_kwargs.delta=0.015",
+            "train_freq=[1, episode]",
+            "policy_kwargs=dict(net_arch=[32])",
+            "noise_type=normal",
+        ]
+    )
     assert over["learning_rate"] == 3e-4 and over["env_kwargs.delta"] == 0.015
     cfg = load_hyperparams("td3", overrides=over)
     assert cfg.model_kwargs["learning_rate"] == 3e-4
@@ -102,13 +113,31 @@ def test_parse_seeds():
 def test_train_writes_a_complete_run_folder(runs):
     for key, model in (("td3", "model.zip"), ("team", "team")):
         path = runs[key]
-        for name in ("run.json", "config.json", "config.yml", "episodes.csv", "evaluations.csv", "evaluations.json", model, "tb"):
+        for name in (
+            "run.json",
+            "config.json",
+            "config.yml",
+            "episodes.csv",
+            "evaluations.csv",
+            "evaluations.json",
+            model,
+            "tb",
+        ):
             assert (path / name).exists(), (key, name)
         run = read_run(path)
         assert run.status == "complete" and run.num_timesteps in (20, 30)
         rows = read_csv(path / "episodes.csv")
-        assert rows and {"episode", "timesteps", "return", "length", "final_height", "max_height", "max_tilt",
-                         "safety_stop", "success"} <= set(rows[0])
+        assert rows and {
+            "episode",
+            "timesteps",
+            "return",
+            "length",
+            "final_height",
+            "max_height",
+            "max_tilt",
+            "safety_stop",
+            "success",
+        } <= set(rows[0])
         cfg = json.loads((path / "config.json").read_text())
         assert cfg["env_kwargs"]["horizon"] == 10 and cfg["seed"] == run.seed
     evals = json.loads((runs["td3"] / "evaluations.json").read_text())["evaluations"]
@@ -156,7 +185,7 @@ def test_bad_run_folders_are_refused(runs, tmp_path):
     with pytest.raises(RunError, match="does not exist"):
         read_run(tmp_path / "nope")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(RunError, match="run.json is missing"):
+    with pytest.raises(RunError, match=r"run\.json is missing"):
         read_run(tmp_path / "empty")
     old = tmp_path / "old"
     shutil.copytree(runs["td3"], old)
@@ -168,7 +197,7 @@ def test_bad_run_folders_are_refused(runs, tmp_path):
     broken = tmp_path / "broken"
     shutil.copytree(runs["team"], broken)
     os.remove(broken / "team" / "right.zip")
-    with pytest.raises(RunError, match="right.zip"):
+    with pytest.raises(RunError, match=r"right\.zip"):
         read_run(broken)
 
 

@@ -191,7 +191,7 @@ def _eval_kwargs(text: str, key: str) -> Any:
     from torch import nn
 
     try:
-        return eval(text, {"dict": dict, "list": list, "tuple": tuple, "nn": nn, "th": th, "torch": th})  # noqa: S307
+        return eval(text, {"dict": dict, "list": list, "tuple": tuple, "nn": nn, "th": th, "torch": th})
     except Exception as exc:
         raise ConfigError(f"{key}: cannot evaluate {text!r} ({type(exc).__name__}: {exc})") from None
 
@@ -230,16 +230,15 @@ class ResolvedConfig:
         return OrnsteinUhlenbeckActionNoise(mean=mean, sigma=sigma)
 
 
-def resolve_hyperparams(
-    algo: str, env_id: str, hyperparams: Mapping[str, Any], source: str | None = None
-) -> ResolvedConfig:
+def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], source: str | None = None) -> ResolvedConfig:  # noqa: C901 - one independent check per rl-zoo3 key, top to bottom
     """Interpret one raw rl-zoo3 entry (see the module docstring)."""
     algo = check_algo(algo)
     hp = copy.deepcopy(dict(hyperparams))
     for key, what in _UNSUPPORTED.items():
         if key in hp and hp[key] not in (None, False, {}, ""):
             raise ConfigError(
-                f"hyperparameter {key!r} ({what}) is not supported by sb3-aen train; remove it or use `python -m sb3_aen.zoo train`"
+                f"hyperparameter {key!r} ({what}) is not supported by sb3-aen train; "
+                "remove it or use `python -m sb3_aen.zoo train`"
             )
     cfg = ResolvedConfig(algo=algo, env_id=env_id, hyperparams=copy.deepcopy(hp), source=source)
     if "n_timesteps" in hp:

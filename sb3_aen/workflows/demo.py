@@ -93,17 +93,17 @@ def _export_available() -> str | None:
         import onnx  # noqa: F401
         import onnxruntime  # noqa: F401
 
-        import sb3_aen.deploy.cli  # noqa: F401
+        import sb3_aen.deploy.cli
         import sb3_aen.export  # noqa: F401
     except ImportError as exc:
         return str(exc)
     return None
 
 
-def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overwrite: bool = False) -> dict[str, Any]:
+def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overwrite: bool = False) -> dict[str, Any]:  # noqa: C901 - a linear script of six steps
     """Run the demo into ``out_dir``; returns the report (also ``out_dir/summary.json`` and ``README.md``)."""
     from sb3_aen.workflows.evaluation import evaluate_run, format_table, rollout_team, summarize
-    from sb3_aen.workflows.plotting import plot_height_trajectories, plot_runs, run_label
+    from sb3_aen.workflows.plotting import plot_height_trajectories, run_label
     from sb3_aen.workflows.runs import read_run
 
     out = Path(out_dir)
@@ -121,9 +121,27 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     log.step("1/6 learning on the fast cooperative bar-lift (AEN-TD3 team vs centralized TD3)")
     coop_runs: list[Path] = []
     for algo in ("aen_td3", "td3"):
-        argv = ["seeds", "--algo", algo, "--env", "cooperative", "--seeds", budget["coop_seeds"], "--jobs", "2",
-                "--timesteps", budget["coop_steps"], "--out", runs_dir / "cooperative", "--eval-freq", 500,
-                "--eval-episodes", 10, "--set", *_COOP_SET]
+        argv = [
+            "seeds",
+            "--algo",
+            algo,
+            "--env",
+            "cooperative",
+            "--seeds",
+            budget["coop_seeds"],
+            "--jobs",
+            "2",
+            "--timesteps",
+            budget["coop_steps"],
+            "--out",
+            runs_dir / "cooperative",
+            "--eval-freq",
+            500,
+            "--eval-episodes",
+            10,
+            "--set",
+            *_COOP_SET,
+        ]
         rc = _cli(log, argv)
         report["steps"][f"cooperative_{algo}"] = rc
         coop_runs += sorted((runs_dir / "cooperative").glob(f"{algo}_seed*"))
@@ -131,9 +149,23 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     # 2. a short two-arm lift run
     log.step("2/6 a short AEN-TD3 run on the two-arm lift (MuJoCo backend)")
     lift_run = runs_dir / "two_arm_lift" / "aen_td3_seed0"
-    argv = ["train", "--algo", "aen_td3", "--seed", 0, "--timesteps", budget["lift_steps"], "--out", lift_run,
-            "--eval-freq", 0, "--no-progress-bar", "--set", f"learning_starts={budget['lift_steps'] // 2}",
-            f"env_kwargs.horizon={budget['lift_horizon']}"]
+    argv = [
+        "train",
+        "--algo",
+        "aen_td3",
+        "--seed",
+        0,
+        "--timesteps",
+        budget["lift_steps"],
+        "--out",
+        lift_run,
+        "--eval-freq",
+        0,
+        "--no-progress-bar",
+        "--set",
+        f"learning_starts={budget['lift_steps'] // 2}",
+        f"env_kwargs.horizon={budget['lift_horizon']}",
+    ]
     report["steps"]["two_arm_lift_train"] = _cli(log, argv)
 
     # 3. evaluation (noise-free), including shipped checkpoints and the scripted reference lift
@@ -160,15 +192,21 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     rows.append(scripted_row)
     table = format_table(rows)
     log.note(table)
-    atomic_write_json(out / "evaluation.json", {"evaluations": [{k: v for k, v in r.items() if k != "episode_records"} for r in rows]})
+    atomic_write_json(
+        out / "evaluation.json", {"evaluations": [{k: v for k, v in r.items() if k != "episode_records"} for r in rows]}
+    )
 
     # 4. plots
     log.step("4/6 plots")
     figures = out / "figures"
     rc = _cli(log, ["plot", *coop_runs, "--out", figures / "cooperative", "--smooth", 10])
     report["steps"]["plot_cooperative"] = rc
-    traj = {f"{run_label(read_run(lift_run))} after {budget['lift_steps']} steps": rows[len(coop_runs)]["episode_records"][0]["heights"]}
-    for name, path in shipped.items():
+    traj = {
+        f"{run_label(read_run(lift_run))} after {budget['lift_steps']} steps": rows[len(coop_runs)]["episode_records"][0][
+            "heights"
+        ]
+    }
+    for path in shipped.values():
         rec = next(r for r in rows if r["run"] == str(path))
         traj[f"{run_label(read_run(path))} (shipped checkpoint)"] = rec["episode_records"][0]["heights"]
     traj["scripted reference lift"] = scripted["heights"]
@@ -190,14 +228,27 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
             if rc != 0:
                 replays[name] = {"export_rc": rc}
                 continue
-            log.command(["deploy", export_dir, "--sim", "--policy-steps", budget["replay_steps"], "--out", out / "replay" / name])
+            log.command(
+                ["deploy", export_dir, "--sim", "--policy-steps", budget["replay_steps"], "--out", out / "replay" / name]
+            )
             replay = replay_export(export_dir, out / "replay" / name, budget["replay_steps"])
             replays[name] = {"export_rc": 0, "replay": replay}
             log.note(f"replay {name}: {replay}")
             if not replay.get("success"):
                 log.note(f"(the replay of {name} did not lift the pot above 1.3 m: expected for a briefly trained policy)")
-        rc = _cli(log, ["deploy", "--scripted", "--sim", "--policy-steps", budget["replay_steps"], "--compare",
-                        "--out", out / "replay" / "scripted"])
+        rc = _cli(
+            log,
+            [
+                "deploy",
+                "--scripted",
+                "--sim",
+                "--policy-steps",
+                budget["replay_steps"],
+                "--compare",
+                "--out",
+                out / "replay" / "scripted",
+            ],
+        )
         replays["scripted"] = {"replay_rc": rc, **_replay_summary(out / "replay" / "scripted")}
     report["replays"] = replays
 
@@ -233,8 +284,9 @@ def replay_export(export_dir: str | os.PathLike, out_dir: str | os.PathLike, pol
 
     policy = TeamPolicy(export_dir)
     shared = any(f.name == "shared" for p in policy.policies for f in p.entry.observation_fields)
-    run = replay_in_sim(policy, label="20 Hz interpolated", policy_steps=policy_steps,
-                        env_kwargs={"shared_features": True} if shared else None)
+    run = replay_in_sim(
+        policy, label="20 Hz interpolated", policy_steps=policy_steps, env_kwargs={"shared_features": True} if shared else None
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run.log.write_csv(out / "run0_interp.csv")

@@ -30,7 +30,9 @@ class SpaceMismatchError(ConfigError):
 
 
 # -- rollouts ---------------------------------------------------------------------------------------------------
-def _episode_record(heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool) -> dict[str, Any]:
+def _episode_record(
+    heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool
+) -> dict[str, Any]:
     success = info.get("is_success")
     return {
         "return": float(np.sum(rewards)),
@@ -90,7 +92,7 @@ def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | No
             actions = team.predict(obs, deterministic=deterministic, shared_obs=shared)
         else:
             actions = team(obs)
-        obs, rew, terms, truncs, infos = env.step(actions)
+        obs, rew, terms, _truncs, infos = env.step(actions)
         rewards.append(float(np.mean(list(rew.values()))) if rew else 0.0)
         info = next(iter(infos.values()), {})
         _measure(info, heights, tilts, devs)
@@ -170,14 +172,20 @@ def _team_mismatch(path: str | os.PathLike, env: Any) -> str | None:
         manifest = Coordinator.read_manifest(path)
         specs = make_view_specs(env, include_shared=manifest.get("include_shared", True))
         for agent in manifest["agents"]:
-            model = _import_qualname(manifest["algorithms"][agent]).load(Path(path) / manifest["files"][agent]["model"], device="cpu")
+            model = _import_qualname(manifest["algorithms"][agent]).load(
+                Path(path) / manifest["files"][agent]["model"], device="cpu"
+            )
             spec = specs.get(agent)
             if spec is None:
                 return f"{path}: the env has no agent {agent!r} (it has {list(specs)})"
-            if model.observation_space.shape != spec.observation_space.shape or model.action_space.shape != spec.action_space.shape:
+            if (
+                model.observation_space.shape != spec.observation_space.shape
+                or model.action_space.shape != spec.action_space.shape
+            ):
                 return (
                     f"{path}: agent {agent!r}: the checkpoint observes {_space_text(model.observation_space)} and acts in "
-                    f"{_space_text(model.action_space)}, but its view of the env gives {_space_text(spec.observation_space)} / "
+                    f"{_space_text(model.action_space)}, but its view of the env gives "
+                    f"{_space_text(spec.observation_space)} / "
                     f"{_space_text(spec.action_space)} (check env_kwargs such as shared_features)"
                 )
     except Exception:  # the generic message is still right
@@ -225,7 +233,8 @@ def evaluate_run(
     :param delta: evaluate under another safety limit (m); default the run's.
     :param env_overrides: more env kwargs.
     :param seed: seed of the first reset.
-    :param out: where to write the JSON (default ``RUN/evaluation.json``; ``""`` writes nothing).
+    :param out: where to write the JSON (default ``RUN/evaluation.json``, or ``RUN/evaluation_<backend>...json`` when
+        evaluated on another backend, delta or env kwargs; ``""`` writes nothing).
     :return: the summary: ``success`` (rate), ``successes``, ``final_height``, ``max_height``, ``max_tilt``,
         ``safety_violations``, ... and ``episode_records`` with each episode's height trajectory.
     """
@@ -250,8 +259,19 @@ def evaluate_run(
         env_kwargs=kwargs,
     )
     if out != "":
-        atomic_write_json(Path(out) if out else run.path / EVALUATION_JSON, result)
+        atomic_write_json(Path(out) if out else run.path / evaluation_filename(run, backend, delta, env_overrides), result)
     return result
+
+
+def evaluation_filename(
+    run: RunInfo, backend: str, delta: float | None = None, env_overrides: Mapping[str, Any] | None = None
+) -> str:
+    """``evaluation.json`` for the run's own env; ``evaluation_<backend>[_delta<d>][_custom].json`` otherwise, so
+    that evaluating on another backend or limit never replaces the run's own evaluation."""
+    if backend == run.backend and delta is None and not env_overrides:
+        return EVALUATION_JSON
+    parts = [backend] + ([f"delta{delta:g}"] if delta is not None else []) + (["custom"] if env_overrides else [])
+    return f"evaluation_{'_'.join(parts)}.json"
 
 
 def evaluate_checkpoint(
@@ -308,15 +328,17 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     lines = []
     for r in rows:
         tilt = r.get("max_tilt")
-        lines.append([
-            str(r.get("run", "")),
-            str(r.get("episodes", "")),
-            f"{r.get('successes', 0)}/{r.get('episodes', 0)} ({100 * (r.get('success') or 0):.0f}%)",
-            _fmt(r.get("final_height")),
-            _fmt(r.get("max_height")),
-            "-" if tilt is None else f"{np.degrees(tilt):.2f}",
-            f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
-        ])
+        lines.append(
+            [
+                str(r.get("run", "")),
+                str(r.get("episodes", "")),
+                f"{r.get('successes', 0)}/{r.get('episodes', 0)} ({100 * (r.get('success') or 0):.0f}%)",
+                _fmt(r.get("final_height")),
+                _fmt(r.get("max_height")),
+                "-" if tilt is None else f"{np.degrees(tilt):.2f}",
+                f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
+            ]
+        )
     widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(headers)]
     out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths)), "  ".join("-" * w for w in widths)]
     out += ["  ".join(c.ljust(w) for c, w in zip(line, widths)) for line in lines]

@@ -69,7 +69,9 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     return num / den  # trailing moving average, defined from the first episode
 
 
-def aggregate(curves: Sequence[tuple[np.ndarray, np.ndarray]], points: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def aggregate(
+    curves: Sequence[tuple[np.ndarray, np.ndarray]], points: int = 200
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(grid, mean, std, lo, hi)`` of several curves interpolated on a common grid (up to the shortest run)."""
     curves = [(x, y) for x, y in curves if len(x) > 0]
     if not curves:
@@ -82,7 +84,11 @@ def aggregate(curves: Sequence[tuple[np.ndarray, np.ndarray]], points: int = 200
 
 
 def plot_learning_curves(
-    runs: Sequence[RunInfo], path: str | os.PathLike, x: str = "episode", metric: str = "return", smooth: int = 20,
+    runs: Sequence[RunInfo],
+    path: str | os.PathLike,
+    x: str = "episode",
+    metric: str = "return",
+    smooth: int = 20,
     title: str | None = None,
 ) -> Path:
     """Mean (line), +-1 std (dark band) and min-max over seeds (light band) of ``metric`` per algorithm."""
@@ -150,8 +156,11 @@ def plot_eval_curves(runs: Sequence[RunInfo], path: str | os.PathLike, metric: s
 
 
 def plot_height_trajectories(
-    trajectories: Mapping[str, Sequence[float | None]], path: str | os.PathLike, dt: float = 0.25,
-    success_height: float | None = 1.3, title: str = "Component height, noise-free episode",
+    trajectories: Mapping[str, Sequence[float | None]],
+    path: str | os.PathLike,
+    dt: float = 0.25,
+    success_height: float | None = 1.3,
+    title: str = "Component height, noise-free episode",
 ) -> Path:
     """Pot height over time, one line per run (Figure 8). ``trajectories``: ``{label: heights per step}``."""
     plt = _plt()
@@ -197,8 +206,12 @@ def scripted_heights(backend: str = "mujoco", env_kwargs: Mapping[str, Any] | No
 
 
 def plot_runs(
-    run_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike, x: str = "episode", smooth: int = 20,
-    trajectories: bool = True, scripted: bool = False,
+    run_dirs: Sequence[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    x: str = "episode",
+    smooth: int = 20,
+    trajectories: bool = True,
+    scripted: bool = False,
 ) -> list[Path]:
     """All figures for ``run_dirs`` into ``out_dir``: ``learning_curves.png``, ``eval_curves.png`` and (two-arm
     lift runs) ``height_trajectories.png``. Returns the files written."""

@@ -117,7 +117,7 @@ def write_manifest(path: str | os.PathLike, manifest: dict[str, Any]) -> None:
     atomic_write_json(Path(path) / RUN_MANIFEST, manifest)
 
 
-def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:
+def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:  # noqa: C901 - one check per way a run folder can be wrong
     """Check and read a run folder; :class:`RunError` names what is wrong (missing files, other version...)."""
     path = Path(path)
     if not path.exists():
@@ -132,7 +132,10 @@ def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:
     except ValueError as exc:
         raise RunError(f"{manifest_file}: not valid JSON ({exc})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
-        raise RunError(f"{manifest_file}: not an sb3-aen run manifest (format={manifest.get('format') if isinstance(manifest, dict) else None!r})")
+        raise RunError(
+            f"{manifest_file}: not an sb3-aen run manifest "
+            f"(format={manifest.get('format') if isinstance(manifest, dict) else None!r})"
+        )
     version = manifest.get("format_version")
     if version != RUN_FORMAT_VERSION:
         raise RunError(

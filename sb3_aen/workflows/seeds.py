@@ -92,8 +92,12 @@ def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
     except KeyboardInterrupt:
         return {"seed": kwargs["seed"], "ok": False, "error": "interrupted"}
     except Exception as exc:  # reported in the summary; the other seeds go on
-        return {"seed": kwargs["seed"], "ok": False, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc()}
+        return {
+            "seed": kwargs["seed"],
+            "ok": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+        }
 
 
 def seed_result(path: Path, seed: int) -> dict[str, Any]:
@@ -133,7 +137,7 @@ def summarize_seeds(rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, A
     }
 
 
-def run_seeds(
+def run_seeds(  # noqa: C901 - plan, run, summarize
     algo: str,
     seeds: Sequence[int] | str,
     out_root: str | os.PathLike,
@@ -176,7 +180,9 @@ def run_seeds(
         if state == "missing":
             plan[seed] = "train"
         elif not resume:
-            raise RunError(f"{seed_dir(out_root, algo, seed)} already exists; pass --resume to keep finished seeds and run the rest")
+            raise RunError(
+                f"{seed_dir(out_root, algo, seed)} already exists; pass --resume to keep finished seeds and run the rest"
+            )
         elif state == "complete":
             continue
         else:
@@ -198,11 +204,18 @@ def run_seeds(
         print(f"seeds: {len(seeds) - len(plan)} already complete, running {sorted(plan)}")
     tasks = {
         seed: dict(
-            algo=algo, seed=seed, timesteps=timesteps, out_dir=str(seed_dir(out_root, algo, seed)), backend=backend,
-            env_kwargs=dict(env_kwargs or {}), model_kwargs=dict(model_kwargs or {}), env=env,
+            algo=algo,
+            seed=seed,
+            timesteps=timesteps,
+            out_dir=str(seed_dir(out_root, algo, seed)),
+            backend=backend,
+            env_kwargs=dict(env_kwargs or {}),
+            model_kwargs=dict(model_kwargs or {}),
+            env=env,
             hyperparams=str(hyperparams) if hyperparams else None,
             overrides=dict(overrides) if isinstance(overrides, Mapping) else list(overrides or []),
-            eval_freq=eval_freq, eval_episodes=eval_episodes,
+            eval_freq=eval_freq,
+            eval_episodes=eval_episodes,
         )
         for seed in plan
     }
@@ -222,8 +235,10 @@ def run_seeds(
                         summary = write_summary()
                         if verbose:
                             row = next(r for r in summary["runs"] if r["seed"] == seed)
-                            print(f"seed {seed}: {row['status']}, success {row.get('success')}, "
-                                  f"first noise-free success at {row.get('first_success_timesteps')} steps")
+                            print(
+                                f"seed {seed}: {row['status']}, success {row.get('success')}, "
+                                f"first noise-free success at {row.get('first_success_timesteps')} steps"
+                            )
             except KeyboardInterrupt:
                 pool.shutdown(wait=True, cancel_futures=True)
                 write_summary()
@@ -236,8 +251,8 @@ def format_seeds_table(summary: Mapping[str, Any]) -> str:
     for r in summary["runs"]:
         fh = r.get("final_height")
         lines.append(
-            f"{r['seed']:>4}  {r['status']:<11}  {r.get('num_timesteps', '-')!s:>8}  {str(r.get('success', '-')):<7}  "
-            f"{'-' if fh is None else f'{fh:.3f}':>11}  {str(r.get('first_success_timesteps') or '-'):>11}"
+            f"{r['seed']:>4}  {r['status']:<11}  {r.get('num_timesteps', '-')!s:>8}  {r.get('success', '-')!s:<7}  "
+            f"{'-' if fh is None else f'{fh:.3f}':>11}  {r.get('first_success_timesteps') or '-'!s:>11}"
         )
     med = summary.get("median_first_success_timesteps")
     lines.append(

@@ -184,7 +184,9 @@ def _callbacks(
     return cbs, evaluator
 
 
-def _learn(model: Any, kind: str, timesteps: int, callbacks: list[BaseCallback], run_dir: Path, progress_bar: bool, reset: bool) -> None:
+def _learn(
+    model: Any, kind: str, timesteps: int, callbacks: list[BaseCallback], run_dir: Path, progress_bar: bool, reset: bool
+) -> None:
     """``learn`` with a resumable checkpoint on Ctrl-C / SIGTERM (raises :class:`TrainingStopped`)."""
     if kind == "team":
         from sb3_aen.multiagent import TrainingInterrupted
@@ -315,12 +317,16 @@ def train_run(
         raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
     kind = ALGOS[algo]["kind"]
     model, train_env = build_model(cfg, env, backend, seed, n_envs, None, verbose, model_kwargs, device)
-    eval_env = make_parallel_env(env, backend, cfg.env_kwargs) if kind == "team" else make_single_env(env, backend, cfg.env_kwargs)
+    eval_env = (
+        make_parallel_env(env, backend, cfg.env_kwargs) if kind == "team" else make_single_env(env, backend, cfg.env_kwargs)
+    )
     final, work = prepare_run_dir(out, overwrite)
     _set_tensorboard(model, kind, work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
-    _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_kwargs_override=model_kwargs)
+    _write_config(
+        work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_kwargs_override=model_kwargs
+    )
     write_manifest(work, manifest)
     callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes)
     try:
@@ -406,7 +412,7 @@ class _PauseTraining(BaseCallback):
         self._restore()
 
 
-def finetune_run(
+def finetune_run(  # noqa: C901 - checks, then one learn() per stage
     run_dir: str | os.PathLike,
     deltas: Sequence[float] = (0.015, 0.01),
     timesteps: int = 200_000,
@@ -439,7 +445,9 @@ def finetune_run(
     if int(timesteps) != timesteps or timesteps < 1:
         raise ConfigError(f"--timesteps must be a positive integer, got {timesteps!r}")
     timesteps = int(timesteps)
-    out = Path(out_dir) if out_dir is not None else run.path.with_name(f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}")
+    out = (
+        Path(out_dir) if out_dir is not None else run.path.with_name(f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}")
+    )
     if out.resolve() == run.path.resolve():
         raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -467,17 +475,36 @@ def finetune_run(
     t0 = time.time()
     total = timesteps * len(deltas)
     manifest = new_manifest(
-        run.algo, run.env, run.backend, run.seed, total,
-        n_envs=1, parent=str(run.path), parent_num_timesteps=run.num_timesteps, deltas=deltas, stage_timesteps=timesteps,
+        run.algo,
+        run.env,
+        run.backend,
+        run.seed,
+        total,
+        n_envs=1,
+        parent=str(run.path),
+        parent_num_timesteps=run.num_timesteps,
+        deltas=deltas,
+        stage_timesteps=timesteps,
         stages=[],
     )
-    _write_config(work, cfg, seed=run.seed, timesteps=total, backend=run.backend, env=run.env, n_envs=1,
-                  finetune={"parent": str(run.path), "deltas": deltas, "stage_timesteps": timesteps, "refill_steps": refill_steps})
+    _write_config(
+        work,
+        cfg,
+        seed=run.seed,
+        timesteps=total,
+        backend=run.backend,
+        env=run.env,
+        n_envs=1,
+        finetune={"parent": str(run.path), "deltas": deltas, "stage_timesteps": timesteps, "refill_steps": refill_steps},
+    )
     write_manifest(work, manifest)
     metrics = TaskMetricsCallback(work / EPISODES_CSV)
     evaluator = PeriodicEvalCallback(
-        make_eval_fn(kind, eval_env, eval_episodes), eval_freq=eval_freq,
-        csv_path=work / EVALUATIONS_CSV, json_path=work / EVALUATIONS_JSON, at_end=True,
+        make_eval_fn(kind, eval_env, eval_episodes),
+        eval_freq=eval_freq,
+        csv_path=work / EVALUATIONS_CSV,
+        json_path=work / EVALUATIONS_JSON,
+        at_end=True,
     )
     try:
         for k, delta in enumerate(deltas):
@@ -491,8 +518,13 @@ def finetune_run(
             stage_dir = work / "stages" / f"delta_{delta:g}"
             stage_dir.mkdir(parents=True, exist_ok=True)
             save_model(model, kind, stage_dir)
-            manifest["stages"].append({"delta": delta, "num_timesteps": int(model.num_timesteps),
-                                       "evaluation": evaluator.evaluations[-1] if evaluator.evaluations else None})
+            manifest["stages"].append(
+                {
+                    "delta": delta,
+                    "num_timesteps": int(model.num_timesteps),
+                    "evaluation": evaluator.evaluations[-1] if evaluator.evaluations else None,
+                }
+            )
             write_manifest(work, manifest)
     except TrainingStopped:
         manifest.update(status="interrupted", num_timesteps=int(model.num_timesteps))
@@ -512,7 +544,9 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     if run.status == "complete":
         raise RunError(f"{run.path} is complete ({run.num_timesteps} steps); nothing to resume (fine-tune it instead)")
     if "parent" in run.manifest:
-        raise RunError(f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}")
+        raise RunError(
+            f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}"
+        )
     kind = run.kind
     raw = run.config.get("hyperparams") or {}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
@@ -524,8 +558,12 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
         n_envs = int(run.manifest.get("n_envs", 1))
-        train_env = make_vec_env(env_factory(run.env, run.backend, cfg.env_kwargs), n_envs=n_envs, seed=run.seed,
-                                 vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv)
+        train_env = make_vec_env(
+            env_factory(run.env, run.backend, cfg.env_kwargs),
+            n_envs=n_envs,
+            seed=run.seed,
+            vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
+        )
         eval_env = make_single_env(run.env, run.backend, cfg.env_kwargs)
     model = _load_for_training(run, train_env, kind, replay_buffer=True)
     remaining = int(run.manifest["timesteps"]) - int(model.num_timesteps)

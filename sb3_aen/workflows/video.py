@@ -41,7 +41,11 @@ class _TeamPolicy:
 
 
 def record_policy_video(
-    env: Any, policy: Any, path: str | os.PathLike, frame_every: int = 1, fps: float | None = None,
+    env: Any,
+    policy: Any,
+    path: str | os.PathLike,
+    frame_every: int = 1,
+    fps: float | None = None,
     max_steps: int | None = None,
 ) -> dict[str, Any]:
     """One episode of ``policy`` (``{agent: obs} -> {agent: action}``) on a rendering PettingZoo env, keeping every
