@@ -38,6 +38,9 @@ class FrameRenderer:
         self.data = mujoco.MjData(self.model)
         self.width, self.height, self.camera = int(width), int(height), camera
         self._renderer: mujoco.Renderer | None = None
+        # robosuite's sites (grip-site cylinders, handle markers) are debugging aids: hide them all
+        self.scene_option = mujoco.MjvOption()
+        self.scene_option.sitegroup[:] = 0
 
     def render(self, qpos: np.ndarray) -> np.ndarray:
         """(height, width, 3) uint8 frame of the scene at ``qpos``."""
@@ -51,7 +54,7 @@ class FrameRenderer:
                 ) from exc
         self.data.qpos[:] = qpos
         mujoco.mj_forward(self.model, self.data)
-        self._renderer.update_scene(self.data, camera=self.camera)
+        self._renderer.update_scene(self.data, camera=self.camera, scene_option=self.scene_option)
         return self._renderer.render().copy()
 
     def close(self) -> None:

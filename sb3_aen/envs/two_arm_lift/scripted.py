@@ -101,3 +101,4 @@ class ScriptedLift:
     def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """PettingZoo-style: ``{agent: 6 joint angles}`` -> ``{agent: 3 joint velocities}``."""
         return {agent: self.arm_action(agent, observations[agent][:6]) for agent in AGENTS}
+
