@@ -237,11 +237,11 @@ def test_seeds_run_in_parallel_and_resume_skips_finished_seeds(tmp_path):
     with pytest.raises(RunError, match="--resume"):
         run_seeds("aen_td3", "0-1", tmp_path, jobs=1, timesteps=60, verbose=0, **COOP)
     # a broken seed (no checkpoint) is rerun, the finished one is kept as it is
-    os.remove(tmp_path / "aen_td3_seed1" / "team" / "left.zip")
+    os.remove(tmp_path / "aen_td3_seed1" / "team" / "agent_0.zip")
     again = run_seeds("aen_td3", "0-1", tmp_path, jobs=1, timesteps=60, resume=True, eval_freq=0, verbose=0, **COOP)
     assert again["n"] == 2 and again["complete"] == 2 and again["successes"] in (0, 1, 2)
     assert (tmp_path / "aen_td3_seed0" / "run.json").stat().st_mtime == stamp
-    assert (tmp_path / "aen_td3_seed1" / "team" / "left.zip").is_file()
+    assert (tmp_path / "aen_td3_seed1" / "team" / "agent_0.zip").is_file()
 
 
 def test_resume_an_interrupted_run(tmp_path, monkeypatch):
