@@ -251,3 +251,49 @@ def test_console_script_runs():
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "invalid choice" in res.stderr
     assert build_parser().prog == "sb3-aen"
+
+
+def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    script = Path(sys.executable).with_name("sb3-aen")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "sb3_aen.cli"]
+    proc = subprocess.Popen(
+        [
+            *cmd,
+            "train",
+            "--algo",
+            "aen_td3",
+            "--env",
+            "cooperative",
+            "--timesteps",
+            "100000",
+            "--out",
+            str(out),
+            "--eval-freq",
+            "0",
+            "--no-progress-bar",
+            *TINY,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (out / "episodes.csv").is_file():
+            time.sleep(0.5)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "resumable checkpoint" in err
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "interrupted" and 0 < run["num_timesteps"] < 100000
+    team = json.loads((out / "team" / "manifest.json").read_text())
+    assert all((out / "team" / entry["replay_buffer"]).is_file() for entry in team["files"].values())

@@ -63,7 +63,9 @@ class TrainingStopped(KeyboardInterrupt):
     """Ctrl-C / SIGTERM stopped training; ``run_dir`` holds a resumable checkpoint (``sb3-aen train --resume``)."""
 
     def __init__(self, run_dir: Path) -> None:
-        super().__init__(f"training interrupted; resumable checkpoint in {run_dir} (continue with: sb3-aen resume {run_dir})")
+        super().__init__(
+            f"training interrupted; resumable checkpoint in {run_dir} (continue: sb3-aen train --resume {run_dir})"
+        )
         self.run_dir = run_dir
 
 
