@@ -1,7 +1,8 @@
 """Figures from run folders (matplotlib, Agg backend: no display needed).
 
 - :func:`plot_learning_curves`: episode return during training, mean and spread (min-max band, and +-1 std)
-  over the seeds of each algorithm, against episodes (the paper's Figures 5 and 6) or timesteps.
+  over the seeds of each algorithm, against episodes (the paper's Figures 5 and 6) or timesteps;
+  :func:`plot_seed_curves`: one algorithm's seeds one by one, with their mean.
 - :func:`plot_eval_curves`: the noise-free evaluations during training (final pot height, success).
 - :func:`plot_height_trajectories`: pot height over one noise-free episode per run (the paper's Figure 8).
 - :func:`plot_runs`: all of them for a list of runs (``sb3-aen plot``).
@@ -123,6 +124,38 @@ def plot_learning_curves(
     return _save(fig, Path(path))
 
 
+def plot_seed_curves(
+    runs: Sequence[RunInfo],
+    path: str | os.PathLike,
+    x: str = "episode",
+    metric: str = "return",
+    smooth: int = 20,
+    title: str | None = None,
+) -> Path:
+    """One algorithm's seeds: a thin line per seed and their mean (the paper shows each trial, Figs 5-6)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    curves = []
+    for k, run in enumerate(runs):
+        xs, ys = _curve(run, x, metric)
+        if len(xs):
+            ys = _smooth(ys, smooth)
+            curves.append((xs, ys))
+            ax.plot(xs, ys, color=f"C{k % 10}", lw=0.8, alpha=0.7, label=f"seed {run.seed}")
+    if not curves:
+        plt.close(fig)
+        raise RunError(f"no {EPISODES_CSV} rows with {metric!r} in the given runs")
+    if len(curves) > 1:
+        grid, mean, *_ = aggregate(curves)
+        ax.plot(grid, mean, color="k", lw=2, label="mean")
+    ax.set_xlabel("episode" if x == "episode" else "timesteps")
+    ax.set_ylabel(f"episode {metric}" + (f" (moving mean of {smooth})" if smooth > 1 else ""))
+    ax.set_title(title or f"Returns during {run_label(runs[0])} training")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, Path(path))
+
+
 def plot_eval_curves(runs: Sequence[RunInfo], path: str | os.PathLike, metric: str = "final_height") -> Path | None:
     """Noise-free evaluations during training: ``metric`` against timesteps, mean and range per algorithm."""
     plt = _plt()
@@ -213,29 +246,41 @@ def plot_runs(
     trajectories: bool = True,
     scripted: bool = False,
 ) -> list[Path]:
-    """All figures for ``run_dirs`` into ``out_dir``: ``learning_curves.png``, ``eval_curves.png`` and (two-arm
-    lift runs) ``height_trajectories.png``. Returns the files written."""
+    """All figures for ``run_dirs`` into ``out_dir``: ``learning_curves.png``, ``learning_curves_<algo>.png`` (for
+    an algorithm with several seeds), ``eval_curves.png`` and (two-arm lift runs) ``height_trajectories.png``.
+    Returns the files written."""
     if not run_dirs:
         raise RunError("give at least one run folder to plot")
     runs = [read_run(p, require_model=False) for p in run_dirs]
     out = Path(out_dir)
     written = [plot_learning_curves(runs, out / "learning_curves.png", x=x, smooth=smooth)]
+    for group in group_runs(runs).values():
+        if len(group) > 1:
+            name = group[0].algo + ("_finetuned" if group[0].manifest.get("deltas") else "")
+            written.append(plot_seed_curves(group, out / f"learning_curves_{name}.png", x=x, smooth=smooth))
     ev = plot_eval_curves(runs, out / "eval_curves.png")
     if ev is not None:
         written.append(ev)
     lift = [r for r in runs if r.env == "two_arm_lift"]
     if trajectories and lift:
-        traj: dict[str, list[float | None]] = {}
-        for run in lift:
-            try:
-                heights = episode_heights(run, rollout=True)
-            except RunError:
-                heights = None  # e.g. an interrupted run without a final checkpoint
-            if heights:
-                traj[f"{run_label(run)}, seed {run.seed}"] = heights
-        if scripted:
-            traj["scripted reference lift"] = scripted_heights(lift[0].backend)
-        if traj:
-            dt = 1.0 / float(lift[0].env_kwargs.get("control_freq", 4))
-            written.append(plot_height_trajectories(traj, out / "height_trajectories.png", dt=dt))
+        fig8 = _height_figure(lift, out / "height_trajectories.png", scripted)
+        if fig8 is not None:
+            written.append(fig8)
     return written
+
+
+def _height_figure(lift: Sequence[RunInfo], path: Path, scripted: bool) -> Path | None:
+    traj: dict[str, list[float | None]] = {}
+    for run in lift:
+        try:
+            heights = episode_heights(run, rollout=True)
+        except RunError:
+            heights = None  # e.g. an interrupted run without a final checkpoint
+        if heights:
+            traj[f"{run_label(run)}, seed {run.seed}"] = heights
+    if scripted:
+        traj["scripted reference lift"] = scripted_heights(lift[0].backend)
+    if not traj:
+        return None
+    dt = 1.0 / float(lift[0].env_kwargs.get("control_freq", 4))
+    return plot_height_trajectories(traj, path, dt=dt)
