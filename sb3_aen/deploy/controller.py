@@ -108,6 +108,21 @@ class ScriptedLiftPolicy:
         return np.concatenate([self.lift.arm_action(a, np.asarray(signals[f"{a}.q"])) for a in self.arms]).astype(np.float64)
 
 
+# Shared features a policy may observe, by the size of its "shared" observation field (the two-arm lift's
+# names, see sb3_aen.envs.two_arm_lift.task.SHARED_FEATURES; spelled out here because deploy imports no env).
+_SHARED_BY_SIZE = {2: "height,tilt", 3: "height,tilt,gap"}
+
+
+def sim_env_kwargs_for(policy: TeamPolicy) -> dict[str, Any] | None:
+    """Simulator arguments that give ``policy`` the shared features it was trained on (None: it uses none)."""
+    sizes = {f.size for p in policy.policies for f in p.entry.observation_fields if f.name == "shared"}
+    if not sizes:
+        return None
+    if len(sizes) != 1 or next(iter(sizes)) not in _SHARED_BY_SIZE:
+        raise ValueError(f"cannot tell which shared features a 'shared' field of size {sorted(sizes)} holds")
+    return {"shared_features": _SHARED_BY_SIZE[next(iter(sizes))]}
+
+
 def replay_in_sim(
     policy: str | Path | TeamPolicy | Callable[[Mapping[str, Any]], np.ndarray],
     label: str = "",
@@ -145,6 +160,8 @@ def replay_in_sim(
     from sb3_aen.deploy.interpolator import tick_ratio
 
     ticks = policy_steps * tick_ratio(rate, control_rate_hz)
+    if env_kwargs is None and isinstance(policy, TeamPolicy):
+        env_kwargs = sim_env_kwargs_for(policy)
     backend = SimBackend(control_freq=control_rate_hz, horizon=ticks, seed=seed, env_kwargs=env_kwargs)
     try:
         if scripted:

@@ -283,10 +283,7 @@ def replay_export(export_dir: str | os.PathLike, out_dir: str | os.PathLike, pol
     from sb3_aen.deploy.runlog import plot_runs as plot_replays
 
     policy = TeamPolicy(export_dir)
-    shared = any(f.name == "shared" for p in policy.policies for f in p.entry.observation_fields)
-    run = replay_in_sim(
-        policy, label="20 Hz interpolated", policy_steps=policy_steps, env_kwargs={"shared_features": True} if shared else None
-    )
+    run = replay_in_sim(policy, label="20 Hz interpolated", policy_steps=policy_steps)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run.log.write_csv(out / "run0_interp.csv")

@@ -69,10 +69,12 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         )
         self._action_space = spaces.Box(-MAX_JOINT_SPEED, MAX_JOINT_SPEED, shape=(len(ACTUATED_JOINTS),), dtype=np.float32)
         self.shared_observation_space: spaces.Box | None = None
-        if self.config.shared_features:
+        names = self.config.shared_feature_names
+        if names:
+            bounds = {"height": (-10.0, 10.0), "tilt": (0.0, np.pi), "gap": (-100.0, 100.0)}
             self.shared_observation_space = spaces.Box(
-                low=np.array([-10.0, 0.0], dtype=np.float32),
-                high=np.array([10.0, np.pi], dtype=np.float32),
+                low=np.array([bounds[n][0] for n in names], dtype=np.float32),
+                high=np.array([bounds[n][1] for n in names], dtype=np.float32),
                 dtype=np.float32,
             )
         self.backend.reset()
@@ -126,12 +128,21 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         low, high = self._observation_space.low, self._observation_space.high
         return {agent: np.clip(angles[i], low, high) for i, agent in enumerate(AGENTS)}
 
+    @property
+    def shared_feature_names(self) -> tuple[str, ...]:
+        """Names of the shared features, in order (see :data:`~sb3_aen.envs.two_arm_lift.task.SHARED_FEATURES`)."""
+        return self.config.shared_feature_names
+
     def shared_observation(self) -> np.ndarray:
-        """Shared features ``[pot height (m), tilt (rad)]`` (float32); only with ``shared_features=True``."""
+        """Shared features (float32), by default ``[pot height (m), tilt (rad)]``; only with ``shared_features``."""
         if self.shared_observation_space is None:
             raise ValueError("shared features are off; make the env with shared_features=True")
+        data, index = self.backend.data, self.backend.index
         height, tilt, _ = self._measure()
-        return np.array([height, tilt], dtype=np.float32)
+        values = {"height": height, "tilt": tilt}
+        if "gap" in self.config.shared_feature_names:
+            values["gap"] = (index.gripper_distance(data) - self.d0) / self.config.delta
+        return np.array([values[n] for n in self.config.shared_feature_names], dtype=np.float32)
 
     def _measure(self) -> tuple[float, float, float]:
         data, index = self.backend.data, self.backend.index

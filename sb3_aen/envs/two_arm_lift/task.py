@@ -56,6 +56,31 @@ MAX_JOINT_SPEED = 0.04
 
 BACKENDS: tuple[str, str] = ("mujoco", "robosuite")
 
+SHARED_FEATURES: dict[str, str] = {
+    "height": "pot height (m, world z)",
+    "tilt": "pot tilt (rad)",
+    "gap": "(d_t - d_0) / delta: signed gripper-distance change as a fraction of the safety limit (|gap| > 1 ends the episode)",
+}
+"""Shared features an env can expose; ``shared_features=True`` means ``("height", "tilt")`` (the paper's).
+
+``gap`` is observable without communication (each arm knows both arms' joint angles and base poses, so
+forward kinematics gives the gripper distance); it lets the critic see how close the safety limit is."""
+
+
+def resolve_shared_features(value: object) -> tuple[str, ...]:
+    """``False``/``None`` -> (); ``True`` -> (height, tilt); a list or ``"height,tilt,gap"`` -> those names."""
+    if value is None or value is False:
+        return ()
+    if value is True:
+        return ("height", "tilt")
+    names = [v.strip() for v in value.split(",")] if isinstance(value, str) else list(value)  # type: ignore[call-overload]
+    unknown = [n for n in names if n not in SHARED_FEATURES]
+    if unknown or not names:
+        raise ValueError(f"shared_features: unknown feature(s) {unknown}; choose from {list(SHARED_FEATURES)}, or True/False")
+    if len(set(names)) != len(names):
+        raise ValueError(f"shared_features lists a feature twice: {names}")
+    return tuple(names)
+
 
 @dataclass
 class TwoArmLiftConfig:
@@ -65,7 +90,8 @@ class TwoArmLiftConfig:
     :param horizon: control steps per episode (the grasp-closing steps are not counted).
     :param control_freq: policy steps per second (Hz); must divide the 2 ms physics step evenly.
     :param delta: safety limit in metres on ``|d_t - d_0|``; the episode terminates when exceeded.
-    :param shared_features: expose the pot's height (m) and tilt (rad) as shared features.
+    :param shared_features: ``True`` exposes the pot's height (m) and tilt (rad) as shared features; a list
+        (or comma-separated string) picks from :data:`SHARED_FEATURES` (``height``, ``tilt``, ``gap``).
     :param success_height: pot height (m, world z) to count an episode as a success.
     :param height_weight: reward per metre of pot height.
     :param height_offset: height (m) subtracted before weighting; 0 makes ``r_height`` the absolute height.
@@ -82,7 +108,7 @@ class TwoArmLiftConfig:
     horizon: int = 200
     control_freq: float = 4
     delta: float = 0.02
-    shared_features: bool = False
+    shared_features: bool | tuple[str, ...] | list[str] | str = False
     success_height: float = 1.3
     height_weight: float = 1.0
     height_offset: float = 0.0
@@ -104,6 +130,7 @@ class TwoArmLiftConfig:
         if not self.control_freq > 0:
             raise ValueError(f"control_freq must be > 0, got {self.control_freq!r}")
         self.delta = validate_delta(self.delta)
+        self.shared_feature_names = resolve_shared_features(self.shared_features)
         if self.render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
         for name in ("success_height", "height_weight", "height_offset", "angle_weight", "termination_penalty"):
