@@ -5,7 +5,8 @@ sb3_aen/TwoArmLift-v0:
   n_timesteps: 150000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
-  buffer_size: 1000000
+  # >= the 150k-step study budget, so nothing is forgotten; 1e6 would make each resumable checkpoint ~120 MB
+  buffer_size: 200000
   batch_size: 256
   gamma: 0.99
   tau: 0.005
@@ -21,7 +22,9 @@ sb3_aen/TwoArmLift-v0:
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
   env_kwargs:
-    shared_features: true
+    # pot height and tilt (the paper's shared features) plus 'gap' = (d_t - d_0) / delta, the safety margin,
+    # which is locally observable (forward kinematics of both arms) and lets the critic see the limit coming
+    shared_features: 'height,tilt,gap'
 
 # The fast cooperative bar-lift (sb3_aen.envs.cooperative), centralized view registered as a gymnasium id by
 # sb3_aen.zoo (`python -m sb3_aen.zoo train --env sb3_aen/CooperativeLift-v0`) and known to sb3-aen's
