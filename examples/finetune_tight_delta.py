@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_aen.callbacks import DeltaScheduleCallback, TaskMetricsCallback
 from sb3_aen.td3 import TD3
-from sb3_aen.workflows import evaluate_run, finetune_run, train_run
+from sb3_aen.workflows import evaluate_run, finetune_run, read_run, train_run
 
 torch.set_num_threads(1)
 
@@ -40,7 +40,8 @@ for delta in (0.02, 0.015, 0.01):
     print(f"delta {delta}: final height {r['final_height']:.3f} m, safety stop {bool(r['safety_violations'])}")
 
 # The callback on an ordinary SB3 model: tighten after 100 steps of this learn() call.
-env = DummyVecEnv([lambda: gym.make("sb3_aen/TwoArmLift-v0", shared_features=True, horizon=50)])
+env_kwargs = read_run(tight).env_kwargs  # the run's env: shared features, horizon, ...
+env = DummyVecEnv([lambda: gym.make("sb3_aen/TwoArmLift-v0", **env_kwargs)])
 model = TD3.load(f"{tight}/model.zip", env=env)
 metrics = TaskMetricsCallback()
 model.learn(200, reset_num_timesteps=False, callback=[DeltaScheduleCallback({0: 0.015, 100: 0.01}), metrics])

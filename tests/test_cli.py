@@ -192,7 +192,7 @@ def test_bad_run_folders_give_one_line_and_status_2(lift_run, tmp_path, capsys):
 def test_mismatching_spaces_give_one_line_and_status_2(lift_run, capsys):
     assert main(["evaluate", str(lift_run), "--set", "shared_features=false"]) == 2
     line = _error_line(capsys)
-    assert "checkpoint observes Box(14,)" in line and "Box(12,)" in line
+    assert "checkpoint observes Box(1" in line and "the env gives Box(12,)" in line
     assert main(["evaluate", str(lift_run / "model.zip"), "--set", "shared_features=false", "horizon=4"]) == 2
     assert "checkpoint observes" in _error_line(capsys)
 

@@ -44,7 +44,7 @@ def test_hyperparams_files_are_read_like_rl_zoo3():
     assert (
         "n_timesteps" not in cfg.model_kwargs and "noise_type" not in cfg.model_kwargs and "env_kwargs" not in cfg.model_kwargs
     )
-    assert cfg.env_kwargs.get("shared_features") is True
+    assert cfg.env_kwargs.get("shared_features")  # True or a list of feature names
     noise = cfg.make_action_noise(3)
     assert noise is not None and np.allclose(noise._sigma, cfg.noise_std)  # rescaled units, as rl-zoo3
 
@@ -62,7 +62,7 @@ def test_overrides_parse_yaml_values_and_reach_nested_keys():
     assert over["learning_rate"] == 3e-4 and over["env_kwargs.delta"] == 0.015
     cfg = load_hyperparams("td3", overrides=over)
     assert cfg.model_kwargs["learning_rate"] == 3e-4
-    assert cfg.env_kwargs["delta"] == 0.015 and cfg.env_kwargs["shared_features"] is True
+    assert cfg.env_kwargs["delta"] == 0.015 and cfg.env_kwargs["shared_features"]
     assert cfg.model_kwargs["train_freq"] == (1, "episode")
     assert cfg.model_kwargs["policy_kwargs"] == {"net_arch": [32]}
     lin = load_hyperparams("td3", overrides={"learning_rate": "lin_1e-3"}).model_kwargs["learning_rate"]
@@ -169,11 +169,12 @@ def test_evaluate_run_and_bare_checkpoints(runs):
     assert (runs["td3"] / "evaluation.json").is_file()
     team = evaluate_run(runs["team"], delta=0.01)
     assert team["delta"] == 0.01 and team["algo"] == "aen_td3"
-    bare = evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": True, "horizon": 5})
+    shared = read_run(runs["td3"]).env_kwargs["shared_features"]
+    bare = evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": shared, "horizon": 5})
     assert bare["episodes"] == 1
     with pytest.raises(ConfigError, match="checkpoint observes"):
         evaluate_checkpoint(runs["td3"] / "model.zip", env_kwargs={"shared_features": False, "horizon": 5})
-    with pytest.raises(ConfigError, match=r"agent 'left': the checkpoint observes Box\(14,\).*Box\(12,\)"):
+    with pytest.raises(ConfigError, match=r"agent 'left': the checkpoint observes Box\(1[4-9],\).*Box\(12,\)"):
         evaluate_run(runs["team"], env_overrides={"shared_features": False})
     with pytest.raises(RunError, match="one agent of a team"):
         evaluate_checkpoint(runs["team"] / "team" / "left.zip")

@@ -231,7 +231,8 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
             log.command(
                 ["deploy", export_dir, "--sim", "--policy-steps", budget["replay_steps"], "--out", out / "replay" / name]
             )
-            replay = replay_export(export_dir, out / "replay" / name, budget["replay_steps"])
+            shared = read_run(path).env_kwargs.get("shared_features", False)
+            replay = replay_export(export_dir, out / "replay" / name, budget["replay_steps"], {"shared_features": shared})
             replays[name] = {"export_rc": 0, "replay": replay}
             log.note(f"replay {name}: {replay}")
             if not replay.get("success"):
@@ -275,15 +276,21 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     return report
 
 
-def replay_export(export_dir: str | os.PathLike, out_dir: str | os.PathLike, policy_steps: int = 200) -> dict[str, Any]:
+def replay_export(
+    export_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    policy_steps: int = 200,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Replay an export folder through the 20 Hz controller in the simulator (what ``sb3-aen deploy --sim`` does),
-    building the simulator with the shared features (pot height, tilt) when the policy observes them."""
+    with the simulator built from ``env_kwargs`` (e.g. the run's ``shared_features``, which the policy observes)."""
     from sb3_aen.deploy.controller import replay_in_sim
     from sb3_aen.deploy.policy import TeamPolicy
     from sb3_aen.deploy.runlog import plot_runs as plot_replays
 
     policy = TeamPolicy(export_dir)
-    run = replay_in_sim(policy, label="20 Hz interpolated", policy_steps=policy_steps)
+    # env_kwargs None: replay_in_sim picks the shared features the policy observes
+    run = replay_in_sim(policy, label="20 Hz interpolated", policy_steps=policy_steps, env_kwargs=env_kwargs)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run.log.write_csv(out / "run0_interp.csv")

@@ -302,7 +302,13 @@ def train_run(
     """
     algo, env = check_algo(algo), check_env(env)
     backend = check_backend(backend)
-    cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
+    # Plain-data model kwargs join the hyperparameters (so config.yml reproduces the run); objects such as an
+    # ActionNoise instance go to the constructor as they are and are recorded by their repr.
+    plain = {k: v for k, v in dict(model_kwargs or {}).items() if _is_plain(v)}
+    objects = {k: v for k, v in dict(model_kwargs or {}).items() if k not in plain}
+    if overrides is not None and not isinstance(overrides, Mapping):
+        overrides = parse_overrides(overrides)
+    cfg = resolve_run_config(algo, env, hyperparams, {**dict(overrides or {}), **plain}, env_kwargs)
     if timesteps is None:
         timesteps = cfg.timesteps
     if timesteps is None or int(timesteps) != timesteps or timesteps < 1:
@@ -318,7 +324,7 @@ def train_run(
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
     kind = ALGOS[algo]["kind"]
-    model, train_env = build_model(cfg, env, backend, seed, n_envs, None, verbose, model_kwargs, device)
+    model, train_env = build_model(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
     eval_env = (
         make_parallel_env(env, backend, cfg.env_kwargs) if kind == "team" else make_single_env(env, backend, cfg.env_kwargs)
     )
@@ -326,9 +332,7 @@ def train_run(
     _set_tensorboard(model, kind, work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
-    _write_config(
-        work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_kwargs_override=model_kwargs
-    )
+    _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
     callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes)
     try:
@@ -343,6 +347,16 @@ def train_run(
     _finish(work, manifest, model, evaluator, t0)
     train_env.close()
     return commit_run_dir(final, work)
+
+
+def _is_plain(value: Any) -> bool:
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return all(_is_plain(v) for v in value)
+    if isinstance(value, Mapping):
+        return all(isinstance(k, str) and _is_plain(v) for k, v in value.items())
+    return False
 
 
 def _set_tensorboard(model: Any, kind: str, folder: Path) -> None:
