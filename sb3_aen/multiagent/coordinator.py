@@ -536,9 +536,11 @@ class Coordinator:
         model = self.models[agent]
         self._stage = ("act", agent)
         if not st.rollout_open:
-            # SB3 switches to eval mode at each rollout start; the recursive module walk is the loop's
-            # largest fixed cost, so skip it when train() has not switched the mode since.
-            if model.policy.training:
+            # SB3 switches to eval mode at each rollout start. That recursive module walk is the loop's
+            # largest fixed cost, and predict() (used by _sample_action from learning_starts on) does the
+            # same walk again, so do it here only when this step's action will not come from predict().
+            will_predict = model.num_timesteps >= model.learning_starts or (model.use_sde and model.use_sde_at_warmup)
+            if model.policy.training and not will_predict:
                 model.policy.set_training_mode(False)
             st.steps = st.episodes = 0
             if model.use_sde:
