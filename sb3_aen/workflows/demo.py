@@ -29,7 +29,7 @@ from sb3_aen.workflows.config import ConfigError, hyperparams_dir
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_text
 
 # Budgets: (cooperative steps per seed, two-arm lift steps, two-arm lift horizon, replay policy steps)
-_FULL = {"coop_steps": 2500, "coop_seeds": "0-1", "lift_steps": 400, "lift_horizon": 200, "replay_steps": 200, "video": True}
+_FULL = {"coop_steps": 2000, "coop_seeds": "0-1", "lift_steps": 300, "lift_horizon": 200, "replay_steps": 200, "video": True}
 _QUICK = {"coop_steps": 400, "coop_seeds": "0", "lift_steps": 40, "lift_horizon": 20, "replay_steps": 20, "video": False}
 # The cooperative bar-lift learns within ~2k steps with these (see tests/test_coordinator_learning.py).
 _COOP_SET = ["learning_starts=300", "gamma=0.9", "tau=0.01", "noise_std=0.2", "buffer_size=50000"]
