@@ -712,9 +712,14 @@ class Coordinator:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
         try:
-            files = {}
+            files: dict[str, dict[str, str]] = {}
+            stems: set[str] = set()
             for agent, model in self.models.items():
-                stem = _safe_filename(agent)
+                stem = base = _safe_filename(agent)
+                k = 1
+                while stem in stems:  # two agent names that sanitize alike ("a/b", "a_b")
+                    stem, k = f"{base}_{k}", k + 1
+                stems.add(stem)
                 entry = {"model": f"{stem}.zip"}
                 model.save(tmp / entry["model"])
                 if include_replay_buffers:
