@@ -63,10 +63,12 @@ def build(algo: str, net_arch: list[int], batch_size: int):
 
 
 def time_train(model, steps: int) -> float:
+    """Seconds of this process's CPU time per gradient step (CPU time, not wall time: on a shared machine
+    other processes stretch the wall clock, not the work done here)."""
     model.train(gradient_steps=20, batch_size=model.batch_size)  # warm-up
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     model.train(gradient_steps=steps, batch_size=model.batch_size)
-    return (time.perf_counter() - t0) / steps
+    return (time.process_time() - t0) / steps
 
 
 def main() -> None:
@@ -87,7 +89,7 @@ def main() -> None:
         med = {k: float(np.median(v)) for k, v in times.items()}
         rows.append((net_arch, batch, med))
 
-    print(f"threads={args.threads} steps={args.steps} repeats={args.repeats} (median ms per gradient step)")
+    print(f"threads={args.threads} steps={args.steps} repeats={args.repeats} (median CPU ms per gradient step, one torch thread)")
     print("| hidden layers | batch | TD3 ms | AEN-TD3 ms | ITD3 ms | AEN-TD3 / TD3 | ITD3 / TD3 |")
     print("|---|---|---|---|---|---|---|")
     for net_arch, batch, med in rows:
