@@ -1,4 +1,6 @@
 # Set-up and entry points. `make demo` and `make test` work on a fresh machine (Python 3.11, Debian).
+# torch==2.13.0 resolves to the CPU build on our machines (pip's find-links carry it); elsewhere add
+# PIP_EXTRA_INDEX_URL pointing at PyTorch's CPU wheel index before `make`.
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin

@@ -18,7 +18,8 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
 
     :param warmup_action_std: warm-up actions from N(0, std) in the rescaled [-1, 1] action space (None: uniform).
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
-    Every other parameter as in :class:`stable_baselines3.TD3`.
+    Every other parameter as in :class:`stable_baselines3.TD3`, except that ``policy_kwargs["net_arch"]``
+    defaults to the paper's centralized baseline, [256, 256] (SB3's default is [400, 300]).
     """
 
     def __init__(
@@ -29,7 +30,9 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        super().__init__(*args, _init_setup_model=False, **kwargs)
+        policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
+        policy_kwargs.setdefault("net_arch", [256, 256])
+        super().__init__(*args, policy_kwargs=policy_kwargs, _init_setup_model=False, **kwargs)
         self._set_exploration_options(warmup_action_std, actor_init_scale)
         if _init_setup_model:
             self._setup_model()

@@ -204,8 +204,9 @@ def test_terminal_observation_and_timeouts_reach_the_buffer():
     assert len(team.models["agent_0"].ep_info_buffer) == eps
 
 
-def test_determinism_same_seed_bit_identical():
-    a, b, c = tiny_team(seed=3), tiny_team(seed=3), tiny_team(seed=4)
+@pytest.mark.parametrize("algo", ["TD3", "AENTD3"])
+def test_determinism_same_seed_bit_identical(algo):
+    a, b, c = tiny_team(algo, seed=3), tiny_team(algo, seed=3), tiny_team(algo, seed=4)
     for t in (a, b, c):
         t.learn(150)
     pa, pb, pc = params(a), params(b), params(c)

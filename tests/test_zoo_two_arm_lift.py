@@ -34,7 +34,7 @@ def test_zoo_trains_and_evaluates_an_aen_td3_team_on_two_arm_lift(tmp_path: Path
     assert (run / "best_model.zip").is_file() and (run / "sb3_aen-TwoArmLift-v0_team" / "left.zip").is_file()
     team = AENTeam.load(run / "sb3_aen-TwoArmLift-v0.zip")
     assert list(team.models) == ["left", "right"]
-    assert team.observation_space.shape == (14,)  # the YAML's shared_features: true, also at evaluation
-    env = gym.make("sb3_aen/TwoArmLift-v0", shared_features=True)
+    assert team.observation_space.shape == (15,)  # the YAML's shared_features (height, tilt, gap), also at evaluation
+    env = gym.make("sb3_aen/TwoArmLift-v0", shared_features="height,tilt,gap")
     mean, _ = evaluate_policy(team, env, n_eval_episodes=1, deterministic=True, warn=False)
     assert np.isfinite(mean)

@@ -54,6 +54,8 @@ class TwoArmLiftParallelEnv(ParallelEnv):
     possible_agents = list(AGENTS)
 
     def __init__(self, **kwargs: Any) -> None:
+        # Recorded so that a team checkpoint's manifest can rebuild this env (Coordinator.load without env=).
+        self.init_kwargs: dict[str, Any] = dict(kwargs)
         known = set(TwoArmLiftConfig.__dataclass_fields__) - {"extra"}
         extra = {k: kwargs.pop(k) for k in list(kwargs) if k not in known}
         self.config = TwoArmLiftConfig(**kwargs, extra=extra)
