@@ -356,12 +356,13 @@ def test_exception_in_a_learner_propagates_unchanged():
         raise FloatingPointError("critic diverged")
 
     model.train = broken_train
+    handler_before = signal.getsignal(signal.SIGINT)  # not always the default: a background shell ignores SIGINT
     with pytest.raises(FloatingPointError, match="critic diverged") as info:
         team.learn(200)
     notes = " ".join(getattr(info.value, "__notes__", []))
     assert "while agent 'agent_1' (TD3) was training" in notes
     assert team.num_timesteps == 51  # first train after learning_starts
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is handler_before  # the coordinator restored the caller's handler
     del model.train  # the team is usable again afterwards
     team.learn(20, reset_num_timesteps=False)
     assert model.num_timesteps == 71
@@ -470,13 +471,14 @@ def test_signal_leaves_resumable_checkpoint(tmp_path, signum):
             os.kill(os.getpid(), signum)
         return True
 
+    term_before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(TrainingInterrupted) as info:
         team.learn(500, callback=send_signal, checkpoint_dir=tmp_path / "interrupted")
     assert info.value.signum == signum
     assert isinstance(info.value, KeyboardInterrupt)
     # the team stopped at the end of the joint step it was in, with a consistent checkpoint
     assert team.num_timesteps == 70
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) == term_before
     resumed = Coordinator.load(Path(info.value.checkpoint_dir), parallel_env())
     assert resumed.num_timesteps == 70 and resumed.models["agent_0"].replay_buffer.size() == 70
     resumed.learn(30, reset_num_timesteps=False)
