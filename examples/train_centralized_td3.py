@@ -4,7 +4,7 @@ The hyperparameters come from ``zoo_hyperparams/td3.yml`` (rl-zoo3 format); anyt
 them. The budget below is a smoke run (about a minute on 2 cores); the paper-scale run is
 ``timesteps=150_000`` (or ``sb3-aen train --algo td3 --seed 0``).
 
-    python examples/train_centralized_td3.py [--timesteps 2000] [--out runs/example_td3]
+    python examples/train_centralized_td3.py [--timesteps 600] [--out runs/example_td3]
 """
 
 import argparse
