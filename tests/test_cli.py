@@ -253,7 +253,8 @@ def test_console_script_runs():
     assert build_parser().prog == "sb3-aen"
 
 
-def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path):
+@pytest.mark.parametrize(("algo", "signame"), [("aen_td3", "SIGINT"), ("td3", "SIGTERM")])
+def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path, algo, signame):
     import signal
     import time
 
@@ -265,7 +266,7 @@ def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path):
             *cmd,
             "train",
             "--algo",
-            "aen_td3",
+            algo,
             "--env",
             "cooperative",
             "--timesteps",
@@ -286,7 +287,7 @@ def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path):
         while time.time() < deadline and not (out / "episodes.csv").is_file():
             time.sleep(0.5)
         time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, signame))
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -295,5 +296,8 @@ def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path):
     assert "resumable checkpoint" in err
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "interrupted" and 0 < run["num_timesteps"] < 100000
+    if algo == "td3":
+        assert (out / "model.zip").is_file() and (out / "replay_buffer.pkl").is_file()
+        return
     team = json.loads((out / "team" / "manifest.json").read_text())
     assert all((out / "team" / entry["replay_buffer"]).is_file() for entry in team["files"].values())

@@ -11,7 +11,9 @@ from __future__ import annotations
 import copy
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -205,11 +207,25 @@ def _learn(
         except TrainingInterrupted:
             raise TrainingStopped(run_dir) from None
         return
+    # SB3's own learn handles neither signal; SIGTERM (what a job scheduler or `kill` sends) is turned into the
+    # same KeyboardInterrupt as Ctrl-C, so that both leave a resumable checkpoint.
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
         model.learn(timesteps, callback=callbacks, progress_bar=progress_bar, tb_log_name="train", reset_num_timesteps=reset)
     except KeyboardInterrupt:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the save short
         save_model(model, kind, run_dir, replay_buffer=True)
         raise TrainingStopped(run_dir) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def save_model(model: Any, kind: str, run_dir: Path, replay_buffer: bool = False) -> Path:
