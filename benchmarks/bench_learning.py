@@ -72,12 +72,16 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> list[d
     for algo in algos:
         root = _study_dirs(out, algo, tag)
         rows = [seed_result(seed_dir(root, algo, s), s) for s in seeds]
-        present = [r for r in rows if r["status"] in ("complete", "interrupted")]
+        # A seed counts as trained when it has noise-free evaluations, even if its process died before it could
+        # save (status "running"/"broken"): its evaluations are still what it reached.
+        present = [r for r in rows if r["status"] in ("complete", "interrupted") or _eval_rows(Path(r["run"]))]
         finals, heights, tilts, violations, firsts, steps, best = [], [], [], [], [], [], []
         for r in present:
-            run = read_run(Path(r["run"]), require_model=False)
-            final = run.manifest.get("final_evaluation") or {}
-            evals = _eval_rows(Path(r["run"]))
+            run_dir = Path(r["run"])
+            evals = _eval_rows(run_dir)
+            final = {}
+            if r["status"] in ("complete", "interrupted"):
+                final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
             last = final or (evals[-1] if evals else {})
             if last.get("return") is not None:
                 finals.append(float(last["return"]))
@@ -89,10 +93,10 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> list[d
                 violations.append(float(last["safety_stop"]))
             if evals:
                 best.append(max(float(e.get("max_height", e.get("final_height", 0.0)) or 0.0) for e in evals))
-            first = r.get("first_success_timesteps")
+            first = next((int(e["timesteps"]) for e in evals if float(e.get("success") or 0) >= 0.5), None)
             if first is not None:
-                firsts.append(int(first))
-            steps.append(int(r.get("num_timesteps") or 0))
+                firsts.append(first)
+            steps.append(max([int(r.get("num_timesteps") or 0)] + [int(e["timesteps"]) for e in evals]))
         med = (lambda v: statistics.median(v) if v else None)
         table.append(
             dict(
