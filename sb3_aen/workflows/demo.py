@@ -179,7 +179,9 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     for path in [*coop_runs, lift_run, *shipped.values()]:
         log.command(["evaluate", path, "--episodes", 10 if read_run(path, require_model=False).env == "cooperative" else 1])
         episodes = 10 if read_run(path, require_model=False).env == "cooperative" else 1
-        result = evaluate_run(path, episodes=episodes)
+        # A shipped checkpoint is read, never written to: its evaluation goes into the demo's folder.
+        inside = Path(path).resolve().is_relative_to(out.resolve())
+        result = evaluate_run(path, episodes=episodes, out=None if inside else out / f"evaluation_{Path(path).name}.json")
         result["run"] = str(Path(path).relative_to(out)) if Path(path).is_relative_to(out) else str(path)
         rows.append(result)
     from sb3_aen.envs.two_arm_lift import ScriptedLift
