@@ -17,7 +17,6 @@ Paper (section 3.3): continue from a trained policy for 200,000 steps at delta =
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections import deque
@@ -29,6 +28,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_aen.envs.two_arm_lift.task import validate_delta
 from sb3_aen.workflows.io import CsvLog, atomic_write_json
 
 EPISODE_FIELDS = (
@@ -61,16 +61,6 @@ EVAL_FIELDS = (
 
 
 # -- reaching the env's delta -------------------------------------------------------------------------------
-def _check_delta(value: Any) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"delta must be a number > 0 (metres), got {value!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"delta must be a finite number > 0 (metres), got {value!r}")
-    return value
-
-
 def _unwrap_team(env: Any) -> Any:
     # A Coordinator (the "model" of team callbacks) holds the shared env.
     from sb3_aen.multiagent import Coordinator
@@ -81,7 +71,7 @@ def _unwrap_team(env: Any) -> Any:
 def set_env_delta(env: Any, delta: float) -> None:
     """Set the safety limit on a live env: a VecEnv (all workers), a gymnasium env (through its wrappers),
     a PettingZoo env, or a :class:`~sb3_aen.Coordinator`'s env. ``ValueError`` if it has no ``set_delta``."""
-    delta = _check_delta(delta)
+    delta = validate_delta(delta)
     env = _unwrap_team(env)
     if isinstance(env, VecEnv):
         env.env_method("set_delta", delta)
@@ -142,7 +132,7 @@ class DeltaScheduleCallback(BaseCallback):
                 raise ValueError(f"delta schedule entries must be (timestep, delta), got {item!r}") from None
             if int(step) != step or step < 0:
                 raise ValueError(f"delta schedule timesteps must be integers >= 0, got {step!r}")
-            parsed.append((int(step), _check_delta(delta)))
+            parsed.append((int(step), validate_delta(delta)))
         self.schedule: list[tuple[int, float]] = sorted(parsed)
         self.relative = relative
         self.envs = list(envs)

@@ -97,14 +97,13 @@ def check_backend(backend: str) -> str:
 
 
 def check_delta(delta: Any) -> float:
-    """A safety limit in metres: a finite number > 0."""
+    """A safety limit in metres: a finite number > 0 (the task's own rule, reported as a ConfigError)."""
+    from sb3_aen.envs.two_arm_lift.task import validate_delta
+
     try:
-        value = float(delta)
-    except (TypeError, ValueError):
-        raise ConfigError(f"delta must be a number > 0 (metres), got {delta!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise ConfigError(f"delta must be a finite number > 0 (metres), got {delta!r}")
-    return value
+        return validate_delta(delta)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # -- overrides ------------------------------------------------------------------------------------------
