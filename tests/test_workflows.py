@@ -69,6 +69,15 @@ def test_overrides_parse_yaml_values_and_reach_nested_keys():
     assert lin(0.5) == pytest.approx(5e-4)
 
 
+def test_partner_action_observation_override_reaches_the_team():
+    # the command docs/RESULTS.md gives for the observed-action AEN variant (Python and YAML spellings)
+    for spelling in ("dict(indices=[7,8,9],dt=0.25)", "{indices: [7, 8, 9], dt: 0.25}"):
+        over = parse_overrides(["aen_objective=q+observed", f"partner_action_observation={spelling}"])
+        cfg = load_hyperparams("aen_td3", overrides=over)
+        assert cfg.model_kwargs["aen_objective"] == "q+observed"
+        assert cfg.model_kwargs["partner_action_observation"] == {"indices": [7, 8, 9], "dt": 0.25}
+
+
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [

@@ -268,7 +268,8 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
         raise ConfigError(f"n_envs must be an integer, got {hp.get('n_envs')!r}") from None
 
     kwargs = {k: v for k, v in hp.items() if k not in _ZOO_KEYS and k not in _UNSUPPORTED}
-    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+    # rl-zoo3 writes these as Python expressions ("dict(net_arch=[64, 64])"); so may a --set override
+    for key in ("policy_kwargs", "replay_buffer_kwargs", "partner_action_observation"):
         if isinstance(kwargs.get(key), str):
             kwargs[key] = _eval_kwargs(kwargs[key], key)
     if isinstance(kwargs.get("train_freq"), list):
