@@ -352,3 +352,34 @@ def test_gaussian_warmup_and_actor_init_scale(tmp_path):
         np.testing.assert_array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
     with pytest.raises(ValueError, match="warmup_action_std"):
         make_model(warmup_action_std=-1.0)
+
+
+def test_warmup_policy_drives_the_warmup_and_is_not_saved(tmp_path):
+    from sb3_aen import TD3
+
+    seen = []
+
+    def behaviour(obs):  # env units: half the partner's fixed-policy speed, read from the model's own obs
+        seen.append(np.array(obs))
+        return 0.5 * env.action_space.high * np.sign(obs[:, :1] + 1e-9)
+
+    for cls in (AENTD3, TD3):
+        env = FixedPartnerEnv()
+        extra = dict(observation_layout=LAYOUT, partner_action_space=env.partner_action_space) if cls is AENTD3 else {}
+        model = cls("MlpPolicy", env, learning_starts=300, warmup_action_std=0.01, seed=0, **extra)
+        model.warmup_policy = behaviour
+        seen.clear()
+        model.learn(300)
+        obs = model.replay_buffer.observations[:300, 0]
+        expected = 0.5 * np.sign(obs[:, :1] + 1e-9)  # rescaled [-1, 1] units
+        actions = model.replay_buffer.actions[:300, 0]
+        np.testing.assert_allclose(actions, expected, atol=0.05)  # behaviour + N(0, 0.01)
+        assert 0.002 < np.abs(actions - expected).mean() < 0.02  # the noise is there
+        assert len(seen) == 300 and seen[0].shape == (1, 2)
+        model.save(tmp_path / "m.zip")
+        assert cls.load(tmp_path / "m.zip").warmup_policy is None  # code bound to an env is not pickled
+
+    model = make_model(learning_starts=10)
+    model.warmup_policy = lambda obs: np.zeros((1, 5))
+    with pytest.raises(ValueError, match="warmup_policy returned"):
+        model.learn(5)

@@ -69,6 +69,27 @@ def test_overrides_parse_yaml_values_and_reach_nested_keys():
     assert lin(0.5) == pytest.approx(5e-4)
 
 
+@pytest.mark.parametrize("algo", ["aen_td3", "td3"])
+def test_scripted_warmup_fills_the_buffer_with_lifts(tmp_path, algo):
+    # warmup_policy: scripted, on the real lift: one full 200-step warm-up episode per learner layout
+    small = {"buffer_size": 1000, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
+    run = train_run(algo, 0, 200, tmp_path / algo, model_kwargs=small, eval_freq=0,
+                    overrides=["warmup_policy=scripted", "learning_starts=200"])
+    episode = read_csv(run / "episodes.csv")[0]
+    assert int(episode["length"]) == 200 and not int(episode["safety_stop"])
+    assert float(episode["max_height"]) > 1.3  # the pot is lifted, with N(0, 0.1) noise on every action
+    assert float(episode["max_tilt"]) < 0.1
+    assert json.loads((run / "config.json").read_text())["hyperparams"]["warmup_policy"] == "scripted"
+
+
+def test_warmup_policy_is_checked():
+    with pytest.raises(ConfigError, match="warmup_policy must be one of scripted"):
+        load_hyperparams("aen_td3", overrides=["warmup_policy=demo"])
+    assert load_hyperparams("aen_td3").warmup_policy is None  # the default warm-up stays Gaussian
+    with pytest.raises(ConfigError, match="two_arm_lift env only"):
+        train_run("td3", 0, 10, "unused", env="cooperative", overrides=["warmup_policy=scripted"], eval_freq=0)
+
+
 def test_partner_action_observation_override_reaches_the_team():
     # the command docs/RESULTS.md gives for the observed-action AEN variant (Python and YAML spellings)
     for spelling in ("dict(indices=[7,8,9],dt=0.25)", "{indices: [7, 8, 9], dt: 0.25}"):

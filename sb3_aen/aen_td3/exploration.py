@@ -4,12 +4,18 @@ On the two-arm lift, SB3's default warm-up (uniform-random actions over the whol
 2 cm safety limit within ~40 steps, so the buffer never shows what a long episode looks like; and an actor
 whose tanh saturates at start sends the same extreme action from every state. These options change only
 that; with their defaults the algorithms behave exactly like SB3's.
+
+A third, ``warmup_policy``, is an attribute rather than a constructor argument because it is code (a
+controller built on the env, e.g. :func:`sb3_aen.envs.two_arm_lift.scripted.scripted_warmup_policy`), not
+a hyperparameter: it is never saved, and it only acts before ``learning_starts``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch as th
+from collections.abc import Callable
+
 from stable_baselines3.common.noise import ActionNoise
 
 
@@ -20,10 +26,14 @@ class ExplorationOptionsMixin:
       action space (clipped) instead of uniformly; ``None`` keeps SB3's uniform warm-up.
     - ``actor_init_scale``: multiply the actor's (and its target's) last layer by this factor at
       construction, so the first policy acts near zero; ``None`` keeps PyTorch's initialisation.
+    - ``warmup_policy`` (attribute, default ``None``): a behaviour policy for the warm-up, ``obs batch ->
+      action batch`` in the env's units, read on the model's own observation; the warm-up action is then
+      that action plus N(0, ``warmup_action_std``) in the rescaled space (no noise when the std is ``None``).
     """
 
     warmup_action_std: float | None
     actor_init_scale: float | None
+    warmup_policy: Callable[[np.ndarray], np.ndarray] | None = None
 
     def _set_exploration_options(self, warmup_action_std: float | None, actor_init_scale: float | None) -> None:
         if warmup_action_std is not None and not warmup_action_std > 0:
@@ -48,9 +58,21 @@ class ExplorationOptionsMixin:
         self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
         std = getattr(self, "warmup_action_std", None)
-        if std is None or self.num_timesteps >= learning_starts:  # type: ignore[attr-defined]
+        behaviour = self.warmup_policy
+        if (std is None and behaviour is None) or self.num_timesteps >= learning_starts:  # type: ignore[attr-defined]
             return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc]
         shape = (n_envs, *self.action_space.shape)  # type: ignore[attr-defined]
+        centre = np.zeros(shape, dtype=np.float32)
+        if behaviour is not None:
+            proposed = np.asarray(behaviour(self._last_obs), dtype=np.float32)  # type: ignore[attr-defined]
+            if proposed.size != centre.size:
+                raise ValueError(f"warmup_policy returned {proposed.shape} actions; expected {shape}")
+            centre = self.policy.scale_action(proposed.reshape(shape))  # type: ignore[attr-defined]
         # np.random is what SB3 seeds (set_random_seed), so the warm-up is reproducible for a seed.
-        buffer_action = np.clip(np.random.normal(0.0, std, size=shape), -1.0, 1.0).astype(np.float32)
+        noise = np.random.normal(0.0, std, size=shape) if std is not None else 0.0
+        buffer_action = np.clip(centre + noise, -1.0, 1.0).astype(np.float32)
         return self.policy.unscale_action(buffer_action), buffer_action  # type: ignore[attr-defined]
+
+    def _excluded_save_params(self) -> list[str]:
+        # code bound to a live env: never pickled into the zip (a loaded model warms up without it)
+        return [*super()._excluded_save_params(), "warmup_policy"]  # type: ignore[misc]

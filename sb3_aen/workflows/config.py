@@ -57,7 +57,9 @@ _UNSUPPORTED = {
     "monitor_kwargs": "Monitor arguments",
 }
 # rl-zoo3 keys the loader consumes (everything else goes to the model constructor).
-_ZOO_KEYS = {"n_timesteps", "policy", "noise_type", "noise_std", "env_kwargs", "n_envs"}
+_ZOO_KEYS = {"n_timesteps", "policy", "noise_type", "noise_std", "env_kwargs", "n_envs", "warmup_policy"}
+# Warm-up behaviour policies the workflows can build on the env (`warmup_policy: scripted`; none by default).
+WARMUP_POLICIES = ("scripted",)
 
 
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
@@ -216,6 +218,7 @@ class ResolvedConfig:
     noise_type: str | None = None
     noise_std: float = 0.0
     n_envs: int = 1
+    warmup_policy: str | None = None
 
     def make_action_noise(self, n_actions: int) -> Any:
         """A fresh action-noise object for a model with ``n_actions`` actions (``None`` without noise)."""
@@ -262,6 +265,10 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
         raise ConfigError(f"noise_std must be a number, got {hp.get('noise_std')!r}") from None
     if cfg.noise_std < 0:
         raise ConfigError(f"noise_std must be >= 0, got {cfg.noise_std}")
+    warmup = hp.get("warmup_policy")
+    if warmup not in (None, "", "none", *WARMUP_POLICIES):
+        raise ConfigError(f"warmup_policy must be one of {', '.join(WARMUP_POLICIES)} (or none), got {warmup!r}")
+    cfg.warmup_policy = warmup if warmup in WARMUP_POLICIES else None
     try:
         cfg.n_envs = int(hp.get("n_envs", 1))
     except (TypeError, ValueError):

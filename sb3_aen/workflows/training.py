@@ -137,6 +137,11 @@ def build_model(
         except (TypeError, ValueError) as exc:
             penv.close()
             raise ConfigError(f"cannot build the {cfg.algo} team: {exc}") from None
+        try:
+            _attach_warmup_policy(cfg, env, team.models, lambda: penv.model)
+        except ConfigError:
+            penv.close()
+            raise
         return team, penv
 
     from stable_baselines3.common.env_util import make_vec_env
@@ -157,7 +162,27 @@ def build_model(
     except (TypeError, ValueError) as exc:
         venv.close()
         raise ConfigError(f"cannot build the td3 model: {exc}") from None
+    try:
+        _attach_warmup_policy(cfg, env, {None: model}, lambda: venv.get_attr("model", indices=[0])[0])
+    except ConfigError:
+        venv.close()
+        raise
     return model, venv
+
+
+def _attach_warmup_policy(cfg: ResolvedConfig, env: str, models: Mapping[Any, Any], mj_model: Any) -> None:
+    """``warmup_policy: scripted``: each learner warms up with the scripted lift on its own observation
+    (``{agent: model}`` for a team, ``{None: model}`` for the centralized learner; ``mj_model()`` gives the
+    scene's MuJoCo model)."""
+    if not cfg.warmup_policy:
+        return
+    if env != "two_arm_lift":
+        raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env!r}")
+    from sb3_aen.envs.two_arm_lift.scripted import scripted_warmup_policy
+
+    scene = mj_model()
+    for agent, model in models.items():
+        model.warmup_policy = scripted_warmup_policy(scene, agent)
 
 
 def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None = 0) -> Any:

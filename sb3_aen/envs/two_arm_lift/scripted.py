@@ -14,7 +14,7 @@ simulation state the agents do not observe.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import mujoco
 import numpy as np
@@ -102,3 +102,34 @@ class ScriptedLift:
         """PettingZoo-style: ``{agent: 6 joint angles}`` -> ``{agent: 3 joint velocities}``."""
         return {agent: self.arm_action(agent, observations[agent][:6]) for agent in AGENTS}
 
+
+
+def scripted_warmup_policy(
+    model: mujoco.MjModel, agent: str | None = None, **lift_kwargs: float
+) -> Callable[[np.ndarray], np.ndarray]:
+    """A warm-up behaviour policy (``model.warmup_policy``, see :mod:`sb3_aen.aen_td3.exploration`) that
+    runs the scripted lift on a learner's own observations, so the replay buffer starts with lifts.
+
+    :param model: the scene's compiled model (``env.unwrapped.model`` / ``parallel_env.model``).
+    :param agent: ``"left"`` / ``"right"`` for one arm's learner, whose observation starts with its own 6
+        joint angles (the team views); ``None`` for the centralized learner, whose observation starts with
+        ``[left 6, right 6]`` and whose action is ``[left 3, right 3]``.
+    :param lift_kwargs: :class:`ScriptedLift` options.
+
+    The lift's reference pose is taken on its first call, i.e. on the first observation of the run; the
+    task's reset is deterministic (every episode starts from the same grasp), so it holds for all of them.
+    """
+    if agent is not None and agent not in AGENTS:
+        raise ValueError(f"agent must be one of {AGENTS} or None (centralized), got {agent!r}")
+    lift = ScriptedLift(model, **lift_kwargs)
+
+    def act(observations: np.ndarray) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(observations, dtype=float))
+        if agent is not None:
+            return np.stack([lift.arm_action(agent, row[:6]) for row in obs])
+        # centralized: [left 6, right 6, ...] -> [left 3, right 3]
+        return np.stack([np.concatenate([lift.arm_action(a, row[6 * k : 6 * k + 6]) for k, a in enumerate(AGENTS)])
+                         for row in obs])
+
+    act.lift = lift  # type: ignore[attr-defined]
+    return act  # type: ignore[return-value]
