@@ -22,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED
 from sb3_aen.workflows.io import read_json
 from sb3_aen.workflows.runs import RunError, read_run
 from sb3_aen.workflows.seeds import parse_seeds, run_seeds, seed_dir, seed_result
@@ -67,37 +68,63 @@ def _eval_rows(run_dir: Path) -> list[dict[str, Any]]:
     return list(data.get("evaluations", data if isinstance(data, list) else []))
 
 
-def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> list[dict[str, Any]]:
-    table = []
+def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
+    """The AEN's RMS error against the partner's true action over the run's last ``last`` training steps
+    (both agents), as a fraction of the action bound (0.04 rad/s): from the ``aen/mse_vs_true`` logs, which
+    are in (rad/s)^2. ``None`` without AEN logs."""
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:  # pragma: no cover - tensorboard comes with the test extras
+        return None
+    points: list[tuple[int, float]] = []
+    for events in sorted((run_dir / "tb").glob("*/events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        if "aen/mse_vs_true" in acc.Tags().get("scalars", []):
+            points += [(e.step, e.value) for e in acc.Scalars("aen/mse_vs_true")]
+    if not points:
+        return None
+    end = max(step for step, _ in points)
+    recent = [v for step, v in points if step > end - last]
+    return float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
+
+
+def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
+    """How far one seed got: status, steps, first noise-free success, best and final evaluation, AEN error."""
+    r = seed_result(seed_dir(_study_dirs(out, algo, tag), algo, seed), seed)
+    run_dir = Path(r["run"])
+    evals = _eval_rows(run_dir)
+    # A seed counts as trained when it has noise-free evaluations, even if its process died before it could
+    # save (status "running"/"broken"): its evaluations are still what it reached.
+    r["trained"] = r["status"] in ("complete", "interrupted") or bool(evals)
+    final = {}
+    if r["status"] in ("complete", "interrupted"):
+        final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
+    last = final or (evals[-1] if evals else {})
+    for key in ("return", "final_height", "max_tilt", "safety_stop"):
+        r[f"final_{key}" if not key.startswith("final") else key] = None if last.get(key) is None else float(last[key])
+    r["best_height"] = max((float(e.get("max_height", e.get("final_height", 0.0)) or 0.0) for e in evals), default=None)
+    r["first_success"] = next((int(e["timesteps"]) for e in evals if float(e.get("success") or 0) >= 0.5), None)
+    r["steps"] = max([int(r.get("num_timesteps") or 0)] + [int(e["timesteps"]) for e in evals])
+    r["aen_error"] = aen_error(run_dir) if r["trained"] and algo == "aen_td3" else None
+    return r
+
+
+def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """``(per algorithm, per seed)`` rows of the study in ``out``."""
+    table, per_seed = [], []
+    def med(v: list[float]) -> float | None:
+        return statistics.median(v) if v else None
+
     for algo in algos:
-        root = _study_dirs(out, algo, tag)
-        rows = [seed_result(seed_dir(root, algo, s), s) for s in seeds]
-        # A seed counts as trained when it has noise-free evaluations, even if its process died before it could
-        # save (status "running"/"broken"): its evaluations are still what it reached.
-        present = [r for r in rows if r["status"] in ("complete", "interrupted") or _eval_rows(Path(r["run"]))]
-        finals, heights, tilts, violations, firsts, steps, best = [], [], [], [], [], [], []
-        for r in present:
-            run_dir = Path(r["run"])
-            evals = _eval_rows(run_dir)
-            final = {}
-            if r["status"] in ("complete", "interrupted"):
-                final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
-            last = final or (evals[-1] if evals else {})
-            if last.get("return") is not None:
-                finals.append(float(last["return"]))
-            if last.get("final_height") is not None:
-                heights.append(float(last["final_height"]))
-            if last.get("max_tilt") is not None:
-                tilts.append(float(last["max_tilt"]))
-            if last.get("safety_stop") is not None:
-                violations.append(float(last["safety_stop"]))
-            if evals:
-                best.append(max(float(e.get("max_height", e.get("final_height", 0.0)) or 0.0) for e in evals))
-            first = next((int(e["timesteps"]) for e in evals if float(e.get("success") or 0) >= 0.5), None)
-            if first is not None:
-                firsts.append(first)
-            steps.append(max([int(r.get("num_timesteps") or 0)] + [int(e["timesteps"]) for e in evals]))
-        med = (lambda v: statistics.median(v) if v else None)
+        rows = [seed_row(out, algo, s, tag) for s in seeds]
+        per_seed += [dict(r, algo=algo, label=LABELS.get(algo, algo)) for r in rows if r["trained"]]
+        present = [r for r in rows if r["trained"]]
+
+        def values(key: str, rows: list[dict[str, Any]] = present) -> list[float]:
+            return [r[key] for r in rows if r.get(key) is not None]
+
+        violations = values("final_safety_stop")
         table.append(
             dict(
                 algo=algo,
@@ -106,35 +133,58 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> list[d
                 trained=len(present),
                 complete=sum(r["status"] == "complete" for r in rows),
                 successes=sum(bool(r.get("success")) for r in present),
-                ever_succeeded=len(firsts),
-                median_first_success=med(firsts),
-                median_steps=med(steps),
-                final_return=med(finals),
-                final_height=med(heights),
-                best_height=med(best),
-                max_tilt=med(tilts),
+                ever_succeeded=len(values("first_success")),
+                median_first_success=med(values("first_success")),
+                median_steps=med(values("steps")),
+                final_return=med(values("final_return")),
+                final_height=med(values("final_height")),
+                best_height=med(values("best_height")),
+                max_tilt=med(values("final_max_tilt")),
                 violation_rate=(sum(violations) / len(violations)) if violations else None,
+                aen_error=med(values("aen_error")),
             )
         )
-    return table
+    return table, per_seed
+
+
+def _f(v: Any, fmt: str = "{:.3f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def format_seed_table(rows: list[dict[str, Any]]) -> str:
+    """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
+    lines = [
+        "| algorithm | seed | status | steps | first noise-free success (steps) | best eval pot height (m) | "
+        "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
+        "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        stop = r.get("final_safety_stop")
+        lines.append(
+            f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
+            f"{_f(r['best_height'])} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
+            f"{_f(r['final_max_tilt'])} | {'-' if stop is None else ('yes' if stop else 'no')} | "
+            f"{_f(r['aen_error'], '{:.2f}')} |"
+        )
+    return "\n".join(lines)
 
 
 def format_table(table: list[dict[str, Any]]) -> str:
-    def f(v: Any, fmt: str = "{:.3f}") -> str:
-        return "-" if v is None else fmt.format(v)
+    f = _f
 
     lines = [
         "| algorithm | seeds trained / planned | steps per seed (median) | successes (final noise-free eval) | "
         "seeds with any noise-free success | median steps to first success | final eval return | final pot height (m) | "
-        "best eval pot height (m) | max tilt (rad) | safety stop in final eval |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "best eval pot height (m) | max tilt (rad) | safety stop in final eval | AEN RMS error / 0.04 (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         lines.append(
             f"| {r['label']} | {r['trained']} / {r['seeds']} | {f(r['median_steps'], '{:.0f}')} | "
             f"{r['successes']} of {r['trained']} | {r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | "
             f"{f(r['final_return'], '{:.1f}')} | {f(r['final_height'])} | {f(r['best_height'])} | {f(r['max_tilt'])} | "
-            f"{f(r['violation_rate'], '{:.0%}')} |"
+            f"{f(r['violation_rate'], '{:.0%}')} | {f(r['aen_error'], '{:.2f}')} |"
         )
     return "\n".join(lines)
 
@@ -142,12 +192,12 @@ def format_table(table: list[dict[str, Any]]) -> str:
 def report(args: argparse.Namespace) -> None:
     out = Path(args.out)
     seeds = parse_seeds(args.seeds)
-    table = summarize(out, args.algos, seeds, args.tag)
-    text = format_table(table)
+    table, per_seed = summarize(out, args.algos, seeds, args.tag)
+    text = format_table(table) + "\n\nPer seed:\n\n" + format_seed_table(per_seed)
     print(text)
     suffix = f"_{args.tag}" if args.tag else ""
     (out / f"learning_table{suffix}.md").write_text(text + "\n")
-    (out / f"learning_table{suffix}.json").write_text(json.dumps(table, indent=2))
+    (out / f"learning_table{suffix}.json").write_text(json.dumps({"algorithms": table, "seeds": per_seed}, indent=2))
     runs = []
     for algo in args.algos:
         for s in seeds:

@@ -1,0 +1,46 @@
+"""benchmarks/bench_learning.py end to end on a tiny budget: study, per-seed table, resume."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_learning", ROOT / "benchmarks" / "bench_learning.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# 10-step episodes and tiny nets: the study's machinery, not its learning
+TINY = ["env_kwargs.horizon=10", "learning_starts=10", "batch_size=16", "buffer_size=1000",
+        "policy_kwargs=dict(net_arch=[16])"]
+
+
+def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_path, capsys):
+    args = ["--algos", "aen_td3", "td3", "--seeds", "0", "--jobs", "2", "--timesteps", "50", "--eval-freq", "25",
+            "--out", str(tmp_path), "--set", *TINY]
+    bench.main(args)
+    data = json.loads((tmp_path / "learning_table.json").read_text())
+    by_algo = {row["algo"]: row for row in data["algorithms"]}
+    assert by_algo["aen_td3"]["trained"] == 1 and by_algo["td3"]["complete"] == 1
+    seeds = {row["algo"]: row for row in data["seeds"]}
+    assert seeds["aen_td3"]["steps"] == 50 and seeds["aen_td3"]["status"] == "complete"
+    # the AEN's error against the true partner action (TensorBoard logs it every 4th episode), / 0.04 rad/s
+    assert 0.0 < seeds["aen_td3"]["aen_error"] < 2.0 and seeds["td3"]["aen_error"] is None
+    text = (tmp_path / "learning_table.md").read_text()
+    assert "Per seed:" in text and "| AEN-TD3 | 0 | complete | 50 |" in text
+    assert (tmp_path / "learning_curves.png").stat().st_size > 0
+
+    stamp = (tmp_path / "aen_td3" / "aen_td3_seed0" / "run.json").stat().st_mtime_ns
+    bench.main([*args, "--resume"])
+    assert (tmp_path / "aen_td3" / "aen_td3_seed0" / "run.json").stat().st_mtime_ns == stamp
+    with pytest.raises(Exception, match="already exists"):
+        bench.main(args)  # without --resume a finished study is not overwritten
