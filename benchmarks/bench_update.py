@@ -89,7 +89,8 @@ def main() -> None:
         med = {k: float(np.median(v)) for k, v in times.items()}
         rows.append((net_arch, batch, med))
 
-    print(f"threads={args.threads} steps={args.steps} repeats={args.repeats} (median CPU ms per gradient step, one torch thread)")
+    print(f"threads={args.threads} steps={args.steps} repeats={args.repeats} "
+          "(median CPU ms per gradient step, one torch thread)")
     print("| hidden layers | batch | TD3 ms | AEN-TD3 ms | ITD3 ms | AEN-TD3 / TD3 | ITD3 / TD3 |")
     print("|---|---|---|---|---|---|---|")
     for net_arch, batch, med in rows:

@@ -24,7 +24,7 @@ _LAZY = {
     "TD3": "sb3_aen.td3",
 }
 
-__all__ = ["TD3", "AENTD3", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
+__all__ = ["AENTD3", "TD3", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
 
 
 def __getattr__(name: str) -> Any:

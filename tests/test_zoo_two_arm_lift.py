@@ -12,10 +12,10 @@ import torch as th
 
 pytest.importorskip("rl_zoo3")
 
-from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_aen.zoo import AENTeam  # noqa: E402
-from sb3_aen.zoo.cli import main as zoo_main  # noqa: E402
+from sb3_aen.zoo import AENTeam
+from sb3_aen.zoo.cli import main as zoo_main
 
 th.set_num_threads(1)
 

@@ -103,7 +103,9 @@ class AENTD3Policy(TD3Policy):
         self.observation_layout.validate(observation_space)
         self.partner_action_space = _require_partner_space(partner_action_space)
         if share_features_extractor:
-            raise ValueError("AENTD3Policy: share_features_extractor=True is not supported (actor and critic see different inputs)")
+            raise ValueError(
+                "AENTD3Policy: share_features_extractor=True is not supported (actor and critic see different inputs)"
+            )
         self.independent = bool(independent)
         self.aen_net_arch = aen_net_arch
         super().__init__(

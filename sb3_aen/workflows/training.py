@@ -110,40 +110,53 @@ def build_model(
     kwargs = {**cfg.model_kwargs, **dict(model_kwargs or {})}
     kwargs.setdefault("device", device)
     if ALGOS[cfg.algo]["kind"] == "team":
-        from sb3_aen.multiagent import make_team
+        return _build_team(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
+    return _build_single(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
 
-        if n_envs != 1:
-            raise ConfigError(
-                f"--n-envs {n_envs}: {cfg.algo} trains a team on one shared env (the Coordinator steps it in lock-step); "
-                "only --algo td3 supports several envs"
-            )
-        penv = make_parallel_env(env, backend, cfg.env_kwargs)
-        noise = {}
-        if "action_noise" not in kwargs:
-            for agent in penv.possible_agents:
-                n = int(penv.action_space(agent).shape[0])
-                noise[agent] = {"action_noise": cfg.make_action_noise(n)}
-        try:
-            team = make_team(
-                penv,
-                ALGOS[cfg.algo]["team_algo"],
-                policy=cfg.policy,
-                seed=seed,
-                agent_kwargs=noise,
-                tensorboard_log=tensorboard_log,
-                verbose=verbose,
-                **kwargs,
-            )
-        except (TypeError, ValueError) as exc:
-            penv.close()
-            raise ConfigError(f"cannot build the {cfg.algo} team: {exc}") from None
-        try:
-            _attach_warmup_policy(cfg, env, team.models, lambda: penv.model)
-        except ConfigError:
-            penv.close()
-            raise
-        return team, penv
 
+def _build_team(
+    cfg: ResolvedConfig, env: str, backend: str, seed: int | None, n_envs: int,
+    tensorboard_log: str | None, verbose: int, kwargs: dict[str, Any],
+) -> tuple[Any, Any]:
+    from sb3_aen.multiagent import make_team
+
+    if n_envs != 1:
+        raise ConfigError(
+            f"--n-envs {n_envs}: {cfg.algo} trains a team on one shared env (the Coordinator steps it in lock-step); "
+            "only --algo td3 supports several envs"
+        )
+    penv = make_parallel_env(env, backend, cfg.env_kwargs)
+    noise = {}
+    if "action_noise" not in kwargs:
+        for agent in penv.possible_agents:
+            n = int(penv.action_space(agent).shape[0])
+            noise[agent] = {"action_noise": cfg.make_action_noise(n)}
+    try:
+        team = make_team(
+            penv,
+            ALGOS[cfg.algo]["team_algo"],
+            policy=cfg.policy,
+            seed=seed,
+            agent_kwargs=noise,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            **kwargs,
+        )
+    except (TypeError, ValueError) as exc:
+        penv.close()
+        raise ConfigError(f"cannot build the {cfg.algo} team: {exc}") from None
+    try:
+        _attach_warmup_policy(cfg, env, team.models, lambda: penv.model)
+    except ConfigError:
+        penv.close()
+        raise
+    return team, penv
+
+
+def _build_single(
+    cfg: ResolvedConfig, env: str, backend: str, seed: int | None, n_envs: int,
+    tensorboard_log: str | None, verbose: int, kwargs: dict[str, Any],
+) -> tuple[Any, Any]:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 

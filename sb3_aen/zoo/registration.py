@@ -36,5 +36,5 @@ def register() -> None:
     for name in ZOO_ALGOS:
         hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_aen_td3_params
         hyperparams_opt.HYPERPARAMS_CONVERTER[name] = convert_aen_td3_params
-    import sb3_aen.envs  # noqa: F401  (sb3_aen/TwoArmLift-v0)
+    import sb3_aen.envs
     import sb3_aen.zoo.envs  # noqa: F401  (sb3_aen/CooperativeLift-v0)

@@ -19,7 +19,6 @@ The centralized env must have one copy (``n_envs: 1``, ``--vec-env dummy``): the
 
 from __future__ import annotations
 
-import copy
 import importlib
 import io
 import json

@@ -59,7 +59,8 @@ BACKENDS: tuple[str, str] = ("mujoco", "robosuite")
 SHARED_FEATURES: dict[str, str] = {
     "height": "pot height (m, world z)",
     "tilt": "pot tilt (rad)",
-    "gap": "(d_t - d_0) / delta: signed gripper-distance change as a fraction of the safety limit (|gap| > 1 ends the episode)",
+    "gap": "(d_t - d_0) / delta: signed gripper-distance change as a fraction of the safety limit "
+    "(|gap| > 1 ends the episode)",
 }
 """Shared features an env can expose; ``shared_features=True`` means ``("height", "tilt")`` (the paper's).
 
