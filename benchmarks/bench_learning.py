@@ -10,6 +10,7 @@ checkpoint with ``--resume``, so the study can span several working sessions. It
     python benchmarks/bench_learning.py --algos aen_td3 td3 itd3 --seeds 0-2 --jobs 2 --out runs/study --resume
     python benchmarks/bench_learning.py --report --out runs/study        # table + figure from what is there
     python benchmarks/bench_learning.py ... --set aen_objective=q+observed --tag observed   # a variant, own folders
+    python benchmarks/bench_learning.py --finetune BASE_RUN FINETUNED_RUN   # violation rates before / after
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED
-from sb3_aen.workflows.io import read_json
+from sb3_aen.workflows.io import read_csv, read_json
 from sb3_aen.workflows.runs import RunError, read_run
 from sb3_aen.workflows.seeds import parse_seeds, run_seeds, seed_dir, seed_result
 
@@ -215,6 +216,48 @@ def report(args: argparse.Namespace) -> None:
             print(f"no figure: {exc}", file=sys.stderr)
 
 
+def violation_rates(base: Path, finetuned: Path, last: int = 5000) -> list[dict[str, Any]]:
+    """The tightened-delta stage's safety record: per delta, the share of training episodes (exploration noise
+    on) ended by the safety limit over the last ``last`` steps at that delta, and the noise-free evaluation at
+    the end of it. The first row is the base run at its own delta (before fine-tuning)."""
+    rows = []
+    for run_dir, label in ((base, "before (base run)"), (finetuned, "after fine-tuning")):
+        episodes = read_csv(run_dir / "episodes.csv")
+        evals = read_csv(run_dir / "evaluations.csv")
+        deltas = sorted({float(e["delta"]) for e in episodes}, reverse=True)
+        for delta in deltas:
+            at = [e for e in episodes if float(e["delta"]) == delta]
+            end = max(int(e["timesteps"]) for e in at)
+            recent = [e for e in at if int(e["timesteps"]) > end - last]
+            final = [e for e in evals if e.get("delta") not in (None, "") and float(e["delta"]) == delta]
+            ev = final[-1] if final else {}
+            rows.append(dict(
+                run=label, delta=delta, steps=end, episodes=len(recent),
+                violation_rate=sum(int(e["safety_stop"]) for e in recent) / len(recent),
+                mean_length=statistics.fmean(float(e["length"]) for e in recent),
+                eval_safety_stop=None if not ev else bool(int(float(ev["safety_stop"]))),
+                eval_final_height=None if not ev else float(ev["final_height"]),
+                eval_max_tilt=None if not ev else float(ev["max_tilt"]),
+            ))
+    return rows
+
+
+def format_violation_table(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| run | delta (m) | at step | training episodes (last 5k steps) | ended by the safety limit | mean length | "
+        "noise-free eval: safety stop | final pot height (m) | max tilt (rad) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        stop = r["eval_safety_stop"]
+        lines.append(
+            f"| {r['run']} | {r['delta']:g} | {r['steps']} | {r['episodes']} | {r['violation_rate']:.0%} | "
+            f"{r['mean_length']:.0f} | {'-' if stop is None else ('yes' if stop else 'no')} | "
+            f"{_f(r['eval_final_height'])} | {_f(r['eval_max_tilt'])} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["aen_td3", "td3", "itd3"], choices=sorted(LABELS))
@@ -227,7 +270,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     parser.add_argument("--tag", default="", help="folder suffix for a variant (e.g. observed)")
     parser.add_argument("--report", action="store_true", help="only write the table and figure")
+    parser.add_argument("--finetune", nargs=2, metavar=("BASE_RUN", "FINETUNED_RUN"),
+                        help="only report the violation rates of `sb3-aen finetune` (before / after, per delta)")
     args = parser.parse_args(argv)
+    if args.finetune:
+        text = format_violation_table(violation_rates(Path(args.finetune[0]), Path(args.finetune[1])))
+        print(text)
+        (Path(args.finetune[1]) / "violation_rates.md").write_text(text + "\n")
+        return
     if not args.report:
         run_study(args)
     report(args)

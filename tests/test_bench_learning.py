@@ -44,3 +44,20 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
     assert (tmp_path / "aen_td3" / "aen_td3_seed0" / "run.json").stat().st_mtime_ns == stamp
     with pytest.raises(Exception, match="already exists"):
         bench.main(args)  # without --resume a finished study is not overwritten
+
+
+def test_finetune_report_gives_the_violation_rate_per_delta(bench, tmp_path):
+    from sb3_aen.workflows.training import finetune_run, train_run
+
+    small = {"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
+    base = train_run("aen_td3", 0, 40, tmp_path / "base", env_kwargs={"horizon": 10}, model_kwargs=small, eval_freq=20)
+    tuned = finetune_run(base, deltas=(0.015, 0.01), timesteps=30, refill_steps=10, eval_freq=15)
+    bench.main(["--finetune", str(base), str(tuned)])
+    rows = bench.violation_rates(base, tuned)
+    assert [(r["run"], r["delta"]) for r in rows] == [
+        ("before (base run)", 0.02), ("after fine-tuning", 0.015), ("after fine-tuning", 0.01)]
+    for r in rows:
+        assert r["episodes"] >= 1 and 0.0 <= r["violation_rate"] <= 1.0
+    assert rows[0]["steps"] == 40 and rows[-1]["steps"] == 100
+    assert rows[-1]["eval_safety_stop"] is not None  # the stage ends with a noise-free evaluation at 0.01
+    assert "| after fine-tuning | 0.01 |" in (tuned / "violation_rates.md").read_text()
