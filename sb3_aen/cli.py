@@ -1,4 +1,4 @@
-"""The ``sb3-aen`` command: train, fine-tune, evaluate, plot, record, run seeds, export, deploy, demo.
+"""The ``sb3-aen`` command: train, fine-tune, evaluate, plot, record, run seeds, share, export, deploy, demo.
 
 A typical session (see ``docs/cli.md``)::
 
@@ -227,6 +227,15 @@ def _seeds(args: argparse.Namespace) -> int:
     return 0 if summary["complete"] == summary["n"] else 1
 
 
+def _share(args: argparse.Namespace) -> int:
+    from sb3_aen.workflows.share import share_run
+
+    out = share_run(args.run, args.out, overwrite=args.overwrite)
+    size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+    print(f"written: {out} ({size / 1e6:.1f} MB; no replay buffers, no machine paths)")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.demo import run_demo
 
@@ -340,6 +349,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _training_options(p)
     p.set_defaults(func=_finetune)
+
+    p = sub.add_parser(
+        "share",
+        help="copy a run folder for sharing: models, config and logs; no replay buffers or machine paths",
+        description="Write a copy of RUN that can go into a repository or to a colleague: the models, the "
+        "config and the training logs, without the replay buffers of the resumable checkpoint, with this "
+        "machine's paths made relative (see sb3_aen.workflows.share). The copy evaluates, exports and "
+        "fine-tunes like the original.",
+    )
+    p.add_argument("run", metavar="RUN", help="a run folder written by `sb3-aen train` or `finetune`")
+    p.add_argument("--out", required=True, help="the copy's folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the copy is complete)")
+    p.set_defaults(func=_share)
 
     p = sub.add_parser(
         "evaluate",

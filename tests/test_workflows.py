@@ -306,3 +306,30 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch):
 def test_module_constants_are_consistent():
     assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "td3"}
     assert cfgmod.BACKENDS == ("mujoco", "robosuite")
+
+
+# -- sharing a run ---------------------------------------------------------------------------------------------------
+def test_share_run_drops_buffers_and_machine_paths_and_still_evaluates(runs, tmp_path):
+    import zipfile
+
+    from sb3_aen.cli import main as cli_main
+    from sb3_aen.workflows.share import share_run
+
+    for name in ("td3", "team"):
+        src = runs[name]
+        (src / "fake_replay_buffer.pkl").write_bytes(b"0" * 1000)  # what an interrupted run leaves next to its zip
+        out = share_run(src, tmp_path / name)
+        assert not list(out.rglob("*replay_buffer.pkl"))
+        config = json.loads((out / "config.json").read_text())
+        assert config["hyperparams_file"] == f"zoo_hyperparams/{read_run(src).algo}.yml"
+        recorded = json.dumps(config)
+        assert str(tmp_path) not in recorded and str(runs["root"]) not in recorded
+        for z in out.rglob("*.zip"):
+            assert json.loads(zipfile.ZipFile(z).read("data"))["tensorboard_log"] is None
+        assert (out / "episodes.csv").read_bytes() == (src / "episodes.csv").read_bytes()
+        before, after = evaluate_run(src), evaluate_run(out)
+        assert after["final_height"] == before["final_height"] and after["return"] == before["return"]
+        (src / "fake_replay_buffer.pkl").unlink()
+    assert cli_main(["share", str(runs["td3"]), "--out", str(tmp_path / "td3")]) == 2  # exists: refused
+    assert cli_main(["share", str(runs["td3"]), "--out", str(tmp_path / "td3"), "--overwrite"]) == 0
+    assert cli_main(["share", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2

@@ -1,0 +1,111 @@
+"""Copy a run folder for sharing (``sb3-aen share``): what a colleague or a repository needs, nothing else.
+
+A run folder written by ``sb3-aen train`` holds the replay buffers of a resumable checkpoint (tens of MB each)
+and the absolute paths of the machine that trained it (the hyperparameter file, the ``--out`` of the command
+line, SB3's recorded ``tensorboard_log`` inside each zip). The shared copy keeps the models, the config and the
+training logs (``episodes.csv``, ``evaluations.*``, ``tb/``), drops the buffers, and rewrites those paths:
+
+- a path inside this checkout becomes relative to it (``zoo_hyperparams/aen_td3.yml``);
+- any other absolute path in the recorded command line becomes ``runs/<its last folder>``;
+- the zips' ``tensorboard_log`` is cleared (a loaded model logs where its new owner says).
+
+The copy is still a run folder: ``sb3-aen evaluate``, ``export``, ``finetune`` and the demo read it; it cannot be
+resumed with its old buffer (``finetune`` refills one).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from sb3_aen.workflows.config import hyperparams_dir
+from sb3_aen.workflows.runs import RunError, read_run
+
+BUFFER_SUFFIX = "replay_buffer.pkl"
+
+
+def _portable(value: Any, checkout: Path) -> Any:
+    """One recorded string, with machine paths made portable (see the module docstring)."""
+    if not isinstance(value, str) or not os.path.isabs(value):
+        return value
+    path = Path(value)
+    try:
+        return path.resolve().relative_to(checkout).as_posix()
+    except ValueError:
+        return f"runs/{path.name}" if path.name else "runs"
+
+
+def _portable_config(config: dict[str, Any], checkout: Path) -> dict[str, Any]:
+    out = dict(config)
+    for key, value in config.items():
+        if isinstance(value, str):
+            out[key] = _portable(value, checkout)
+        elif isinstance(value, list):
+            out[key] = [_portable(v, checkout) for v in value]
+    return out
+
+
+def _clear_tensorboard_log(src: Path, dst: Path) -> None:
+    """Copy an SB3 zip with ``data['tensorboard_log']`` set to null (every other member byte-identical)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            payload = zin.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(payload)
+                if "tensorboard_log" in data:
+                    data["tensorboard_log"] = None
+                payload = json.dumps(data, indent=4).encode()
+            zout.writestr(item, payload)
+
+
+def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwrite: bool = False) -> Path:
+    """Write a shareable copy of ``run_dir`` to ``out_dir`` and return it.
+
+    :param run_dir: a run folder written by ``sb3-aen train`` / ``finetune`` (complete or interrupted).
+    :param out_dir: the copy (refused if it exists and is not empty, unless ``overwrite``).
+    :param overwrite: replace an existing ``out_dir`` (only once the new copy is complete).
+    :raises RunError: ``run_dir`` is not a run folder, or has no model.
+    """
+    src = Path(run_dir)
+    read_run(src)  # checks the folder and its checkpoint
+    dst = Path(out_dir)
+    if dst.resolve() == src.resolve():
+        raise RunError(f"{dst} is the run folder itself; share it into another folder")
+    if dst.exists() and any(dst.iterdir()) and not overwrite:
+        raise FileExistsError(f"{dst} already exists and is not empty (pass overwrite=True / --overwrite)")
+    checkout = hyperparams_dir().parent.resolve()
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
+    try:
+        for path in sorted(src.rglob("*")):
+            rel = path.relative_to(src)
+            target = tmp / rel
+            if path.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+            elif path.name.endswith(BUFFER_SUFFIX):
+                continue
+            elif path.suffix == ".zip":
+                _clear_tensorboard_log(path, target)
+            elif path.name == "config.json":
+                target.write_text(json.dumps(_portable_config(json.loads(path.read_text()), checkout), indent=2) + "\n")
+            elif path.name == "manifest.json":
+                manifest = json.loads(path.read_text())
+                for entry in (manifest.get("files") or {}).values():
+                    if isinstance(entry, dict):
+                        entry.pop("replay_buffer", None)
+                target.write_text(json.dumps(manifest, indent=2) + "\n")
+            else:
+                shutil.copy2(path, target)
+        if dst.exists():
+            shutil.rmtree(dst)
+        tmp.rename(dst)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    read_run(dst)  # the copy is a loadable run folder
+    return dst
