@@ -62,9 +62,16 @@ def _delta(text: str) -> float:
 
 
 # -- handlers ----------------------------------------------------------------------------------------------------
+def _set_torch_threads(n: int) -> None:
+    import torch
+
+    torch.set_num_threads(n)
+
+
 def _train(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import resume_run, train_run
 
+    _set_torch_threads(args.torch_threads)
     if args.resume:
         path = resume_run(
             args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes
@@ -110,6 +117,7 @@ def _print_run(path: Path) -> None:
 def _finetune(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import finetune_run
 
+    _set_torch_threads(args.torch_threads)
     path = finetune_run(
         args.run,
         deltas=args.delta,
@@ -262,6 +270,16 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder (once the new run completes)")
     p.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
+    # Measured: a fine-tune with torch's default 2 threads next to two 1-thread runs took a whole core for
+    # 5 env steps/s while the others made 13 each; the nets are small, the physics wants the cores.
+    p.add_argument(
+        "--torch-threads",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="torch intra-op threads (default 1: the nets are small, MuJoCo needs the cores; "
+        "more threads fight when several runs share a machine)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -75,12 +75,23 @@ def coop_run(tmp_path_factory):
     return out
 
 
+def test_torch_threads_option(capsys):
+    from sb3_aen.cli import build_parser
+
+    for cmd in (["train"], ["finetune", "RUN"]):
+        assert build_parser().parse_args(cmd).torch_threads == 1  # one thread unless asked
+        assert build_parser().parse_args([*cmd, "--torch-threads", "2"]).torch_threads == 2
+        with pytest.raises(SystemExit) as exc:
+            main([*cmd, "--torch-threads", "0"])
+        assert exc.value.code == 2 and "positive integer" in capsys.readouterr().err
+
+
 def test_help_lists_every_subcommand(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    for cmd in ("train", "finetune", "evaluate", "plot", "video", "seeds", "demo", "export", "deploy"):
+    for cmd in ("train", "finetune", "evaluate", "plot", "video", "seeds", "share", "demo", "export", "deploy"):
         assert cmd in out
     for cmd in ("train", "finetune", "evaluate", "seeds"):
         with pytest.raises(SystemExit):

@@ -63,6 +63,26 @@ def _clear_tensorboard_log(src: Path, dst: Path) -> None:
             zout.writestr(item, payload)
 
 
+def _copy_one(path: Path, target: Path, checkout: Path) -> None:
+    """One file or folder of the run into the shared copy (buffers skipped, paths made portable)."""
+    if path.is_dir():
+        target.mkdir(parents=True, exist_ok=True)
+    elif path.name.endswith(BUFFER_SUFFIX):
+        return
+    elif path.suffix == ".zip":
+        _clear_tensorboard_log(path, target)
+    elif path.name == "config.json":
+        target.write_text(json.dumps(_portable_config(json.loads(path.read_text()), checkout), indent=2) + "\n")
+    elif path.name == "manifest.json":
+        manifest = json.loads(path.read_text())
+        for entry in (manifest.get("files") or {}).values():
+            if isinstance(entry, dict):
+                entry.pop("replay_buffer", None)
+        target.write_text(json.dumps(manifest, indent=2) + "\n")
+    else:
+        shutil.copy2(path, target)
+
+
 def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwrite: bool = False) -> Path:
     """Write a shareable copy of ``run_dir`` to ``out_dir`` and return it.
 
@@ -81,26 +101,10 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
     checkout = hyperparams_dir().parent.resolve()
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would follow the copy to its final name
     try:
         for path in sorted(src.rglob("*")):
-            rel = path.relative_to(src)
-            target = tmp / rel
-            if path.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
-            elif path.name.endswith(BUFFER_SUFFIX):
-                continue
-            elif path.suffix == ".zip":
-                _clear_tensorboard_log(path, target)
-            elif path.name == "config.json":
-                target.write_text(json.dumps(_portable_config(json.loads(path.read_text()), checkout), indent=2) + "\n")
-            elif path.name == "manifest.json":
-                manifest = json.loads(path.read_text())
-                for entry in (manifest.get("files") or {}).values():
-                    if isinstance(entry, dict):
-                        entry.pop("replay_buffer", None)
-                target.write_text(json.dumps(manifest, indent=2) + "\n")
-            else:
-                shutil.copy2(path, target)
+            _copy_one(path, tmp / path.relative_to(src), checkout)
         if dst.exists():
             shutil.rmtree(dst)
         tmp.rename(dst)
