@@ -11,6 +11,7 @@ checkpoint with ``--resume``, so the study can span several working sessions. It
     python benchmarks/bench_learning.py --report --out runs/study        # table + figure from what is there
     python benchmarks/bench_learning.py ... --set aen_objective=q+observed --tag observed   # a variant, own folders
     python benchmarks/bench_learning.py --finetune BASE_RUN FINETUNED_RUN   # violation rates before / after
+    python benchmarks/bench_learning.py --compare paper=RUN_A observed=RUN_B --figure variants.png
 """
 
 from __future__ import annotations
@@ -258,6 +259,43 @@ def format_violation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def plot_variants(runs: dict[str, Path], path: Path, smooth: int = 20) -> Path:
+    """Settings side by side, one line per run: training-episode length (how long the policy with its
+    exploration noise stays inside the safety limit) and the noise-free evaluations' highest pot height."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax_len, ax_h) = plt.subplots(1, 2, figsize=(12, 4.8))
+    for label, run_dir in runs.items():
+        episodes = read_csv(run_dir / "episodes.csv")
+        steps = np.array([int(e["timesteps"]) for e in episodes])
+        lengths = np.array([float(e["length"]) for e in episodes])
+        if len(lengths) >= smooth:
+            lengths = np.convolve(lengths, np.ones(smooth) / smooth, mode="valid")
+            steps = steps[smooth - 1:]
+        (line,) = ax_len.plot(steps / 1000, lengths, label=label, lw=1.2)
+        evals = _eval_rows(run_dir)
+        ax_h.plot([int(e["timesteps"]) / 1000 for e in evals], [float(e["max_height"]) for e in evals],
+                  "o-", ms=3, color=line.get_color(), label=label)
+    ax_len.set(xlabel="env steps (thousands)", ylabel=f"training episode length (mean of {smooth})",
+               title="Staying inside the 2 cm limit (200 = whole episode)", ylim=(0, 205))
+    ax_h.axhline(1.3, color="grey", ls="--", lw=1)
+    ax_h.text(0, 1.31, "success height 1.3 m", color="grey", fontsize=8)
+    ax_h.set(xlabel="env steps (thousands)", ylabel="highest pot height (m)", title="Noise-free evaluations")
+    for ax in (ax_len, ax_h):
+        ax.grid(alpha=0.3)
+    # one legend under both panels: inside, it hides the curves
+    fig.legend(*ax_h.get_legend_handles_labels(), loc="lower center", ncol=min(len(runs), 4), fontsize=8)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["aen_td3", "td3", "itd3"], choices=sorted(LABELS))
@@ -272,7 +310,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--report", action="store_true", help="only write the table and figure")
     parser.add_argument("--finetune", nargs=2, metavar=("BASE_RUN", "FINETUNED_RUN"),
                         help="only report the violation rates of `sb3-aen finetune` (before / after, per delta)")
+    parser.add_argument("--compare", nargs="+", metavar="LABEL=RUN",
+                        help="only draw runs of different settings side by side into --figure")
+    parser.add_argument("--figure", default="variants.png", help="the --compare figure (PNG)")
     args = parser.parse_args(argv)
+    if args.compare:
+        pairs = [item.partition("=") for item in args.compare]
+        if any(not sep or not label for label, sep, _ in pairs):
+            parser.error("--compare takes LABEL=RUN_FOLDER items")
+        print(f"written: {plot_variants({label: Path(run) for label, _, run in pairs}, Path(args.figure))}")
+        return
     if args.finetune:
         text = format_violation_table(violation_rates(Path(args.finetune[0]), Path(args.finetune[1])))
         print(text)

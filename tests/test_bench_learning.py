@@ -61,3 +61,15 @@ def test_finetune_report_gives_the_violation_rate_per_delta(bench, tmp_path):
     assert rows[0]["steps"] == 40 and rows[-1]["steps"] == 100
     assert rows[-1]["eval_safety_stop"] is not None  # the stage ends with a noise-free evaluation at 0.01
     assert "| after fine-tuning | 0.01 |" in (tuned / "violation_rates.md").read_text()
+
+
+def test_compare_draws_settings_side_by_side(bench, tmp_path):
+    from sb3_aen.workflows.training import train_run
+
+    small = {"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
+    a = train_run("td3", 0, 40, tmp_path / "a", env_kwargs={"horizon": 10}, model_kwargs=small, eval_freq=20)
+    figure = tmp_path / "variants.png"
+    bench.main(["--compare", f"paper={a}", f"again={a}", "--figure", str(figure)])
+    assert figure.stat().st_size > 10_000
+    with pytest.raises(SystemExit):
+        bench.main(["--compare", str(a)])  # no LABEL=
