@@ -18,6 +18,8 @@ sb3_aen/TwoArmLift-v0:
   learning_starts: 2000
   warmup_action_std: 0.1
   actor_init_scale: 0.01
+  # measured and not adopted (docs/RESULTS.md): warmup_policy: scripted (warm-up on the scripted lift) and
+  # env_kwargs.angle_weight 57.3 (tilt in degrees); aen_objective stays the paper's 'q'
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
