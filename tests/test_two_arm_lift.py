@@ -380,3 +380,26 @@ def test_pruned_model_matches_full_model(mujoco_env):
     unpruned = run_episode(full, actions=reference.actions)
     np.testing.assert_allclose(unpruned.pot_height, reference.pot_height, atol=1e-4)
     np.testing.assert_allclose(np.array(unpruned.joint_angles), np.array(reference.joint_angles), atol=1e-4)
+
+
+def test_scripted_warmup_policy_matches_the_lift_and_takes_its_reference_from_start(mujoco_env):
+    from sb3_aen.envs.two_arm_lift.scripted import scripted_warmup_policy
+
+    env = mujoco_env
+    start, _ = env.reset()
+    lift = ScriptedLift(env.model)
+    first = lift(start)
+    obs, *_ = env.step(first)
+    obs, *_ = env.step(lift(obs))  # two steps in: the pose a resumed warm-up may start from
+    expected = lift(obs)
+    for agent in AGENTS:
+        primed = scripted_warmup_policy(env.model, agent, start=start)
+        view = np.concatenate([obs[agent], np.zeros(9)])[None]  # own 6 first, then anything
+        np.testing.assert_allclose(primed(view)[0], expected[agent], atol=1e-9)
+        lazy = scripted_warmup_policy(env.model, agent)  # without start, the first call sets the reference
+        np.testing.assert_allclose(lazy(np.concatenate([start[agent], np.zeros(9)])[None])[0], first[agent], atol=1e-9)
+    central = scripted_warmup_policy(env.model, None, start=start)
+    joint = np.concatenate([obs["left"], obs["right"], np.zeros(3)])[None]
+    np.testing.assert_allclose(central(joint)[0], np.concatenate([expected["left"], expected["right"]]), atol=1e-9)
+    with pytest.raises(ValueError, match="agent must be one of"):
+        scripted_warmup_policy(env.model, "middle")

@@ -82,6 +82,22 @@ def test_scripted_warmup_fills_the_buffer_with_lifts(tmp_path, algo):
     assert json.loads((run / "config.json").read_text())["hyperparams"]["warmup_policy"] == "scripted"
 
 
+def test_a_run_resumed_during_the_scripted_warmup_keeps_warming_up_on_the_lift(tmp_path):
+    from sb3_aen.workflows.runs import write_manifest
+    from sb3_aen.workflows.training import resume_run
+
+    small = {"buffer_size": 1000, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
+    run = train_run("aen_td3", 0, 20, tmp_path / "run", env_kwargs={"horizon": 10}, model_kwargs=small, eval_freq=0,
+                    overrides=["warmup_policy=scripted", "learning_starts=1000"])
+    manifest = read_run(run).manifest
+    write_manifest(run, {**manifest, "status": "interrupted", "timesteps": 40})  # as if stopped at step 20 of 40
+    resume_run(run, eval_freq=0)
+    episodes = read_csv(run / "episodes.csv")
+    assert [int(e["timesteps"]) for e in episodes] == [10, 20, 30, 40]
+    # 10 scripted steps raise the pot to 0.891 m; N(0, 0.1) warm-up actions alone leave it at 0.870 m
+    assert all(float(e["max_height"]) > 0.88 for e in episodes)
+
+
 def test_warmup_policy_is_checked():
     with pytest.raises(ConfigError, match="warmup_policy must be one of scripted"):
         load_hyperparams("aen_td3", overrides=["warmup_policy=demo"])

@@ -146,7 +146,7 @@ def _build_team(
         penv.close()
         raise ConfigError(f"cannot build the {cfg.algo} team: {exc}") from None
     try:
-        _attach_warmup_policy(cfg, env, team.models, lambda: penv.model)
+        _attach_warmup_policy(cfg, env, team.models, lambda: _team_scene_and_start(penv))
     except ConfigError:
         penv.close()
         raise
@@ -176,26 +176,36 @@ def _build_single(
         venv.close()
         raise ConfigError(f"cannot build the td3 model: {exc}") from None
     try:
-        _attach_warmup_policy(cfg, env, {None: model}, lambda: venv.get_attr("model", indices=[0])[0])
+        _attach_warmup_policy(cfg, env, {None: model}, lambda: _single_scene_and_start(venv))
     except ConfigError:
         venv.close()
         raise
     return model, venv
 
 
-def _attach_warmup_policy(cfg: ResolvedConfig, env: str, models: Mapping[Any, Any], mj_model: Any) -> None:
+def _team_scene_and_start(penv: Any) -> tuple[Any, dict[str, Any]]:
+    obs, _ = penv.reset()
+    return penv.model, {agent: obs[agent][:6] for agent in ("left", "right")}
+
+
+def _single_scene_and_start(venv: Any) -> tuple[Any, dict[str, Any]]:
+    obs = venv.reset()  # the centralized view starts [left 6, right 6, ...]
+    return venv.get_attr("model", indices=[0])[0], {"left": obs[0, :6], "right": obs[0, 6:12]}
+
+
+def _attach_warmup_policy(cfg: ResolvedConfig, env: str, models: Mapping[Any, Any], scene_and_start: Any) -> None:
     """``warmup_policy: scripted``: each learner warms up with the scripted lift on its own observation
-    (``{agent: model}`` for a team, ``{None: model}`` for the centralized learner; ``mj_model()`` gives the
-    scene's MuJoCo model)."""
+    (``{agent: model}`` for a team, ``{None: model}`` for the centralized learner). ``scene_and_start()``
+    resets the env and gives its MuJoCo model and ``{agent: start joint angles}`` (the lift's reference)."""
     if not cfg.warmup_policy:
         return
     if env != "two_arm_lift":
         raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env!r}")
     from sb3_aen.envs.two_arm_lift.scripted import scripted_warmup_policy
 
-    scene = mj_model()
+    scene, start = scene_and_start()
     for agent, model in models.items():
-        model.warmup_policy = scripted_warmup_policy(scene, agent)
+        model.warmup_policy = scripted_warmup_policy(scene, agent, start=start)
 
 
 def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None = 0) -> Any:
@@ -636,6 +646,12 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
         )
         eval_env = make_single_env(run.env, run.backend, cfg.env_kwargs)
     model = _load_for_training(run, train_env, kind, replay_buffer=True)
+    learners = model.models if kind == "team" else {None: model}
+    if any(m.num_timesteps < m.learning_starts for m in learners.values()):
+        # interrupted during the warm-up: the rest of it uses the same behaviour policy (it is never saved)
+        scene_and_start = (lambda: _team_scene_and_start(train_env)) if kind == "team" else (
+            lambda: _single_scene_and_start(train_env))
+        _attach_warmup_policy(cfg, run.env, learners, scene_and_start)
     remaining = int(run.manifest["timesteps"]) - int(model.num_timesteps)
     manifest = dict(run.manifest)
     manifest.update(status="running", resumed_from=int(model.num_timesteps))

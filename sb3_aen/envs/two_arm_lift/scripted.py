@@ -105,7 +105,10 @@ class ScriptedLift:
 
 
 def scripted_warmup_policy(
-    model: mujoco.MjModel, agent: str | None = None, **lift_kwargs: float
+    model: mujoco.MjModel,
+    agent: str | None = None,
+    start: Mapping[str, np.ndarray] | None = None,
+    **lift_kwargs: float,
 ) -> Callable[[np.ndarray], np.ndarray]:
     """A warm-up behaviour policy (``model.warmup_policy``, see :mod:`sb3_aen.aen_td3.exploration`) that
     runs the scripted lift on a learner's own observations, so the replay buffer starts with lifts.
@@ -114,14 +117,17 @@ def scripted_warmup_policy(
     :param agent: ``"left"`` / ``"right"`` for one arm's learner, whose observation starts with its own 6
         joint angles (the team views); ``None`` for the centralized learner, whose observation starts with
         ``[left 6, right 6]`` and whose action is ``[left 3, right 3]``.
+    :param start: ``{agent: 6 joint angles}`` of the episodes' start (the env's reset); the lift's reference
+        pose. ``None``: taken on the first call, which must then be the first observation of an episode.
+        The task's reset is deterministic (every episode starts from the same grasp), so one reference holds
+        for all episodes.
     :param lift_kwargs: :class:`ScriptedLift` options.
-
-    The lift's reference pose is taken on its first call, i.e. on the first observation of the run; the
-    task's reset is deterministic (every episode starts from the same grasp), so it holds for all of them.
     """
     if agent is not None and agent not in AGENTS:
         raise ValueError(f"agent must be one of {AGENTS} or None (centralized), got {agent!r}")
     lift = ScriptedLift(model, **lift_kwargs)
+    for name, q in (start or {}).items():
+        lift.arm_action(name, np.asarray(q, dtype=float)[:6])  # the first call records the reference pose
 
     def act(observations: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(observations, dtype=float))
