@@ -12,10 +12,10 @@ a hyperparameter: it is never saved, and it only acts before ``learning_starts``
 
 from __future__ import annotations
 
-import numpy as np
-import torch as th
 from collections.abc import Callable
 
+import numpy as np
+import torch as th
 from stable_baselines3.common.noise import ActionNoise
 
 
