@@ -185,7 +185,7 @@ def _build_single(
 
 def _team_scene_and_start(penv: Any) -> tuple[Any, dict[str, Any]]:
     obs, _ = penv.reset()
-    return penv.model, {agent: obs[agent][:6] for agent in ("left", "right")}
+    return penv.model, {agent: obs[agent][:6] for agent in penv.possible_agents}
 
 
 def _single_scene_and_start(venv: Any) -> tuple[Any, dict[str, Any]]:
