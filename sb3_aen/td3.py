@@ -1,23 +1,29 @@
 """SB3's TD3 with the exploration options AEN-TD3 has (for the paper's centralized baseline).
 
-With ``warmup_action_std=None`` and ``actor_init_scale=None`` (the defaults) it is exactly
-:class:`stable_baselines3.TD3`; zips it writes load with either class.
+With ``warmup_action_std=None``, ``actor_init_scale=None`` and ``actor_bc_weight=None`` (the defaults) it is
+exactly :class:`stable_baselines3.TD3`; zips it writes load with either class.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+import torch as th
 from stable_baselines3 import TD3 as SB3TD3
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
 
 from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
 
 
 class TD3(ExplorationOptionsMixin, SB3TD3):
-    """:class:`stable_baselines3.TD3` plus ``warmup_action_std`` and ``actor_init_scale``.
+    """:class:`stable_baselines3.TD3` plus ``warmup_action_std``, ``actor_init_scale`` and ``actor_bc_weight``.
 
     :param warmup_action_std: warm-up actions from N(0, std) in the rescaled [-1, 1] action space (None: uniform).
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
+    :param actor_bc_weight: weight of the behaviour-cloning term on the actor (None: TD3's actor loss); see
+        :mod:`sb3_aen.aen_td3.exploration`.
     Every other parameter as in :class:`stable_baselines3.TD3`, except that ``policy_kwargs["net_arch"]``
     defaults to the paper's centralized baseline, [256, 256] (SB3's default is [400, 300]).
     """
@@ -27,16 +33,62 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
         *args: Any,
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
+        actor_bc_weight: float | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         policy_kwargs.setdefault("net_arch", [256, 256])
         super().__init__(*args, policy_kwargs=policy_kwargs, _init_setup_model=False, **kwargs)
-        self._set_exploration_options(warmup_action_std, actor_init_scale)
+        self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
         super()._setup_model()
         self._apply_actor_init_scale()
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if not getattr(self, "actor_bc_weight", None):
+            return super().train(gradient_steps, batch_size)
+        # SB3's TD3.train (2.9) with one change: the actor's loss is _actor_objective (the BC-regularised one).
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = batch.discounts if batch.discounts is not None else self.gamma
+            with th.no_grad():
+                noise = batch.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(batch.next_observations, next_actions), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target_q = batch.rewards + (1 - batch.dones) * discounts * next_q
+            current_q = self.critic(batch.observations, batch.actions)
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            if self._n_updates % self.policy_delay == 0:
+                own = self.actor(batch.observations)
+                self.critic.requires_grad_(False)  # the actor's loss must not train the critic
+                try:
+                    actor_loss = self._actor_objective(self.critic.q1_forward(batch.observations, own), own, batch.actions)
+                finally:
+                    self.critic.requires_grad_(True)
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))

@@ -383,3 +383,31 @@ def test_warmup_policy_drives_the_warmup_and_is_not_saved(tmp_path):
     model.warmup_policy = lambda obs: np.zeros((1, 5))
     with pytest.raises(ValueError, match="warmup_policy returned"):
         model.learn(5)
+
+
+def test_actor_bc_weight_pulls_the_actor_to_the_buffer_actions(tmp_path):
+    """With a strong BC term the actor copies the (constant) behaviour of its buffer; TD3's loss alone does not,
+    on the same data and seed (the fixed-partner task rewards acting like the partner, not 0.6)."""
+    from sb3_aen import TD3
+
+    def trained_actions(cls, weight):
+        env = FixedPartnerEnv()
+        extra = dict(observation_layout=LAYOUT, partner_action_space=env.partner_action_space) if cls is AENTD3 else {}
+        model = cls("MlpPolicy", env, learning_starts=300, batch_size=64, warmup_action_std=0.01, actor_bc_weight=weight,
+                    policy_kwargs=dict(net_arch=[32, 32]), seed=0, **extra)
+        model.warmup_policy = lambda obs: np.full((1, 1), 0.6 * env.action_space.high[0])  # 0.6 in rescaled units
+        model.learn(300)
+        model.learning_starts = 0  # train on the warm-up data only, without collecting more of it
+        model.train(gradient_steps=600, batch_size=64)
+        obs = model.replay_buffer.observations[:300, 0]
+        return model, model.policy.scale_action(model.predict(obs, deterministic=True)[0])
+
+    for cls in (AENTD3, TD3):
+        model, cloned = trained_actions(cls, 50.0)
+        assert abs(float(np.mean(cloned)) - 0.6) < 0.1, cls
+        _, unregularised = trained_actions(cls, None)
+        assert abs(float(np.mean(unregularised)) - 0.6) > 0.2, cls
+        model.save(tmp_path / "m.zip")
+        assert cls.load(tmp_path / "m.zip").actor_bc_weight == 50.0
+    with pytest.raises(ValueError, match="actor_bc_weight"):
+        make_model(actor_bc_weight=-1.0)

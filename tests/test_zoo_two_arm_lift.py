@@ -23,13 +23,15 @@ th.set_num_threads(1)
 @pytest.mark.slow
 def test_zoo_trains_and_evaluates_an_aen_td3_team_on_two_arm_lift(tmp_path: Path):
     logs = tmp_path / "logs"
-    # fmt: off
-    zoo_main([
-        "train", "--algo", "aen_td3", "--env", "sb3_aen/TwoArmLift-v0", "-f", str(logs), "-n", "200",
-        "-params", "learning_starts:100", "buffer_size:5000", "--eval-freq", "200", "--eval-episodes", "1",
-        "--seed", "0", "--num-threads", "1",
-    ])
-    # fmt: on
+    # the file's warmup_policy (a controller sb3-aen's workflows build) is dropped with a warning, not an error
+    with pytest.warns(UserWarning, match="warmup_policy: scripted"):
+        # fmt: off
+        zoo_main([
+            "train", "--algo", "aen_td3", "--env", "sb3_aen/TwoArmLift-v0", "-f", str(logs), "-n", "200",
+            "-params", "learning_starts:100", "buffer_size:5000", "--eval-freq", "200", "--eval-episodes", "1",
+            "--seed", "0", "--num-threads", "1",
+        ])
+        # fmt: on
     run = logs / "aen_td3" / "sb3_aen-TwoArmLift-v0_1"
     assert (run / "best_model.zip").is_file() and (run / "sb3_aen-TwoArmLift-v0_team" / "left.zip").is_file()
     team = AENTeam.load(run / "sb3_aen-TwoArmLift-v0.zip")

@@ -17,6 +17,12 @@ sb3_aen/TwoArmLift-v0:
   noise_std: 0.1
   learning_starts: 2000
   warmup_action_std: 0.1
+  # the warm-up acts the scripted lift (each arm on its own joint angles, plus N(0, 0.1) noise): 10 lifts in
+  # the buffer; and a behaviour-cloning term keeps the actor near the buffer's actions (TD3+BC's regulariser,
+  # weight 0.4 = TD3+BC's alpha 2.5). Found by measurement (docs/RESULTS.md, "Choosing the settings"): without
+  # both, no seed lifted within 150k steps; with both, AEN-TD3 seed 0 lifted at its first evaluation (5k).
+  warmup_policy: 'scripted'
+  actor_bc_weight: 0.4
   actor_init_scale: 0.01
   train_freq: 1
   gradient_steps: 1

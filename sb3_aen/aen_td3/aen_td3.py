@@ -51,6 +51,8 @@ class AENTD3(ExplorationOptionsMixin, TD3):
     :param warmup_action_std: warm-up actions drawn from N(0, std) in the rescaled [-1, 1] space instead of
         SB3's uniform ones (None: uniform). See :mod:`sb3_aen.aen_td3.exploration`.
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
+    :param actor_bc_weight: weight of a behaviour-cloning term that keeps the actor near the buffer's actions
+        (TD3+BC's regulariser; None: the paper's actor loss). See :mod:`sb3_aen.aen_td3.exploration`.
     :param learning_rate: Adam learning rate for actor, AEN and critics (a float or a schedule).
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of uniform-random actions before learning starts.
@@ -92,6 +94,7 @@ class AENTD3(ExplorationOptionsMixin, TD3):
         partner_action_observation: dict[str, Any] | None = None,
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
+        actor_bc_weight: float | None = None,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -158,7 +161,7 @@ class AENTD3(ExplorationOptionsMixin, TD3):
         self.independent = bool(independent)
         self.aen_objective = aen_objective
         self.partner_action_observation = partner_action_observation
-        self._set_exploration_options(warmup_action_std, actor_init_scale)
+        self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
             self._setup_model()
 
@@ -316,7 +319,8 @@ class AENTD3(ExplorationOptionsMixin, TD3):
         self.critic.requires_grad_(False)
         try:
             if self.aen is None:
-                return -self.critic.q1_forward(x, self.policy.critic_input(own, None)).mean(), None
+                q1 = self.critic.q1_forward(x, self.policy.critic_input(own, None))
+                return self._actor_objective(q1, own, batch.actions), None
             estimate = self.aen(x)
             n = x.shape[0]
             use_q = self.aen_objective in ("q", "q+observed")
@@ -327,9 +331,10 @@ class AENTD3(ExplorationOptionsMixin, TD3):
                         [self.policy.critic_input(own, partner_actions), self.policy.critic_input(batch.actions, estimate)]
                     ),
                 )
-                actor_loss, aen_loss = -q1[:n].mean(), -q1[n:].mean()
+                actor_loss, aen_loss = self._actor_objective(q1[:n], own, batch.actions), -q1[n:].mean()
             else:
-                actor_loss = -self.critic.q1_forward(x, self.policy.critic_input(own, partner_actions)).mean()
+                q1 = self.critic.q1_forward(x, self.policy.critic_input(own, partner_actions))
+                actor_loss = self._actor_objective(q1, own, batch.actions)
                 aen_loss = th.zeros((), device=x.device)
         finally:
             self.critic.requires_grad_(True)

@@ -5,7 +5,11 @@ On the two-arm lift, SB3's default warm-up (uniform-random actions over the whol
 whose tanh saturates at start sends the same extreme action from every state. These options change only
 that; with their defaults the algorithms behave exactly like SB3's.
 
-A third, ``warmup_policy``, is an attribute rather than a constructor argument because it is code (a
+``actor_bc_weight`` keeps the actor near the actions in its replay buffer (TD3+BC's regulariser, Fujimoto and
+Gu 2021): on the lift, each time the critic over-values an action direction the buffer has not tried, an
+unregularised actor goes there and the episode ends within a few steps.
+
+A fourth, ``warmup_policy``, is an attribute rather than a constructor argument because it is code (a
 controller built on the env, e.g. :func:`sb3_aen.envs.two_arm_lift.scripted.scripted_warmup_policy`), not
 a hyperparameter: it is never saved, and it only acts before ``learning_starts``.
 """
@@ -20,12 +24,15 @@ from stable_baselines3.common.noise import ActionNoise
 
 
 class ExplorationOptionsMixin:
-    """Adds ``warmup_action_std`` and ``actor_init_scale`` to an SB3 off-policy algorithm.
+    """Adds ``warmup_action_std``, ``actor_init_scale`` and ``actor_bc_weight`` to an SB3 off-policy algorithm.
 
     - ``warmup_action_std``: before ``learning_starts``, draw actions from N(0, std) in the rescaled [-1, 1]
       action space (clipped) instead of uniformly; ``None`` keeps SB3's uniform warm-up.
     - ``actor_init_scale``: multiply the actor's (and its target's) last layer by this factor at
       construction, so the first policy acts near zero; ``None`` keeps PyTorch's initialisation.
+    - ``actor_bc_weight``: the actor's loss becomes ``-Q_1(x, pi(x)) / mean|Q_1| + weight * MSE(pi(x), a)``
+      with ``a`` the buffer's actions (rescaled units); dividing by the batch's mean |Q_1| (no gradient) makes
+      the weight independent of the reward scale, as in TD3+BC. ``None`` (or 0) keeps TD3's ``-Q_1``.
     - ``warmup_policy`` (attribute, default ``None``): a behaviour policy for the warm-up, ``obs batch ->
       action batch`` in the env's units, read on the model's own observation; the warm-up action is then
       that action plus N(0, ``warmup_action_std``) in the rescaled space (no noise when the std is ``None``).
@@ -33,15 +40,29 @@ class ExplorationOptionsMixin:
 
     warmup_action_std: float | None
     actor_init_scale: float | None
+    actor_bc_weight: float | None = None
     warmup_policy: Callable[[np.ndarray], np.ndarray] | None = None
 
-    def _set_exploration_options(self, warmup_action_std: float | None, actor_init_scale: float | None) -> None:
+    def _set_exploration_options(
+        self, warmup_action_std: float | None, actor_init_scale: float | None, actor_bc_weight: float | None = None
+    ) -> None:
         if warmup_action_std is not None and not warmup_action_std > 0:
             raise ValueError(f"warmup_action_std must be > 0 (or None for uniform warm-up), got {warmup_action_std}")
         if actor_init_scale is not None and not actor_init_scale > 0:
             raise ValueError(f"actor_init_scale must be > 0 (or None), got {actor_init_scale}")
+        if actor_bc_weight is not None and not (np.isfinite(actor_bc_weight) and actor_bc_weight >= 0):
+            raise ValueError(f"actor_bc_weight must be a finite number >= 0 (or None), got {actor_bc_weight}")
         self.warmup_action_std = warmup_action_std
         self.actor_init_scale = actor_init_scale
+        self.actor_bc_weight = float(actor_bc_weight) if actor_bc_weight else None
+
+    def _actor_objective(self, q1: th.Tensor, actions: th.Tensor, buffer_actions: th.Tensor) -> th.Tensor:
+        """The actor's loss from Q_1(x, pi(x)) (``q1``), with the behaviour-cloning term when it is on."""
+        weight = getattr(self, "actor_bc_weight", None)
+        if not weight:
+            return -q1.mean()
+        scale = q1.abs().mean().detach().clamp_min(1e-6)
+        return -q1.mean() / scale + weight * th.nn.functional.mse_loss(actions, buffer_actions)
 
     def _apply_actor_init_scale(self) -> None:
         if getattr(self, "actor_init_scale", None) is None or getattr(self, "_actor_init_scaled", False):

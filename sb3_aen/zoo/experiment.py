@@ -7,10 +7,15 @@
   is also given (``eval_env_kwargs`` keeps pointing at the empty command-line dict). On the two-arm lift that
   evaluates on a different observation (``shared_features``) than the team trained on. Here the evaluation
   env gets the training env's kwargs unless ``--eval-env-kwargs`` says otherwise.
+
+And one key of our files it cannot pass on: ``warmup_policy: scripted`` names a controller that sb3-aen's
+workflows build on the live env (``sb3-aen train``); rl-zoo3 builds models from keyword arguments only, so the
+key is dropped here with a warning (the zoo's warm-up is then ``warmup_action_std``'s Gaussian one).
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 from rl_zoo3.exp_manager import ExperimentManager
@@ -32,6 +37,13 @@ class ZooExperimentManager(ExperimentManager):
         return super().read_hyperparameters()
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+        warmup = hyperparams.pop("warmup_policy", None)
+        if warmup not in (None, "", "none"):
+            warnings.warn(
+                f"warmup_policy: {warmup} is a sb3-aen workflow option (sb3-aen train); rl-zoo3 cannot build it, "
+                "so this run warms up with warmup_action_std only",
+                stacklevel=2,
+            )
         out = super()._preprocess_hyperparams(hyperparams)
         if self._eval_env_kwargs_args is None:
             self.eval_env_kwargs = self.env_kwargs
