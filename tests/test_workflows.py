@@ -101,7 +101,10 @@ def test_a_run_resumed_during_the_scripted_warmup_keeps_warming_up_on_the_lift(t
 def test_warmup_policy_is_checked():
     with pytest.raises(ConfigError, match="warmup_policy must be one of scripted"):
         load_hyperparams("aen_td3", overrides=["warmup_policy=demo"])
-    assert load_hyperparams("aen_td3").warmup_policy is None  # the default warm-up stays Gaussian
+    for algo in ("aen_td3", "td3", "itd3"):  # the lift's settings warm up on the scripted lift, with the BC term
+        cfg = load_hyperparams(algo)
+        assert cfg.warmup_policy == "scripted" and cfg.model_kwargs["actor_bc_weight"] == 0.4
+    assert load_hyperparams("aen_td3", overrides=["warmup_policy=none"]).warmup_policy is None
     with pytest.raises(ConfigError, match="two_arm_lift env only"):
         train_run("td3", 0, 10, "unused", env="cooperative", overrides=["warmup_policy=scripted"], eval_freq=0)
 
