@@ -350,6 +350,9 @@ class PeriodicEvalCallback(BaseCallback):
     :param json_path: rewrite the whole list of evaluations here (atomically) after each one.
     :param at_start: also evaluate before the first step.
     :param at_end: also evaluate when training ends (unless that timestep was just evaluated).
+    :param on_best: called as ``on_best(model, row)`` after each evaluation that beats every earlier one
+        (a success beats a failure, then the higher return; ties keep the earlier), e.g. to save the model as
+        the run's best checkpoint (what the workflows do). ``best`` / ``best_timesteps`` hold that evaluation.
     :param verbose: 1 prints each evaluation.
     """
 
@@ -361,10 +364,13 @@ class PeriodicEvalCallback(BaseCallback):
         json_path: str | os.PathLike | None = None,
         at_start: bool = False,
         at_end: bool = True,
+        on_best: Callable[[Any, Mapping[str, Any]], None] | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         self.evaluate = evaluate
+        self.on_best = on_best
+        self.best: dict[str, Any] | None = None
         self.eval_freq = int(eval_freq)
         self.csv_path = Path(csv_path) if csv_path is not None else None
         self.json_path = Path(json_path) if json_path is not None else None
@@ -387,12 +393,19 @@ class PeriodicEvalCallback(BaseCallback):
             for row in self.evaluations:
                 if _succeeded(row) and self.first_success_timesteps is None:
                     self.first_success_timesteps = int(row["timesteps"])
+                if _beats(row, self.best):
+                    self.best = row
         if self.csv_path is not None and self._csv is None:
             self._csv = CsvLog(self.csv_path, EVAL_FIELDS)
         if self.eval_freq > 0:
             self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
         if self.at_start:
             self._run()
+
+    @property
+    def best_timesteps(self) -> int | None:
+        """Timesteps of the best evaluation so far (see ``on_best``), None before the first one."""
+        return None if self.best is None else int(self.best["timesteps"])
 
     def _on_step(self) -> bool:
         if self.eval_freq > 0 and self.num_timesteps >= self._next:
@@ -416,6 +429,10 @@ class PeriodicEvalCallback(BaseCallback):
         self.evaluations.append(row)
         if _succeeded(row) and self.first_success_timesteps is None:
             self.first_success_timesteps = int(self.num_timesteps)
+        if _beats(row, self.best):
+            self.best = row
+            if self.on_best is not None:
+                self.on_best(self.model, row)
         for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop"):
             if row.get(key) is not None:
                 self.logger.record(f"eval/{key}", float(row[key]))
@@ -424,7 +441,11 @@ class PeriodicEvalCallback(BaseCallback):
         if self.json_path is not None:
             atomic_write_json(
                 self.json_path,
-                {"first_success_timesteps": self.first_success_timesteps, "evaluations": self.evaluations},
+                {
+                    "first_success_timesteps": self.first_success_timesteps,
+                    "best_timesteps": self.best_timesteps,
+                    "evaluations": self.evaluations,
+                },
             )
         if self.verbose >= 1:
             print(
@@ -433,6 +454,14 @@ class PeriodicEvalCallback(BaseCallback):
             )
         self.logger.record("time/total_timesteps", int(self.num_timesteps), exclude="tensorboard")
         self.logger.dump(self.num_timesteps)
+
+
+def _beats(row: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
+    def key(r: Mapping[str, Any]) -> tuple[bool, float]:
+        value = r.get("return")
+        return _succeeded(r), float(value) if value is not None else float("-inf")
+
+    return best is None or key(row) > key(best)
 
 
 def _succeeded(row: Mapping[str, Any]) -> bool:

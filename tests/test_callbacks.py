@@ -169,3 +169,29 @@ def test_periodic_eval_callback_logs_and_writes(tmp_path, lift_env):
     assert data["first_success_timesteps"] == 8 and len(data["evaluations"]) == 3
     with open(tmp_path / "ev.csv") as f:
         assert np.isclose(float(next(iter(csv.DictReader(f)))["final_height"]), 0.9)
+
+
+def test_periodic_eval_callback_reports_each_new_best(tmp_path, lift_env):
+    """A success beats a higher-return failure; a later, lower return does not replace the best; a resumed
+    callback keeps the best of the evaluations already in its JSON."""
+    venv = DummyVecEnv([lambda: lift_env])
+    model = TD3("MlpPolicy", venv, seed=0, **NO_LEARNING)
+    results = {2: (5.0, 0.0), 4: (3.0, 1.0), 6: (9.0, 0.0), 8: (4.0, 1.0), 10: (3.5, 1.0)}
+    bests = []
+
+    def on_best(m, row):
+        bests.append((m.num_timesteps, row["timesteps"]))
+
+    def evaluate(m):
+        ret, success = results[m.num_timesteps]
+        return {"return": ret, "success": success}
+
+    cb = PeriodicEvalCallback(evaluate, eval_freq=2, json_path=tmp_path / "ev.json", on_best=on_best)
+    model.learn(6, callback=cb)
+    assert bests == [(2, 2), (4, 4)] and cb.best_timesteps == 4  # 9.0 at step 6 failed: not better than 3.0 with success
+    resumed = PeriodicEvalCallback(evaluate, eval_freq=2, json_path=tmp_path / "ev.json", on_best=on_best)
+    model.learn(4, callback=resumed, reset_num_timesteps=False)
+    assert resumed.best_timesteps == 8 and bests[-1] == (8, 8)  # 4.0 > 3.0, both successes; 3.5 at 10 is not
+    import json
+
+    assert json.loads((tmp_path / "ev.json").read_text())["best_timesteps"] == 8

@@ -193,6 +193,10 @@ def test_train_writes_a_complete_run_folder(runs):
     assert [e["timesteps"] for e in evals] == [15, 30]
     assert any(p.name.startswith("train") for p in (runs["team"] / "tb").iterdir())
     assert (runs["team"] / "team" / "left.zip").is_file() and (runs["team"] / "team" / "right.zip").is_file()
+    # the best noise-free evaluation's checkpoint, loadable as it is (evaluate RUN/best/model.zip or best/team)
+    for key, model in (("td3", "best/model.zip"), ("team", "best/team/left.zip")):
+        best = read_run(runs[key]).manifest["best_evaluation"]
+        assert (runs[key] / model).is_file() and best["timesteps"] in (15, 20, 30), key
 
 
 def test_config_yml_reproduces_the_run(runs, tmp_path):

@@ -33,6 +33,7 @@ CONFIG_JSON = "config.json"
 CONFIG_YAML = "config.yml"
 MODEL_ZIP = "model.zip"
 TEAM_DIR = "team"
+BEST_DIR = "best"  # the checkpoint of the best noise-free evaluation: best/model.zip or best/team/
 EPISODES_CSV = "episodes.csv"
 EVALUATIONS_CSV = "evaluations.csv"
 EVALUATIONS_JSON = "evaluations.json"

@@ -41,6 +41,7 @@ from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_e
 from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, summarize
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, to_plain
 from sb3_aen.workflows.runs import (
+    BEST_DIR,
     CONFIG_JSON,
     CONFIG_YAML,
     EPISODES_CSV,
@@ -224,6 +225,11 @@ def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None =
 def _callbacks(
     run_dir: Path, kind: str, eval_env: Any, eval_freq: int, eval_episodes: int, extra: Sequence[BaseCallback] = ()
 ) -> tuple[list[BaseCallback], PeriodicEvalCallback]:
+    def save_best(model: Any, row: Any) -> None:
+        # the checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
+        # can lose a lift later in training, and the end-of-training model is not always the one to ship
+        save_model(model, kind, run_dir / BEST_DIR)
+
     evaluator = PeriodicEvalCallback(
         make_eval_fn(kind, eval_env, eval_episodes),
         eval_freq=eval_freq,
@@ -231,6 +237,7 @@ def _callbacks(
         json_path=run_dir / EVALUATIONS_JSON,
         at_start=False,
         at_end=True,
+        on_best=save_best,
     )
     cbs: list[BaseCallback] = [*extra, TaskMetricsCallback(run_dir / EPISODES_CSV), evaluator]
     return cbs, evaluator
@@ -278,6 +285,7 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
 
 def save_model(model: Any, kind: str, run_dir: Path, replay_buffer: bool = False) -> Path:
     """Save the run's checkpoint atomically: ``team/`` (Coordinator.save) or ``model.zip`` (temp then rename)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
     if kind == "team":
         return model.save(run_dir / TEAM_DIR, include_replay_buffers=replay_buffer)
     tmp = run_dir / f".{MODEL_ZIP}.tmp-{os.getpid()}.zip"
@@ -317,6 +325,8 @@ def _finish(run_dir: Path, manifest: dict[str, Any], model: Any, evaluator: Peri
     manifest["first_success_timesteps"] = evaluator.first_success_timesteps
     if evaluator.evaluations:
         manifest["final_evaluation"] = evaluator.evaluations[-1]
+    if evaluator.best is not None:
+        manifest["best_evaluation"] = evaluator.best
     manifest["status"] = "complete"
     write_manifest(run_dir, manifest)
 
