@@ -193,10 +193,13 @@ def test_train_writes_a_complete_run_folder(runs):
     assert [e["timesteps"] for e in evals] == [15, 30]
     assert any(p.name.startswith("train") for p in (runs["team"] / "tb").iterdir())
     assert (runs["team"] / "team" / "left.zip").is_file() and (runs["team"] / "team" / "right.zip").is_file()
-    # the best noise-free evaluation's checkpoint, loadable as it is (evaluate RUN/best/model.zip or best/team)
-    for key, model in (("td3", "best/model.zip"), ("team", "best/team/left.zip")):
-        best = read_run(runs[key]).manifest["best_evaluation"]
-        assert (runs[key] / model).is_file() and best["timesteps"] in (15, 20, 30), key
+    # the best noise-free evaluation's checkpoint, itself a run folder (evaluate / export / finetune RUN/best)
+    for key in ("td3", "team"):
+        run, best = read_run(runs[key]), read_run(runs[key] / "best")
+        assert best.manifest["best_of_run"] and best.num_timesteps == run.manifest["best_evaluation"]["timesteps"]
+        assert best.manifest["final_evaluation"] == run.manifest["best_evaluation"] and best.seed == run.seed
+        assert best.num_timesteps in (15, 20, 30) and best.config == run.config, key
+        assert evaluate_run(runs[key] / "best")["return"] == best.manifest["final_evaluation"]["return"], key
 
 
 def test_config_yml_reproduces_the_run(runs, tmp_path):

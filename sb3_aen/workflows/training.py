@@ -39,7 +39,7 @@ from sb3_aen.workflows.config import (
 )
 from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, summarize
-from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, to_plain
+from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
 from sb3_aen.workflows.runs import (
     BEST_DIR,
     CONFIG_JSON,
@@ -48,6 +48,7 @@ from sb3_aen.workflows.runs import (
     EVALUATIONS_CSV,
     EVALUATIONS_JSON,
     MODEL_ZIP,
+    RUN_MANIFEST,
     TB_DIR,
     TEAM_DIR,
     RunError,
@@ -222,13 +223,24 @@ def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None =
     return evaluate
 
 
+# what a run's manifest says about the whole run, not about its best checkpoint
+_NOT_OF_BEST = ("wall_s", "finished_at", "first_success_timesteps", "final_evaluation", "best_evaluation")
+
+
 def _callbacks(
     run_dir: Path, kind: str, eval_env: Any, eval_freq: int, eval_episodes: int, extra: Sequence[BaseCallback] = ()
 ) -> tuple[list[BaseCallback], PeriodicEvalCallback]:
     def save_best(model: Any, row: Any) -> None:
-        # the checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
-        # can lose a lift later in training, and the end-of-training model is not always the one to ship
-        save_model(model, kind, run_dir / BEST_DIR)
+        # The checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
+        # can lose a lift later in training, so the end-of-training model is not always the one to ship. best/ is
+        # itself a run folder, so evaluate, export, share and finetune take RUN/best like any run.
+        best = run_dir / BEST_DIR
+        save_model(model, kind, best)
+        for name in (CONFIG_JSON, CONFIG_YAML):
+            shutil.copy2(run_dir / name, best / name)
+        manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in _NOT_OF_BEST}
+        manifest.update(num_timesteps=int(row["timesteps"]), status="complete", best_of_run=True, final_evaluation=row)
+        write_manifest(best, manifest)
 
     evaluator = PeriodicEvalCallback(
         make_eval_fn(kind, eval_env, eval_episodes),
