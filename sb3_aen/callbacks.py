@@ -379,6 +379,7 @@ class PeriodicEvalCallback(BaseCallback):
         self.evaluations: list[dict[str, Any]] = []
         self.first_success_timesteps: int | None = None
         self._next = 0
+        self._pending: int | None = None  # timesteps of an evaluation due, run at the next callback
         self._csv: CsvLog | None = None
 
     def _on_training_start(self) -> None:
@@ -400,7 +401,7 @@ class PeriodicEvalCallback(BaseCallback):
         if self.eval_freq > 0:
             self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
         if self.at_start:
-            self._run()
+            self._run(self.num_timesteps)
 
     @property
     def best_timesteps(self) -> int | None:
@@ -408,27 +409,37 @@ class PeriodicEvalCallback(BaseCallback):
         return None if self.best is None else int(self.best["timesteps"])
 
     def _on_step(self) -> bool:
+        # An evaluation due at step T runs at the next callback, i.e. after the gradient steps that follow env
+        # step T (SB3 and the Coordinator both call on_step before training): it evaluates the policy trained on
+        # T steps, the one a checkpoint saved at T holds. Run at once, the last evaluation of a run would miss
+        # the final update, and on the lift's contact-rich physics one update can turn a lift into a drop.
+        if self._pending is not None:
+            self._run(self._pending)
+            self._pending = None
         if self.eval_freq > 0 and self.num_timesteps >= self._next:
             while self._next <= self.num_timesteps:
                 self._next += self.eval_freq
-            self._run()
+            self._pending = int(self.num_timesteps)
         return True
 
     def _on_training_end(self) -> None:
         self.num_timesteps = int(self.model.num_timesteps)
+        if self._pending is not None:
+            self._run(self._pending)
+            self._pending = None
         if self.at_end and (not self.evaluations or int(self.evaluations[-1]["timesteps"]) != self.num_timesteps):
-            self._run()
+            self._run(self.num_timesteps)
         if self._csv is not None:
             self._csv.close()
             self._csv = None
 
-    def _run(self) -> None:
+    def _run(self, timesteps: int) -> None:
         result = dict(self.evaluate(self.model))
         row = {k: result.get(k) for k in EVAL_FIELDS}
-        row["timesteps"] = int(self.num_timesteps)
+        row["timesteps"] = int(timesteps)
         self.evaluations.append(row)
         if _succeeded(row) and self.first_success_timesteps is None:
-            self.first_success_timesteps = int(self.num_timesteps)
+            self.first_success_timesteps = int(timesteps)
         if _beats(row, self.best):
             self.best = row
             if self.on_best is not None:
@@ -449,11 +460,11 @@ class PeriodicEvalCallback(BaseCallback):
             )
         if self.verbose >= 1:
             print(
-                f"eval @ {self.num_timesteps}: return {row.get('return')}, final height {row.get('final_height')}, "
+                f"eval @ {timesteps}: return {row.get('return')}, final height {row.get('final_height')}, "
                 f"success {row.get('success')}"
             )
-        self.logger.record("time/total_timesteps", int(self.num_timesteps), exclude="tensorboard")
-        self.logger.dump(self.num_timesteps)
+        self.logger.record("time/total_timesteps", int(timesteps), exclude="tensorboard")
+        self.logger.dump(timesteps)
 
 
 def _beats(row: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:

@@ -161,7 +161,8 @@ def test_periodic_eval_callback_logs_and_writes(tmp_path, lift_env):
 
     cb = PeriodicEvalCallback(evaluate, eval_freq=4, csv_path=tmp_path / "ev.csv", json_path=tmp_path / "ev.json")
     model.learn(10, callback=[cb, _Counting()])
-    assert calls == [4, 8, 10]  # every 4 steps and at the end
+    assert [e["timesteps"] for e in cb.evaluations] == [4, 8, 10]  # every 4 steps and at the end
+    assert calls == [5, 9, 10]  # each run at the next callback, after the updates that follow its step
     assert cb.first_success_timesteps == 8
     import json
 
@@ -171,27 +172,44 @@ def test_periodic_eval_callback_logs_and_writes(tmp_path, lift_env):
         assert np.isclose(float(next(iter(csv.DictReader(f)))["final_height"]), 0.9)
 
 
+def test_periodic_evaluations_see_the_weights_a_checkpoint_would_hold(lift_env):
+    """The evaluation due at step T runs after the gradient step that follows env step T, so the last one sees
+    the final weights (the saved model), not the weights one update before them."""
+    model = TD3("MlpPolicy", DummyVecEnv([lambda: lift_env]), learning_starts=5, batch_size=8, seed=0)
+
+    def weights_sum(m):  # the critic's weights: they change at every update (the actor's every policy_delay-th)
+        return float(sum(p.detach().sum() for p in m.critic.parameters()))
+
+    seen = []
+    cb = PeriodicEvalCallback(lambda m: {"return": weights_sum(m)}, eval_freq=10)
+    model.learn(20, callback=[cb, _Counting()])
+    assert [e["timesteps"] for e in cb.evaluations] == [10, 20]
+    assert cb.evaluations[-1]["return"] == weights_sum(model)
+    seen.append(cb.evaluations[0]["return"])
+    assert seen[0] != weights_sum(model)  # it was learning in between: the check above can fail
+
+
 def test_periodic_eval_callback_reports_each_new_best(tmp_path, lift_env):
     """A success beats a higher-return failure; a later, lower return does not replace the best; a resumed
     callback keeps the best of the evaluations already in its JSON."""
     venv = DummyVecEnv([lambda: lift_env])
     model = TD3("MlpPolicy", venv, seed=0, **NO_LEARNING)
-    results = {2: (5.0, 0.0), 4: (3.0, 1.0), 6: (9.0, 0.0), 8: (4.0, 1.0), 10: (3.5, 1.0)}
+    results = iter([(5.0, 0.0), (3.0, 1.0), (9.0, 0.0), (4.0, 1.0), (3.5, 1.0)])  # at steps 2, 4, 6, 8, 10
     bests = []
 
     def on_best(m, row):
-        bests.append((m.num_timesteps, row["timesteps"]))
+        bests.append(row["timesteps"])
 
     def evaluate(m):
-        ret, success = results[m.num_timesteps]
+        ret, success = next(results)
         return {"return": ret, "success": success}
 
     cb = PeriodicEvalCallback(evaluate, eval_freq=2, json_path=tmp_path / "ev.json", on_best=on_best)
     model.learn(6, callback=cb)
-    assert bests == [(2, 2), (4, 4)] and cb.best_timesteps == 4  # 9.0 at step 6 failed: not better than 3.0 with success
+    assert bests == [2, 4] and cb.best_timesteps == 4  # 9.0 at step 6 failed: not better than 3.0 with success
     resumed = PeriodicEvalCallback(evaluate, eval_freq=2, json_path=tmp_path / "ev.json", on_best=on_best)
     model.learn(4, callback=resumed, reset_num_timesteps=False)
-    assert resumed.best_timesteps == 8 and bests[-1] == (8, 8)  # 4.0 > 3.0, both successes; 3.5 at 10 is not
+    assert resumed.best_timesteps == 8 and bests[-1] == 8  # 4.0 > 3.0, both successes; 3.5 at 10 is not
     import json
 
     assert json.loads((tmp_path / "ev.json").read_text())["best_timesteps"] == 8

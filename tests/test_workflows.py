@@ -200,6 +200,8 @@ def test_train_writes_a_complete_run_folder(runs):
         assert best.manifest["final_evaluation"] == run.manifest["best_evaluation"] and best.seed == run.seed
         assert best.num_timesteps in (15, 20, 30) and best.config == run.config, key
         assert evaluate_run(runs[key] / "best")["return"] == best.manifest["final_evaluation"]["return"], key
+        # the run's final evaluation is the saved checkpoint's (not the weights one update before it)
+        assert evaluate_run(runs[key])["return"] == run.manifest["final_evaluation"]["return"], key
 
 
 def test_config_yml_reproduces_the_run(runs, tmp_path):
