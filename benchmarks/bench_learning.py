@@ -91,6 +91,22 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
     return float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
 
 
+def checkpoint_evaluation(run_dir: Path) -> dict[str, Any]:
+    """The noise-free evaluation of a finished run's saved checkpoint (``sb3-aen evaluate``; cached in
+    ``RUN/evaluation.json``). The study's "final" columns use it rather than the run's last training-time
+    evaluation: before sb3-aen 0.1's fix that one ran one gradient update before the saved weights, and on the
+    lift's contact-rich physics one update can turn a lift into a drop."""
+    from sb3_aen.workflows.evaluation import evaluate_run
+
+    run = read_run(run_dir)
+    cached = run_dir / "evaluation.json"
+    if cached.is_file():
+        result = read_json(cached)
+        if int(result.get("num_timesteps", -1)) == run.num_timesteps and result.get("backend") == run.backend:
+            return result
+    return evaluate_run(run_dir)
+
+
 def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     """How far one seed got: status, steps, first noise-free success, best and final evaluation, AEN error."""
     r = seed_result(seed_dir(_study_dirs(out, algo, tag), algo, seed), seed)
@@ -100,7 +116,10 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     # save (status "running"/"broken"): its evaluations are still what it reached.
     r["trained"] = r["status"] in ("complete", "interrupted") or bool(evals)
     final = {}
-    if r["status"] in ("complete", "interrupted"):
+    if r["status"] == "complete":
+        final = checkpoint_evaluation(run_dir)
+        r["success"] = float(final.get("success") or 0.0) >= 0.5
+    elif r["status"] == "interrupted":
         final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
     last = final or (evals[-1] if evals else {})
     for key in ("return", "final_height", "max_tilt", "safety_stop"):
@@ -173,10 +192,13 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
 
 
 def format_table(table: list[dict[str, Any]]) -> str:
+    """One line per algorithm. "final" columns: the noise-free episode of each finished seed's saved checkpoint
+    (:func:`checkpoint_evaluation`; an interrupted seed's last evaluation); "any noise-free success": some
+    periodic evaluation succeeded, so the run's ``best/`` checkpoint lifts."""
     f = _f
 
     lines = [
-        "| algorithm | seeds trained / planned | steps per seed (median) | successes (final noise-free eval) | "
+        "| algorithm | seeds trained / planned | steps per seed (median) | successes (final checkpoint, noise-free) | "
         "seeds with any noise-free success | median steps to first success | final eval return | final pot height (m) | "
         "best eval pot height (m) | max tilt (rad) | safety stop in final eval | AEN RMS error / 0.04 (median) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",

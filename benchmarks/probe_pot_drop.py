@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--run", nargs="*", default=[], help="run folders whose noise-free episode to replay")
     args = parser.parse_args(argv)
     env = parallel_env()
-    print("| scripted probe | steps | max height (m) | final height (m) | max tilt (rad) | max gripper dev (cm) | safety stop |")
+    print("| scripted probe | steps | max height (m) | final height (m) | max tilt (rad) | max gripper dev (cm) | "
+          "safety stop |")
     print("|---|---|---|---|---|---|---|")
     probes = [("lift 0.52 m (the default)", {}), ("lift 0.70 m", {"lift": 0.70})]
     probes += [(f"right arm lifts {lag * 100:.0f} cm less", {"right_lag": lag}) for lag in (0.04, 0.08, 0.12)]
