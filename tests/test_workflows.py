@@ -346,8 +346,13 @@ def test_share_run_drops_buffers_and_machine_paths_and_still_evaluates(runs, tmp
     for name in ("td3", "team"):
         src = runs[name]
         (src / "fake_replay_buffer.pkl").write_bytes(b"0" * 1000)  # what an interrupted run leaves next to its zip
+        evaluate_run(src)  # writes RUN/evaluation.json, which names this machine's path
         out = share_run(src, tmp_path / name)
         assert not list(out.rglob("*replay_buffer.pkl"))
+        assert not list(out.rglob("evaluation.json")) and (out / "evaluations.json").is_file()
+        for f in out.rglob("*"):  # no file of the copy names this machine's folders
+            if f.is_file() and f.suffix in (".json", ".yml", ".csv"):
+                assert str(runs["root"]) not in f.read_text(), f
         config = json.loads((out / "config.json").read_text())
         assert config["hyperparams_file"] == f"zoo_hyperparams/{read_run(src).algo}.yml"
         recorded = json.dumps(config)

@@ -13,6 +13,8 @@ sb3_aen/TwoArmLift-v0:
   noise_std: 0.1
   learning_starts: 2000
   warmup_action_std: 0.1
+  warmup_policy: scripted
+  actor_bc_weight: 0.4
   actor_init_scale: 0.01
   train_freq: 1
   gradient_steps: 1

@@ -69,6 +69,8 @@ def _copy_one(path: Path, target: Path, checkout: Path) -> None:
         target.mkdir(parents=True, exist_ok=True)
     elif path.name.endswith(BUFFER_SUFFIX):
         return
+    elif path.name.startswith("evaluation") and path.suffix == ".json" and path.name != "evaluations.json":
+        return  # `sb3-aen evaluate` output: names the machine's run path, and the copy can re-evaluate itself
     elif path.suffix == ".zip":
         _clear_tensorboard_log(path, target)
     elif path.name == "config.json":
