@@ -20,7 +20,8 @@ sb3_aen/TwoArmLift-v0:
   # the warm-up acts the scripted lift (each arm on its own joint angles, plus N(0, 0.1) noise): 10 lifts in
   # the buffer; and a behaviour-cloning term keeps the actor near the buffer's actions (TD3+BC's regulariser,
   # weight 0.4 = TD3+BC's alpha 2.5). Found by measurement (docs/RESULTS.md, "Choosing the settings"): without
-  # both, no seed lifted within 150k steps; with both, AEN-TD3 seed 0 lifted at its first evaluation (5k).
+  # them one run of six lifted the pot, once, in up to 150k steps; with both, 17 of 25 seeds (AEN-TD3, TD3,
+  # ITD3) lift within 10k steps.
   warmup_policy: 'scripted'
   actor_bc_weight: 0.4
   actor_init_scale: 0.01
