@@ -1,0 +1,34 @@
+"""benchmarks/probe_pot_drop.py: its scripted probes and contact reading on the real (MuJoCo) lift."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sb3_aen.envs.two_arm_lift import parallel_env
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def probe():
+    spec = importlib.util.spec_from_file_location("probe_pot_drop", ROOT / "benchmarks" / "probe_pot_drop.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_scripted_probes_and_contacts(probe):
+    env = parallel_env()
+    env.reset()
+    env.step({agent: np.zeros(3) for agent in env.agents})  # contacts are computed by a physics step
+    assert probe.gripper_contacts(env) == {0, 1}  # the grasped start: both grippers on their handles
+    level = probe.scripted_episode(env)
+    assert level["steps"] == 200 and level["final_height"] > 1.3 and not level["safety_stop"]
+    tilted = probe.scripted_episode(env, right_lag=0.08)  # one arm 8 cm lower: tilted, still held
+    assert tilted["max_tilt"] > 0.2 and tilted["final_height"] > 1.3
+    assert probe.gripper_contacts(env) == {0, 1}
+    env.close()
