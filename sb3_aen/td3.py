@@ -49,7 +49,7 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
         self._apply_actor_init_scale()
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        if not getattr(self, "actor_bc_weight", None):
+        if not self.actor_bc_weight:
             return super().train(gradient_steps, batch_size)
         # SB3's TD3.train (2.9) with one change: the actor's loss is _actor_objective (the BC-regularised one).
         self.policy.set_training_mode(True)

@@ -58,7 +58,7 @@ class ExplorationOptionsMixin:
 
     def _actor_objective(self, q1: th.Tensor, actions: th.Tensor, buffer_actions: th.Tensor) -> th.Tensor:
         """The actor's loss from Q_1(x, pi(x)) (``q1``), with the behaviour-cloning term when it is on."""
-        weight = getattr(self, "actor_bc_weight", None)
+        weight = self.actor_bc_weight
         if not weight:
             return -q1.mean()
         scale = q1.abs().mean().detach().clamp_min(1e-6)
