@@ -52,6 +52,7 @@ def run_study(args: argparse.Namespace) -> None:
             resume=args.resume,
             overrides=args.set,
             eval_freq=args.eval_freq,
+            snapshot_freq=args.snapshot_freq,
             verbose=1,
         )
 
@@ -325,6 +326,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jobs", type=int, default=2, help="parallel training processes (one per core)")
     parser.add_argument("--timesteps", type=int, default=150_000)
     parser.add_argument("--eval-freq", type=int, default=5000)
+    parser.add_argument("--snapshot-freq", type=int, default=0,
+                        help="keep RUN/snapshots/<steps>/ at every multiple of this many steps (a multiple of --eval-freq)")
     parser.add_argument("--out", default="runs/study")
     parser.add_argument("--resume", action="store_true", help="keep finished seeds, continue interrupted ones")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")

@@ -44,6 +44,7 @@ EPISODE_FIELDS = (
     "success",
     "delta",
     "time_s",
+    "sim_unstable",
 )
 EVAL_FIELDS = (
     "timesteps",
@@ -57,6 +58,7 @@ EVAL_FIELDS = (
     "safety_stop",
     "success",
     "delta",
+    "sim_unstable",
 )
 
 
@@ -220,6 +222,7 @@ def episode_row(ep: _Episode, info: Mapping[str, Any], terminated: bool) -> dict
         "max_gripper_dist_dev": ep.max_dev if "gripper_dist_dev" in info else None,
         "safety_stop": safety,
         "success": None if success is None else bool(success),
+        "sim_unstable": bool(info.get("sim_unstable", False)),
     }
 
 
@@ -324,6 +327,7 @@ class TaskMetricsCallback(BaseCallback):
             ("max_gripper_dist_dev", "gripper_dist_dev_max"),
             ("success", "success_rate"),
             ("safety_stop", "safety_violation_rate"),
+            ("sim_unstable", "sim_unstable_rate"),
         ):
             value = mean(key)
             if value is not None:
@@ -350,6 +354,7 @@ class PeriodicEvalCallback(BaseCallback):
     :param json_path: rewrite the whole list of evaluations here (atomically) after each one.
     :param at_start: also evaluate before the first step.
     :param at_end: also evaluate when training ends (unless that timestep was just evaluated).
+    :param on_evaluation: called as ``on_evaluation(model, row)`` after every evaluation (e.g. snapshots).
     :param on_best: called as ``on_best(model, row)`` after each evaluation that beats every earlier one
         (a success beats a failure, then the higher return; ties keep the earlier), e.g. to save the model as
         the run's best checkpoint (what the workflows do). ``best`` / ``best_timesteps`` hold that evaluation.
@@ -365,11 +370,13 @@ class PeriodicEvalCallback(BaseCallback):
         at_start: bool = False,
         at_end: bool = True,
         on_best: Callable[[Any, Mapping[str, Any]], None] | None = None,
+        on_evaluation: Callable[[Any, Mapping[str, Any]], None] | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         self.evaluate = evaluate
         self.on_best = on_best
+        self.on_evaluation = on_evaluation
         self.best: dict[str, Any] | None = None
         self.eval_freq = int(eval_freq)
         self.csv_path = Path(csv_path) if csv_path is not None else None
@@ -444,6 +451,8 @@ class PeriodicEvalCallback(BaseCallback):
             self.best = row
             if self.on_best is not None:
                 self.on_best(self.model, row)
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.model, row)
         for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop"):
             if row.get(key) is not None:
                 self.logger.record(f"eval/{key}", float(row[key]))

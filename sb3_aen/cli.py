@@ -41,6 +41,16 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(float(text))
@@ -143,7 +153,7 @@ def _finetune(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from sb3_aen.workflows.config import load_hyperparams, parse_overrides
+    from sb3_aen.workflows.config import ConfigError, load_hyperparams, parse_overrides
     from sb3_aen.workflows.evaluation import evaluate_checkpoint, evaluate_run, evaluation_filename, format_table
     from sb3_aen.workflows.io import atomic_write_json
     from sb3_aen.workflows.runs import RUN_MANIFEST, read_run
@@ -161,11 +171,17 @@ def _evaluate(args: argparse.Namespace) -> int:
                 delta=args.delta,
                 env_overrides=overrides,
                 out="" if args.json else None,
+                physics=args.physics,
+                starts=args.starts,
             )
             if not args.json:
                 run = read_run(p)
-                written.append(str(p / evaluation_filename(run, args.backend or run.backend, args.delta, overrides)))
+                name = evaluation_filename(run, args.backend or run.backend, args.delta, overrides,
+                                           physics=args.physics, starts=args.starts)
+                written.append(str(p / name))
         else:  # a bare checkpoint: the env comes from the hyperparameter file's env_kwargs
+            if args.starts or args.physics:
+                raise ConfigError(f"{p}: --starts and --physics need a run folder (sb3-aen train / share output)")
             kwargs = {**load_hyperparams("td3" if p.suffix == ".zip" else "aen_td3", args.env).env_kwargs, **overrides}
             if args.delta is not None:
                 kwargs["delta"] = args.delta
@@ -394,6 +410,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=backends, default=None, help="evaluate on this backend (default: the run's)")
     p.add_argument("--delta", type=_delta, default=None, help="evaluate under this safety limit (m; default: the run's)")
+    p.add_argument("--physics", choices=("reference", "fast"), default=None,
+                   help="judge on this physics (default: the run's; 'reference' on --backend robosuite)")
+    p.add_argument("--starts", type=_nonnegative_int, default=0, metavar="N",
+                   help="also judge on the perturbed starts 0..N-1 (init_noise=1.0, the same for every run)")
     p.add_argument("--env", choices=envs, default="two_arm_lift", help="env of a bare zip/team folder (default two_arm_lift)")
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[], help="env kwargs, e.g. horizon=100")
     p.add_argument("--json", metavar="FILE", help="write the results here instead of RUN/evaluation.json")

@@ -64,6 +64,10 @@ class AENReplayBuffer(ReplayBuffer):
         """Hold a^o for the next :meth:`add` (one row per env)."""
         self._staged = np.asarray(partner_actions, dtype=np.float32).reshape(self.n_envs, self.partner_action_dim)
 
+    def discard_staged(self) -> None:
+        """Forget a staged a^o whose transition is not stored (a dropped, diverged step)."""
+        self._staged = None
+
     def add(  # type: ignore[override]
         self,
         obs: np.ndarray,

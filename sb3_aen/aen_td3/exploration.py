@@ -36,12 +36,20 @@ class ExplorationOptionsMixin:
     - ``warmup_policy`` (attribute, default ``None``): a behaviour policy for the warm-up, ``obs batch ->
       action batch`` in the env's units, read on the model's own observation; the warm-up action is then
       that action plus N(0, ``warmup_action_std``) in the rescaled space (no noise when the std is ``None``).
+      If it has a ``reset()`` method, that is called before the first action of every episode (a scripted
+      controller that records the episode's start pose needs it when starts differ).
+
+    Transitions whose ``info`` says ``sim_unstable`` (the two-arm lift's simulation diverged in that step)
+    are never stored: the episode ends there and the learner goes on from the next reset
+    (``n_unstable_dropped`` counts them).
     """
 
     warmup_action_std: float | None
     actor_init_scale: float | None
     actor_bc_weight: float | None = None
     warmup_policy: Callable[[np.ndarray], np.ndarray] | None = None
+    n_unstable_dropped: int = 0
+    _warmup_episode_start: bool = True
 
     def _set_exploration_options(
         self, warmup_action_std: float | None, actor_init_scale: float | None, actor_bc_weight: float | None = None
@@ -85,6 +93,9 @@ class ExplorationOptionsMixin:
         shape = (n_envs, *self.action_space.shape)  # type: ignore[attr-defined]
         centre = np.zeros(shape, dtype=np.float32)
         if behaviour is not None:
+            if self._warmup_episode_start and hasattr(behaviour, "reset"):
+                behaviour.reset()  # type: ignore[attr-defined]
+            self._warmup_episode_start = False
             proposed = np.asarray(behaviour(self._last_obs), dtype=np.float32)  # type: ignore[attr-defined]
             if proposed.size != centre.size:
                 raise ValueError(f"warmup_policy returned {proposed.shape} actions; expected {shape}")
@@ -93,6 +104,28 @@ class ExplorationOptionsMixin:
         noise = np.random.normal(0.0, std, size=shape) if std is not None else 0.0
         buffer_action = np.clip(centre + noise, -1.0, 1.0).astype(np.float32)
         return self.policy.unscale_action(buffer_action), buffer_action  # type: ignore[attr-defined]
+
+    def _setup_learn(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        self._warmup_episode_start = True  # learn() resets the env (or resumes at an episode boundary)
+        return super()._setup_learn(*args, **kwargs)  # type: ignore[misc]
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:  # type: ignore[no-untyped-def]
+        if np.any(dones):
+            self._warmup_episode_start = True
+        if any(info.get("sim_unstable") for info in infos):
+            # a diverged simulation step is no transition of the task: SB3's bookkeeping goes on, the buffer
+            # does not see it (with several envs the whole step is dropped; divergence is rare)
+            self.n_unstable_dropped += 1
+            discard = getattr(replay_buffer, "discard_staged", None)
+            if discard is not None:
+                discard()
+            self._last_obs = new_obs  # type: ignore[attr-defined]
+            if self._vec_normalize_env is not None:  # type: ignore[attr-defined]
+                self._last_original_obs = self._vec_normalize_env.get_original_obs()  # type: ignore[attr-defined]
+            else:
+                self._last_original_obs = new_obs  # type: ignore[attr-defined]
+            return
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
 
     def _excluded_save_params(self) -> list[str]:
         # code bound to a live env: never pickled into the zip (a loaded model warms up without it)

@@ -111,12 +111,19 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def evaluate_policy(policy: Any, env: Any, kind: str, n_episodes: int = 1, seed: int | None = 0) -> dict[str, Any]:
-    """Run ``n_episodes`` deterministic episodes; returns ``summarize(...)`` plus ``"episodes"``: the records."""
-    if n_episodes < 1:
-        raise ConfigError(f"episodes must be >= 1, got {n_episodes}")
+def evaluate_policy(
+    policy: Any, env: Any, kind: str, n_episodes: int = 1, seed: int | None = 0, seeds: Sequence[int] | None = None
+) -> dict[str, Any]:
+    """Run ``n_episodes`` deterministic episodes (the first reset seeded with ``seed``), or one episode per
+    seed of ``seeds`` (each reset seeded: on the two-arm lift with ``init_noise`` a seed is a start); returns
+    ``summarize(...)`` plus ``"episode_records"``."""
     rollout = rollout_team if kind == "team" else rollout_single
-    episodes = [rollout(policy, env, seed=seed if k == 0 else None) for k in range(n_episodes)]
+    if seeds is not None:
+        episodes = [rollout(policy, env, seed=int(s)) for s in seeds]
+    else:
+        if n_episodes < 1:
+            raise ConfigError(f"episodes must be >= 1, got {n_episodes}")
+        episodes = [rollout(policy, env, seed=seed if k == 0 else None) for k in range(n_episodes)]
     summary = summarize(episodes)
     summary["episode_records"] = episodes
     return summary
@@ -194,11 +201,27 @@ def _team_mismatch(path: str | os.PathLike, env: Any) -> str | None:
 
 
 def run_env_kwargs(
-    run: RunInfo, backend: str | None = None, delta: float | None = None, env_overrides: Mapping[str, Any] | None = None
+    run: RunInfo,
+    backend: str | None = None,
+    delta: float | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    physics: str | None = None,
 ) -> tuple[str, dict[str, Any]]:
-    """(backend, env kwargs) to evaluate ``run`` with, after optional overrides."""
+    """(backend, env kwargs) to evaluate ``run`` with, after optional overrides.
+
+    The judge is noise-free: training-time start noise and domain randomization are off (``init_noise=0``,
+    ``randomize=None``) unless ``env_overrides`` set them. On the robosuite backend the physics defaults to
+    ``"reference"`` (the only one it runs), so a run trained on ``"fast"`` is judged there as it should be.
+    """
     backend = check_backend(backend) if backend else run.backend
-    kwargs = {**run.env_kwargs, **dict(env_overrides or {})}
+    judge: dict[str, Any] = {}
+    if run.env == "two_arm_lift":
+        judge = {"init_noise": 0.0, "randomize": None}
+        if physics is not None:
+            judge["physics"] = check_physics(physics)
+        elif backend == "robosuite":
+            judge["physics"] = "reference"
+    kwargs = {**run.env_kwargs, **judge, **dict(env_overrides or {})}
     if delta is not None:
         kwargs = set_delta_kwarg(run.env, kwargs, check_delta(delta))
     return backend, kwargs
@@ -216,6 +239,18 @@ def make_eval_env(run: RunInfo, backend: str, env_kwargs: Mapping[str, Any], ren
     return make_single_env(run.env, backend, env_kwargs, **extra)
 
 
+JUDGE_INIT_NOISE = 1.0
+"""``init_noise`` of the perturbed starts ``evaluate --starts N`` judges on (the same for every run)."""
+
+
+def check_physics(physics: str) -> str:
+    from sb3_aen.envs.two_arm_lift.physics import PHYSICS
+
+    if physics not in PHYSICS:
+        raise ConfigError(f"unknown physics {physics!r}; choose one of {', '.join(PHYSICS)}")
+    return physics
+
+
 def evaluate_run(
     run_dir: str | os.PathLike,
     episodes: int = 1,
@@ -224,53 +259,85 @@ def evaluate_run(
     env_overrides: Mapping[str, Any] | None = None,
     seed: int | None = 0,
     out: str | os.PathLike | None = None,
+    physics: str | None = None,
+    starts: int = 0,
 ) -> dict[str, Any]:
     """Noise-free evaluation of a run folder's checkpoint; writes ``evaluation.json`` (or ``out``).
 
     :param run_dir: a run folder written by :func:`~sb3_aen.workflows.train_run` (or a finetune).
-    :param episodes: deterministic episodes (the two-arm lift is deterministic: 1 is enough).
+    :param episodes: deterministic episodes from the nominal start (the two-arm lift is deterministic: 1 is enough).
     :param backend: evaluate on another backend (e.g. ``"robosuite"``, the reference); default the run's.
     :param delta: evaluate under another safety limit (m); default the run's.
     :param env_overrides: more env kwargs.
     :param seed: seed of the first reset.
     :param out: where to write the JSON (default ``RUN/evaluation.json``, or ``RUN/evaluation_<backend>...json`` when
-        evaluated on another backend, delta or env kwargs; ``""`` writes nothing).
-    :return: the summary: ``success`` (rate), ``successes``, ``final_height``, ``max_height``, ``max_tilt``,
-        ``safety_violations``, ... and ``episode_records`` with each episode's height trajectory.
+        evaluated on another backend, physics, delta, env kwargs or with starts; ``""`` writes nothing).
+    :param physics: judge on this physics (``"reference"`` / ``"fast"``); default the run's (``"reference"`` on
+        the robosuite backend).
+    :param starts: also run one episode from each of the perturbed starts ``0 .. starts-1``
+        (``init_noise=``:data:`JUDGE_INIT_NOISE`, the same starts for every run), reported under ``"starts"``.
+    :return: the summary of the nominal start: ``success`` (rate), ``successes``, ``final_height``, ``max_height``,
+        ``max_tilt``, ``safety_violations``, ..., ``episode_records`` with each episode's height trajectory; and with
+        ``starts`` a ``"starts"`` entry with the same summary over the perturbed starts.
     """
     run = read_run(run_dir)
     if int(episodes) != episodes or episodes < 1:
         raise ConfigError(f"--episodes must be a positive integer, got {episodes!r}")
-    backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides)
+    if int(starts) != starts or starts < 0:
+        raise ConfigError(f"--starts must be an integer >= 0, got {starts!r}")
+    if starts and run.env != "two_arm_lift":
+        raise ConfigError(f"--starts needs the two_arm_lift env (the {run.env} env draws its own starts)")
+    backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides, physics)
     env = make_eval_env(run, backend, kwargs)
     try:
         policy = load_run_policy(run, env)
         result = evaluate_policy(policy, env, run.kind, int(episodes), seed=seed)
     finally:
         env.close()
+    if starts:
+        start_kwargs = {**kwargs, "init_noise": JUDGE_INIT_NOISE}
+        if backend == "robosuite":
+            raise ConfigError("--starts needs the mujoco backend (the robosuite backend replays the nominal start)")
+        env = make_eval_env(run, backend, start_kwargs)
+        try:
+            policy = load_run_policy(run, env)
+            result["starts"] = evaluate_policy(policy, env, run.kind, seeds=range(int(starts)))
+        finally:
+            env.close()
     result.update(
         run=str(run.path),
         algo=run.algo,
         env=run.env,
         backend=backend,
+        physics=kwargs.get("physics", "reference") if run.env == "two_arm_lift" else None,
         seed=run.seed,
         num_timesteps=run.num_timesteps,
         delta=kwargs.get("delta", 0.02 if run.env == "two_arm_lift" else None),
         env_kwargs=kwargs,
     )
     if out != "":
-        atomic_write_json(Path(out) if out else run.path / evaluation_filename(run, backend, delta, env_overrides), result)
+        name = evaluation_filename(run, backend, delta, env_overrides, physics=physics, starts=starts)
+        atomic_write_json(Path(out) if out else run.path / name, result)
     return result
 
 
 def evaluation_filename(
-    run: RunInfo, backend: str, delta: float | None = None, env_overrides: Mapping[str, Any] | None = None
+    run: RunInfo,
+    backend: str,
+    delta: float | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    physics: str | None = None,
+    starts: int = 0,
 ) -> str:
-    """``evaluation.json`` for the run's own env; ``evaluation_<backend>[_delta<d>][_custom].json`` otherwise, so
-    that evaluating on another backend or limit never replaces the run's own evaluation."""
-    if backend == run.backend and delta is None and not env_overrides:
+    """``evaluation.json`` for the run's own env; ``evaluation_<backend>[_<physics>][_delta<d>][_starts<n>][_custom].json``
+    otherwise, so that evaluating on another backend, physics, limit or set of starts never replaces the run's own
+    evaluation."""
+    own_physics = run.env_kwargs.get("physics", "reference")
+    other_physics = physics is not None and physics != own_physics
+    if backend == run.backend and delta is None and not env_overrides and not other_physics and not starts:
         return EVALUATION_JSON
-    parts = [backend] + ([f"delta{delta:g}"] if delta is not None else []) + (["custom"] if env_overrides else [])
+    parts = [backend] + ([physics] if other_physics else []) + ([f"delta{delta:g}"] if delta is not None else [])
+    parts += ([f"starts{starts}"] if starts else []) + (["custom"] if env_overrides else [])
     return f"evaluation_{'_'.join(parts)}.json"
 
 
@@ -324,25 +391,34 @@ def _check_zip_is_single(path: Path) -> None:
 
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The evaluation table printed by ``sb3-aen evaluate``."""
-    headers = ["run", "episodes", "success", "final height (m)", "max height (m)", "max tilt (deg)", "safety violations"]
+    with_starts = any(r.get("starts") for r in rows)
+    headers = ["run", "backend", "physics", "episodes", "success", "final height (m)", "max height (m)",
+               "max tilt (deg)", "safety violations"] + (["perturbed starts: success"] if with_starts else [])
     lines = []
     for r in rows:
         tilt = r.get("max_tilt")
-        lines.append(
-            [
-                str(r.get("run", "")),
-                str(r.get("episodes", "")),
-                f"{r.get('successes', 0)}/{r.get('episodes', 0)} ({100 * (r.get('success') or 0):.0f}%)",
-                _fmt(r.get("final_height")),
-                _fmt(r.get("max_height")),
-                "-" if tilt is None else f"{np.degrees(tilt):.2f}",
-                f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
-            ]
-        )
+        line = [
+            str(r.get("run", "")),
+            str(r.get("backend", "")),
+            str(r.get("physics") or "-"),
+            str(r.get("episodes", "")),
+            _rate(r),
+            _fmt(r.get("final_height")),
+            _fmt(r.get("max_height")),
+            "-" if tilt is None else f"{np.degrees(tilt):.2f}",
+            f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
+        ]
+        if with_starts:
+            line.append(_rate(r["starts"]) if r.get("starts") else "-")
+        lines.append(line)
     widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(headers)]
     out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths)), "  ".join("-" * w for w in widths)]
     out += ["  ".join(c.ljust(w) for c, w in zip(line, widths)) for line in lines]
     return "\n".join(out)
+
+
+def _rate(summary: Mapping[str, Any]) -> str:
+    return f"{summary.get('successes', 0)}/{summary.get('episodes', 0)} ({100 * (summary.get('success') or 0):.0f}%)"
 
 
 def _fmt(value: Any) -> str:

@@ -74,6 +74,8 @@ class CsvLog:
     """Append rows to a CSV file, one flushed line at a time (safe to read while training runs).
 
     :param path: the file; created with a header line, or appended to if it already has the same header.
+        A file written before columns were added at the end (its header a prefix of ``fields``) gets the
+        new header, its old rows empty in the new columns (rewritten atomically).
     :param fields: column names.
     """
 
@@ -85,13 +87,25 @@ class CsvLog:
         if not fresh:
             with open(self.path, newline="") as f:
                 header = next(csv.reader(f), [])
-            if header != self.fields:
+            if header != self.fields and header == self.fields[: len(header)]:
+                self._extend_header()
+            elif header != self.fields:
                 raise ValueError(f"{self.path}: existing header {header} differs from {self.fields}")
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
         if fresh:
             self._writer.writeheader()
             self._file.flush()
+
+    def _extend_header(self) -> None:
+        with open(self.path, newline="") as f:
+            rows = list(csv.reader(f))[1:]
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(self.fields)
+            writer.writerows(row + [""] * (len(self.fields) - len(row)) for row in rows)
+        os.replace(tmp, self.path)
 
     def write(self, row: Mapping[str, Any]) -> None:
         self._writer.writerow({k: _csv_value(row.get(k)) for k in self.fields})

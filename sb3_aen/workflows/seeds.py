@@ -154,6 +154,7 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
     eval_freq: int = 5000,
     eval_episodes: int = 1,
     verbose: int = 1,
+    snapshot_freq: int = 0,
 ) -> dict[str, Any]:
     """Train ``algo`` for every seed, ``jobs`` processes at a time; returns (and writes) the summary.
 
@@ -216,6 +217,7 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
             overrides=dict(overrides) if isinstance(overrides, Mapping) else list(overrides or []),
             eval_freq=eval_freq,
             eval_episodes=eval_episodes,
+            snapshot_freq=snapshot_freq,
         )
         for seed in plan
     }

@@ -42,6 +42,7 @@ from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, summa
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
 from sb3_aen.workflows.runs import (
     BEST_DIR,
+    SNAPSHOTS_DIR,
     CONFIG_JSON,
     CONFIG_YAML,
     EPISODES_CSV,
@@ -228,19 +229,33 @@ _NOT_OF_BEST = ("wall_s", "finished_at", "first_success_timesteps", "final_evalu
 
 
 def _callbacks(
-    run_dir: Path, kind: str, eval_env: Any, eval_freq: int, eval_episodes: int, extra: Sequence[BaseCallback] = ()
+    run_dir: Path,
+    kind: str,
+    eval_env: Any,
+    eval_freq: int,
+    eval_episodes: int,
+    extra: Sequence[BaseCallback] = (),
+    snapshot_freq: int = 0,
 ) -> tuple[list[BaseCallback], PeriodicEvalCallback]:
+    def save_checkpoint_folder(model: Any, row: Any, folder: Path, **marks: Any) -> None:
+        # a run folder of its own (config + manifest), so evaluate, export, share and finetune take it like any run
+        save_model(model, kind, folder)
+        for name in (CONFIG_JSON, CONFIG_YAML):
+            shutil.copy2(run_dir / name, folder / name)
+        manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in _NOT_OF_BEST}
+        manifest.update(num_timesteps=int(row["timesteps"]), status="complete", final_evaluation=row, **marks)
+        write_manifest(folder, manifest)
+
     def save_best(model: Any, row: Any) -> None:
         # The checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
-        # can lose a lift later in training, so the end-of-training model is not always the one to ship. best/ is
-        # itself a run folder, so evaluate, export, share and finetune take RUN/best like any run.
-        best = run_dir / BEST_DIR
-        save_model(model, kind, best)
-        for name in (CONFIG_JSON, CONFIG_YAML):
-            shutil.copy2(run_dir / name, best / name)
-        manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in _NOT_OF_BEST}
-        manifest.update(num_timesteps=int(row["timesteps"]), status="complete", best_of_run=True, final_evaluation=row)
-        write_manifest(best, manifest)
+        # can lose a lift later in training, so the end-of-training model is not always the one to ship.
+        save_checkpoint_folder(model, row, run_dir / BEST_DIR, best_of_run=True)
+
+    def save_snapshot(model: Any, row: Any) -> None:
+        # checkpoints along the way (RUN/snapshots/<steps>/), for "the smallest budget at which it holds"
+        steps = int(row["timesteps"])
+        if snapshot_freq and steps % snapshot_freq == 0:
+            save_checkpoint_folder(model, row, run_dir / SNAPSHOTS_DIR / str(steps), snapshot_of_run=True)
 
     evaluator = PeriodicEvalCallback(
         make_eval_fn(kind, eval_env, eval_episodes),
@@ -250,6 +265,7 @@ def _callbacks(
         at_start=False,
         at_end=True,
         on_best=save_best,
+        on_evaluation=save_snapshot if snapshot_freq else None,
     )
     cbs: list[BaseCallback] = [*extra, TaskMetricsCallback(run_dir / EPISODES_CSV), evaluator]
     return cbs, evaluator
@@ -363,6 +379,7 @@ def train_run(
     overwrite: bool = False,
     verbose: int = 0,
     device: str = "cpu",
+    snapshot_freq: int = 0,
 ) -> Path:
     """Train one run and write its run folder (see :mod:`sb3_aen.workflows.runs`); returns the folder.
 
@@ -378,6 +395,8 @@ def train_run(
     :param hyperparams: an rl-zoo3 hyperparameter file (default ``zoo_hyperparams/<algo>.yml``) or the entry as a dict.
     :param overrides: ``--set`` overrides (``{"learning_rate": 3e-4}`` or ``["learning_rate=3e-4"]``).
     :param eval_freq: noise-free evaluation every this many steps (and at the end), into ``evaluations.csv/json``.
+    :param snapshot_freq: keep the checkpoint of every evaluation at a multiple of this many steps as a run folder
+        ``RUN/snapshots/<steps>/`` (0: none); a multiple of ``eval_freq``. Kept in the manifest for ``--resume``.
     :param eval_episodes: episodes per evaluation (1 suffices for the deterministic two-arm lift).
     :param progress_bar: show a progress bar.
     :param overwrite: replace an existing run folder (only once the new run completes).
@@ -405,6 +424,8 @@ def train_run(
         raise ConfigError(f"--n-envs must be >= 1, got {n_envs}")
     if eval_episodes < 1:
         raise ConfigError(f"eval_episodes must be >= 1, got {eval_episodes}")
+    if snapshot_freq < 0 or (snapshot_freq and snapshot_freq % eval_freq):
+        raise ConfigError(f"snapshot_freq must be 0 or a multiple of eval_freq ({eval_freq}), got {snapshot_freq}")
     out = Path(out_dir)
     # Refuse an existing run before building anything.
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -418,9 +439,11 @@ def train_run(
     _set_tensorboard(model, kind, work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
+    if snapshot_freq:
+        manifest["snapshot_freq"] = int(snapshot_freq)
     _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
-    callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes)
+    callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
     try:
         _learn(model, kind, timesteps, callbacks, work, progress_bar, reset=True)
     except TrainingStopped:
@@ -680,7 +703,8 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     write_manifest(run.path, manifest)
     _set_tensorboard(model, kind, run.path / TB_DIR)
     t0 = time.time() - float(run.manifest.get("wall_s", 0.0))
-    callbacks, evaluator = _callbacks(run.path, kind, eval_env, eval_freq, eval_episodes)
+    callbacks, evaluator = _callbacks(run.path, kind, eval_env, eval_freq, eval_episodes,
+                                      snapshot_freq=int(run.manifest.get("snapshot_freq", 0)))
     try:
         if remaining > 0:
             _learn(model, kind, remaining, callbacks, run.path, progress_bar, reset=False)

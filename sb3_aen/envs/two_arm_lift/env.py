@@ -8,6 +8,8 @@ reported with ``infos[agent]["action_clipped"] = True``.
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -16,6 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from sb3_aen.envs.two_arm_lift.physics import PotProperties
 from sb3_aen.envs.two_arm_lift.task import (
     ACTUATED_JOINTS,
     AGENTS,
@@ -29,13 +32,17 @@ from sb3_aen.envs.two_arm_lift.task import (
 
 
 def _make_backend(cfg: TwoArmLiftConfig):
+    settings = dict(physics=cfg.physics_settings, grip=cfg.grip_settings)
     if cfg.backend == "mujoco":
         from sb3_aen.envs.two_arm_lift.mujoco_backend import MujocoBackend
 
-        return MujocoBackend(cfg.control_freq)
+        backend = MujocoBackend(cfg.control_freq, **settings)
+        if cfg.randomize_ranges:  # per-episode changes to the model: this env needs its own copy
+            backend.model = copy.deepcopy(backend.model)
+        return backend
     from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend
 
-    return RobosuiteBackend(cfg.control_freq)
+    return RobosuiteBackend(cfg.control_freq, **settings)
 
 
 class TwoArmLiftParallelEnv(ParallelEnv):
@@ -79,9 +86,21 @@ class TwoArmLiftParallelEnv(ParallelEnv):
                 high=np.array([bounds[n][1] for n in names], dtype=np.float32),
                 dtype=np.float32,
             )
+        self.start_bank = None
+        if self.config.init_noise > 0:
+            from sb3_aen.envs.two_arm_lift.starts import StartBank
+
+            scene = hashlib.sha256(self.backend.scene_xml.encode()).hexdigest()
+            key = f"{scene}|{self.config.control_freq}|{self.config.physics_settings}|{self.config.grip_settings}"
+            self.start_bank = StartBank(self.backend, self.config.init_noise, key)
+        self.pot = PotProperties(self.backend.model, index.pot_body)
+        self._start_rng = np.random.default_rng(self.config.seed)
+        self.start_index: int | None = None  # which start of the bank the current episode began from
+        self.scales = {"mass": 1.0, "friction": 1.0}
         self.backend.reset()
         self.d0 = index.gripper_distance(self.backend.data)
         self._steps = 0
+        self._last_observations: dict[str, np.ndarray] = {}
         self._renderer = None
         if self.config.seed is not None:
             self._observation_space.seed(self.config.seed)
@@ -148,11 +167,12 @@ class TwoArmLiftParallelEnv(ParallelEnv):
 
     def _measure(self) -> tuple[float, float, float]:
         data, index = self.backend.data, self.backend.index
-        return (
+        self._last_measure = (
             index.pot_height(data),
             tilt_from_quat(index.pot_quat(data)),
             abs(index.gripper_distance(data) - self.d0),
         )
+        return self._last_measure
 
     def state(self) -> np.ndarray:
         """Global state: both arms' joint angles (12, rad), pot height (m) and tilt (rad)."""
@@ -162,17 +182,37 @@ class TwoArmLiftParallelEnv(ParallelEnv):
 
     # -- episode --------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Restore the cached grasped start (milliseconds). The task is deterministic: ``seed`` only
-        seeds the action spaces' samplers; ``options`` is accepted and ignored."""
+        """Restore a grasped start (milliseconds); ``options`` is accepted and ignored.
+
+        With ``init_noise=0`` every episode starts from the nominal grasp and ``seed`` only seeds the spaces'
+        samplers. With perturbed starts, ``reset(seed=s)`` starts from start ``s % 256`` of the bank (same
+        seed, same start) and reseeds the draws of later unseeded resets; with ``randomize``, the seed also
+        fixes the episode's pot mass / friction scales. ``infos`` report ``start_index`` and the scales.
+        """
         if seed is not None:
             self._observation_space.seed(seed)
             self._action_space.seed(seed)
-        self.backend.reset()
+            self._start_rng = np.random.default_rng(seed)
+        state = None
+        self.start_index = None
+        if self.start_bank is not None:
+            n = len(self.start_bank)
+            self.start_index = int(seed % n) if seed is not None else int(self._start_rng.integers(n))
+            state = self.start_bank[self.start_index]
+        if self.config.randomize_ranges:
+            self.scales = {k: float(self._start_rng.uniform(*self.config.randomize_ranges.get(k, (1.0, 1.0))))
+                           for k in ("mass", "friction")}
+            self.pot.scale(**self.scales)
+        self.backend.reset(state)
+        self.d0 = self.backend.index.gripper_distance(self.backend.data)
         self.agents = list(AGENTS)
         self._steps = 0
         height, tilt, dev = self._measure()
-        info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev}
-        return self._observations(), {agent: dict(info) for agent in AGENTS}
+        info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev,
+                "start_index": self.start_index, "pot_mass_scale": self.scales["mass"],
+                "pot_friction_scale": self.scales["friction"]}
+        self._last_observations = self._observations()
+        return {a: o.copy() for a, o in self._last_observations.items()}, {agent: dict(info) for agent in AGENTS}
 
     def _validate_actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, dict[str, bool]]:
         if not self.agents:
@@ -206,8 +246,10 @@ class TwoArmLiftParallelEnv(ParallelEnv):
 
     def step(self, actions: Mapping[str, Any]):
         velocities, clipped = self._validate_actions(actions)
-        self.backend.step(velocities)
+        stable = self.backend.step(velocities)
         self._steps += 1
+        if not stable:
+            return self._end_unstable(clipped)
         height, tilt, dev = self._measure()
         out: StepOutcome = evaluate_step(self.config, pot_height=height, tilt=tilt, gripper_dist_dev=dev, step=self._steps)
         info: dict[str, Any] = {
@@ -218,11 +260,14 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             "r_height": out.r_height,
             "r_angle": out.r_angle,
             "safety_stop": out.safety_stop,
+            "sim_unstable": False,
             "step": self._steps,
         }
         if out.is_success is not None:
             info["is_success"] = out.is_success
         observations = self._observations()
+        self._last_observations = observations
+        observations = {a: o.copy() for a, o in observations.items()}
         agents = list(self.agents)
         rewards = dict.fromkeys(agents, out.reward)
         terminations = dict.fromkeys(agents, out.terminated)
@@ -231,6 +276,25 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         if out.terminated or out.truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
+
+    def _end_unstable(self, clipped: dict[str, bool]):
+        """The simulation diverged in this step (MuJoCo reset it, or its state is not finite): the episode
+        ends here, truncated, flagged ``sim_unstable``; the observation is the last valid one and the reward
+        0, and learners (``sb3_aen.TD3`` / ``AENTD3``) drop the transition instead of storing it."""
+        agents = list(self.agents)
+        self.agents = []
+        height, tilt, dev = self._last_measure
+        info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev,
+                "sim_unstable": True, "is_success": False, "safety_stop": False, "step": self._steps,
+                "r_height": 0.0, "r_angle": 0.0}
+        observations = {a: o.copy() for a, o in self._last_observations.items()}
+        return (
+            observations,
+            dict.fromkeys(agents, 0.0),
+            dict.fromkeys(agents, False),
+            dict.fromkeys(agents, True),
+            {agent: {**info, "action_clipped": clipped[agent]} for agent in agents},
+        )
 
     # -- rendering ------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

@@ -78,7 +78,8 @@ def solve_grasp_pose(
     qpos0: np.ndarray,
     *,
     robot: int,
-    base_pos: np.ndarray,
+    base_pos: np.ndarray | None = None,
+    target: tuple[np.ndarray, np.ndarray] | None = None,
     tol: float = 1e-7,
     damping: float = 1e-3,
     max_iter: int = 500,
@@ -89,7 +90,9 @@ def solve_grasp_pose(
     :param q_init: initial guess for the arm's 6 joints.
     :param qpos0: full qpos of the scene at rest (pot on the table); sets where the handle is.
     :param robot: 0 or 1.
-    :param base_pos: world position of the robot's base (sets the approach direction).
+    :param base_pos: world position of the robot's base (sets the approach direction of the nominal grasp).
+    :param target: ``(position, rotation matrix)`` of the grip site in world frame, instead of the nominal
+        grasp of the handle derived from ``base_pos`` (the perturbed starts of :mod:`.starts`).
     :param tol: stop when the position (m) and orientation (rad) errors are both below it.
     :param damping: DLS damping.
     :param max_iter: iteration limit; ``RuntimeError`` if not converged.
@@ -98,9 +101,15 @@ def solve_grasp_pose(
     data = mujoco.MjData(model)
     data.qpos[:] = qpos0
     mujoco.mj_kinematics(model, data)
-    target_pos = data.site_xpos[idx.handle_site[robot]].copy()
     target_quat = np.empty(4)
-    mujoco.mju_mat2Quat(target_quat, grip_target_rotation(base_pos, target_pos).ravel())
+    if target is None:
+        if base_pos is None:
+            raise ValueError("solve_grasp_pose needs base_pos or target")
+        target_pos = data.site_xpos[idx.handle_site[robot]].copy()
+        target_rot = grip_target_rotation(base_pos, target_pos)
+    else:
+        target_pos, target_rot = np.asarray(target[0], dtype=float), np.asarray(target[1], dtype=float)
+    mujoco.mju_mat2Quat(target_quat, target_rot.ravel())
     qadr, dadr, site = idx.arm_qpos[robot], idx.arm_dof[robot], idx.grip_site[robot]
     data.qpos[qadr] = q_init
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))

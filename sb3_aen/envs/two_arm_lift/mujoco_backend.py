@@ -31,6 +31,14 @@ import mujoco
 import numpy as np
 
 from sb3_aen.envs.two_arm_lift.grasp import SimState
+from sb3_aen.envs.two_arm_lift.physics import (
+    PHYSICS,
+    GRIPS,
+    GripSettings,
+    InstabilityDetector,
+    PhysicsSettings,
+    apply_settings,
+)
 from sb3_aen.envs.two_arm_lift.scene import POT_BODY, SceneIndex, arm_joint_names
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED, substeps_per_control_step
 
@@ -171,17 +179,27 @@ class MujocoBackend:
     :param control_freq: policy frequency in Hz.
     :param prune: drop contacts/geoms that cannot matter (see module docstring); ``False`` keeps the
         full scene (slower; used to check the pruning).
+    :param physics: integration settings (:mod:`.physics`); the controller's gains stay the reference's.
+    :param grip: grip settings (:mod:`.physics`).
     """
 
     name = "mujoco"
 
-    def __init__(self, control_freq: float = 4, prune: bool = True) -> None:
+    def __init__(
+        self,
+        control_freq: float = 4,
+        prune: bool = True,
+        physics: PhysicsSettings = PHYSICS["reference"],
+        grip: GripSettings = GRIPS["reference"],
+    ) -> None:
         self.scene = reference_scene(control_freq)
-        timestep = self.scene.timestep
-        self.n_substeps = substeps_per_control_step(control_freq, timestep)
-        self.model, self.layout = _native_model(self.scene.xml, timestep, prune)
+        self.n_substeps = substeps_per_control_step(control_freq, physics.timestep)
+        # the gains are built for robosuite's 2 ms PID (its integral is a per-substep sum), then the
+        # integration settings are applied: the same action is the same control law on every physics
+        self.model, self.layout = _native_model(self.scene.xml, self.scene.timestep, prune, physics, grip)
         self.data = mujoco.MjData(self.model)
         self.index = SceneIndex.from_model(self.model)
+        self.detector = InstabilityDetector(self.data)
         self.start_state = self._native_start_state()
         self._ctrl = self.start_state.ctrl.copy()
         self.reset()
@@ -196,7 +214,7 @@ class MujocoBackend:
             q = ref.qpos[self.index.arm_qpos[r]]
             # kp_int * (act - q) = ki * summed_err with kp_int = ki / dt  =>  act = q + dt * summed_err
             act_adr = self.model.actuator_actadr[self.layout.int_actuators[r]]
-            act[act_adr] = q + self.model.opt.timestep * self.scene.summed_error[r]
+            act[act_adr] = q + self.scene.timestep * self.scene.summed_error[r]
             ctrl[self.layout.gripper_actuators[r]] = self.scene.gripper_ctrl[r]
         return SimState(
             qpos=ref.qpos.copy(),
@@ -212,19 +230,33 @@ class MujocoBackend:
         """robosuite's XML this model was compiled from (before the native edits)."""
         return self.scene.xml
 
-    def reset(self) -> None:
-        self.start_state.restore(self.model, self.data)
+    def start_act(self, qpos: np.ndarray) -> np.ndarray:
+        """Actuator activations for a start at ``qpos``: the integral actuators keep the nominal start's
+        integral memory (``act - q``), so a start that holds still is held the same way."""
+        act = self.start_state.act.copy()
+        for r in (0, 1):
+            act_adr = self.model.actuator_actadr[self.layout.int_actuators[r]]
+            q_nominal = self.start_state.qpos[self.index.arm_qpos[r]]
+            act[act_adr] = qpos[self.index.arm_qpos[r]] + (self.start_state.act[act_adr] - q_nominal)
+        return act
+
+    def reset(self, state: SimState | None = None) -> None:
+        """Restore the nominal grasped start, or ``state`` (a perturbed start of :mod:`.starts`)."""
+        (state or self.start_state).restore(self.model, self.data)
 
     def set_arm_velocities(self, arm_velocities: np.ndarray) -> None:
         v = np.asarray(arm_velocities, dtype=float)
         self.data.ctrl[self.layout.int_actuators] = v
         self.data.ctrl[self.layout.vel_actuators] = v
 
-    def step(self, arm_velocities: np.ndarray) -> None:
-        """One control step; ``arm_velocities`` is (2, 6) in rad/s, robot0 first."""
+    def step(self, arm_velocities: np.ndarray) -> bool:
+        """One control step; ``arm_velocities`` is (2, 6) in rad/s, robot0 first. Returns ``False`` when the
+        simulation diverged during it (see :class:`~.physics.InstabilityDetector`)."""
         self.set_arm_velocities(arm_velocities)
+        self.detector.arm()
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
         mujoco.mj_kinematics(self.model, self.data)
+        return not self.detector.diverged()
 
     def close(self) -> None:
         pass
@@ -233,9 +265,13 @@ class MujocoBackend:
 _NATIVE_MODELS: dict[tuple, tuple[mujoco.MjModel, NativeLayout]] = {}
 
 
-def _native_model(xml: str, timestep: float, prune: bool) -> tuple[mujoco.MjModel, NativeLayout]:
-    """Compile once per process; envs share the (read-only) model and own their MjData."""
-    key = (hash(xml), timestep, prune)
+def _native_model(
+    xml: str, timestep: float, prune: bool, physics: PhysicsSettings, grip: GripSettings
+) -> tuple[mujoco.MjModel, NativeLayout]:
+    """Compile once per process and settings; envs share the (read-only) model and own their MjData."""
+    key = (hash(xml), timestep, prune, physics, grip)
     if key not in _NATIVE_MODELS:
-        _NATIVE_MODELS[key] = build_native_model(xml, timestep, prune=prune)
+        model, layout = build_native_model(xml, timestep, prune=prune)
+        apply_settings(model, physics, grip)
+        _NATIVE_MODELS[key] = (model, layout)
     return _NATIVE_MODELS[key]

@@ -18,6 +18,14 @@ import mujoco
 import numpy as np
 
 from sb3_aen.envs.two_arm_lift.grasp import CLOSING_STEPS, SimState, solve_grasp_pose
+from sb3_aen.envs.two_arm_lift.physics import (
+    GRIPS,
+    PHYSICS,
+    GripSettings,
+    InstabilityDetector,
+    PhysicsSettings,
+    apply_settings,
+)
 from sb3_aen.envs.two_arm_lift.scene import SceneIndex
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED, substeps_per_control_step
 
@@ -151,11 +159,23 @@ class RobosuiteBackend:
     :param control_freq: policy frequency in Hz.
     :param offscreen: ask robosuite for an offscreen renderer (not needed: frames are rendered from the
         MuJoCo model directly, see :mod:`sb3_aen.envs.two_arm_lift.render`).
+    :param physics: only the reference integration: robosuite's Python PID sums its error once per 2 ms
+        substep, so another timestep would be another controller (the native backend keeps the gains).
+    :param grip: grip settings (:mod:`.physics`), written into robosuite's model before the grippers close.
     """
 
     name = "robosuite"
 
-    def __init__(self, control_freq: float = 4, offscreen: bool = False) -> None:
+    def __init__(
+        self,
+        control_freq: float = 4,
+        offscreen: bool = False,
+        physics: PhysicsSettings = PHYSICS["reference"],
+        grip: GripSettings = GRIPS["reference"],
+    ) -> None:
+        if physics != PHYSICS["reference"]:
+            raise ValueError("the robosuite backend runs the reference physics only (its Python PID integrates per "
+                             "2 ms substep); use backend='mujoco' for physics='fast'")
         self.n_substeps = substeps_per_control_step(control_freq, ROBOSUITE_TIMESTEP)
         self.env = make_robosuite_env(control_freq, offscreen=offscreen)
         if int(self.env.control_timestep / self.env.model_timestep) != self.n_substeps:
@@ -163,6 +183,8 @@ class RobosuiteBackend:
         self.model: mujoco.MjModel = self.env.sim.model._model
         self.data: mujoco.MjData = self.env.sim.data._data
         self.index = SceneIndex.from_model(self.model)
+        apply_settings(self.model, physics, grip)
+        self.detector = InstabilityDetector(self.data)
         self.env.reset()
         self.grasp_q = grasp_pose(self.env)
         for robot, q in zip(self.env.robots, self.grasp_q):
@@ -191,17 +213,22 @@ class RobosuiteBackend:
             xml = processor(xml)
         return xml
 
-    def reset(self) -> None:
+    def reset(self, state: SimState | None = None) -> None:
+        if state is not None:
+            raise ValueError("the robosuite backend replays the nominal start only (perturbed starts: backend='mujoco')")
         self.start_state.restore(self.model, self.data)
         self.start_memory.restore(self.env)
         self.env.timestep = self._start_timestep
         self.env.cur_time = self._start_cur_time
         self.env.done = False
 
-    def step(self, arm_velocities: np.ndarray) -> None:
-        """One control step; ``arm_velocities`` is (2, 6) in rad/s, robot0 first."""
+    def step(self, arm_velocities: np.ndarray) -> bool:
+        """One control step; ``arm_velocities`` is (2, 6) in rad/s, robot0 first. Returns ``False`` when the
+        simulation diverged during it."""
+        self.detector.arm()
         self.env.step(self._action(arm_velocities))
         mujoco.mj_kinematics(self.model, self.data)
+        return not self.detector.diverged()
 
     def close(self) -> None:
         self.env.close()

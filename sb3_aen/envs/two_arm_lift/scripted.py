@@ -119,8 +119,9 @@ def scripted_warmup_policy(
         ``[left 6, right 6]`` and whose action is ``[left 3, right 3]``.
     :param start: ``{agent: 6 joint angles}`` of the episodes' start (the env's reset); the lift's reference
         pose. ``None``: taken on the first call, which must then be the first observation of an episode.
-        The task's reset is deterministic (every episode starts from the same grasp), so one reference holds
-        for all episodes.
+        The returned policy has ``reset()``, which the learners call before every episode's first action
+        (:mod:`sb3_aen.aen_td3.exploration`): the reference is then re-taken from that episode's first
+        observation, so perturbed starts (``init_noise``) get their own reference.
     :param lift_kwargs: :class:`ScriptedLift` options.
     """
     if agent is not None and agent not in AGENTS:
@@ -138,4 +139,5 @@ def scripted_warmup_policy(
                          for row in obs])
 
     act.lift = lift  # type: ignore[attr-defined]
+    act.reset = lift.reset  # type: ignore[attr-defined]
     return act  # type: ignore[return-value]

@@ -102,7 +102,14 @@ class TwoArmLiftConfig:
     :param render_width: frame width in pixels.
     :param render_height: frame height in pixels.
     :param camera: camera name in robosuite's scene (``"frontview"``, ``"agentview"``, ``"birdview"``, ...).
-    :param seed: accepted for API symmetry; the task is deterministic (fixed pot placement, no noise).
+    :param physics: ``"reference"`` (robosuite's 2 ms Euler) or ``"fast"`` (10 ms implicitfast; native
+        backend only); see :mod:`sb3_aen.envs.two_arm_lift.physics`.
+    :param grip: ``"reference"`` (robosuite's contacts) or ``"holding"`` (adds MuJoCo's noslip pass).
+    :param init_noise: scale of the perturbed starts (0: the nominal start every episode; 1: the documented
+        ranges of :mod:`sb3_aen.envs.two_arm_lift.starts`); ``reset(seed=s)`` picks start ``s`` of the bank.
+    :param randomize: per-episode domain randomization, e.g. ``{"mass": (0.8, 1.2), "friction": (0.7, 1.3)}``
+        (scales of the pot's nominal mass and friction); ``None``: off.
+    :param seed: seeds the start and randomization draws of unseeded resets (and the spaces).
     """
 
     backend: str = "mujoco"
@@ -119,6 +126,10 @@ class TwoArmLiftConfig:
     render_width: int = 480
     render_height: int = 480
     camera: str = "frontview"
+    physics: str = "reference"
+    grip: str = "reference"
+    init_noise: float = 0.0
+    randomize: dict | None = None
     seed: int | None = None
     extra: dict = field(default_factory=dict, repr=False)
 
@@ -138,8 +149,27 @@ class TwoArmLiftConfig:
             value = getattr(self, name)
             if not math.isfinite(float(value)):
                 raise ValueError(f"{name} must be finite, got {value!r}")
+        self._check_physics_and_starts()
         if self.extra:
             raise ValueError(f"unknown arguments: {sorted(self.extra)}")
+
+    def _check_physics_and_starts(self) -> None:
+        from sb3_aen.envs.two_arm_lift.physics import resolve_grip, resolve_physics, resolve_randomize
+
+        self.physics_settings = resolve_physics(self.physics)
+        self.grip_settings = resolve_grip(self.grip)
+        if self.backend == "robosuite" and self.physics != "reference":
+            raise ValueError("the robosuite backend runs physics='reference' only (its Python PID integrates per "
+                             "2 ms substep); use backend='mujoco' for physics='fast'")
+        if isinstance(self.init_noise, bool) or not isinstance(self.init_noise, (int, float, np.number)):
+            raise ValueError(f"init_noise must be a number >= 0, got {self.init_noise!r}")
+        if not (math.isfinite(self.init_noise) and self.init_noise >= 0):
+            raise ValueError(f"init_noise must be a finite number >= 0, got {self.init_noise!r}")
+        self.init_noise = float(self.init_noise)
+        if self.init_noise > 0 and self.backend == "robosuite":
+            raise ValueError("perturbed starts (init_noise > 0) need backend='mujoco'; the robosuite backend "
+                             "replays the nominal start")
+        self.randomize_ranges = resolve_randomize(self.randomize)
 
 
 def validate_delta(value: float) -> float:
