@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -180,12 +181,48 @@ def check_model_files(info: RunInfo) -> None:
         raise RunError(f"{info.path}: the checkpoint {MODEL_ZIP} is missing{status}")
 
 
-def prepare_run_dir(out_dir: str | os.PathLike, overwrite: bool = False) -> tuple[Path, Path]:
+def run_folder_kind(path: str | os.PathLike) -> str | None:
+    """``"run"`` (written by train / finetune), ``"share"`` (a copy by ``sb3-aen share``) or ``None`` (not a
+    run folder, or one this version cannot read): the marker ``--overwrite`` checks before replacing a folder."""
+    try:
+        manifest = read_json(Path(path) / RUN_MANIFEST)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
+        return None
+    return "share" if manifest.get("shared_copy") else "run"
+
+
+def check_replaceable(target: str | os.PathLike, kind: str, protect: Sequence[str | os.PathLike] = ()) -> None:
+    """Refuse (``RunError``) to replace ``target`` unless it is a folder of ``kind`` that sb3-aen wrote, and it
+    neither is, contains, nor lies inside any of ``protect`` (e.g. the source of a copy).
+
+    The rule of every writing command's ``--overwrite``: replace only what the same command wrote, never a
+    parent, a sibling or another kind of folder.
+    """
+    target = Path(target)
+    resolved = target.resolve()
+    for other in protect:
+        o = Path(other).resolve()
+        if resolved == o or o.is_relative_to(resolved) or resolved.is_relative_to(o):
+            raise RunError(f"{target} is, holds or lies inside {other}, which this command reads; choose another --out")
+    found = run_folder_kind(target)
+    if found != kind:
+        what = {"run": "a run folder (sb3-aen train / finetune)", "share": "a copy written by sb3-aen share"}[kind]
+        actual = {"run": "a run folder of sb3-aen train", "share": "a copy written by sb3-aen share"}.get(
+            found or "", "not an sb3-aen folder of that kind")
+        raise RunError(f"{target} is {actual}; --overwrite only replaces {what}. Choose another --out "
+                       "or remove it yourself")
+
+
+def prepare_run_dir(
+    out_dir: str | os.PathLike, overwrite: bool = False, protect: Sequence[str | os.PathLike] = ()
+) -> tuple[Path, Path]:
     """``(final, work)``: where the run ends up and where it is written meanwhile.
 
     A new folder is written in place (so TensorBoard can follow it). An existing non-empty folder is refused
-    unless ``overwrite``; then the new run is written next to it and swapped in only when complete, so a
-    failed or interrupted run never destroys the old one.
+    unless ``overwrite`` and it is a run folder (:func:`check_replaceable`); then the new run is written next to
+    it and swapped in only when complete, so a failed or interrupted run never destroys the old one.
     """
     final = Path(out_dir)
     if final.exists() and not final.is_dir():
@@ -193,6 +230,7 @@ def prepare_run_dir(out_dir: str | os.PathLike, overwrite: bool = False) -> tupl
     if final.is_dir() and any(final.iterdir()):
         if not overwrite:
             raise RunError(f"{final} already exists and is not empty; choose another --out or pass --overwrite")
+        check_replaceable(final, "run", protect)
         work = final.with_name(f".{final.name}.partial-{os.getpid()}")
         if work.exists():
             shutil.rmtree(work)

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.workflows.config import hyperparams_dir
-from sb3_aen.workflows.runs import RunError, read_run
+from sb3_aen.workflows.io import read_json
+from sb3_aen.workflows.runs import RUN_MANIFEST, RunError, check_replaceable, read_run, write_manifest
 
 BUFFER_SUFFIX = "replay_buffer.pkl"
 
@@ -98,8 +99,15 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
     dst = Path(out_dir)
     if dst.resolve() == src.resolve():
         raise RunError(f"{dst} is the run folder itself; share it into another folder")
-    if dst.exists() and any(dst.iterdir()) and not overwrite:
-        raise FileExistsError(f"{dst} already exists and is not empty (pass overwrite=True / --overwrite)")
+    if dst.resolve().is_relative_to(src.resolve()):
+        raise RunError(f"{dst} lies inside the run folder {src}; share it into another folder")
+    if dst.exists() and not dst.is_dir():
+        raise RunError(f"{dst} exists and is not a folder")
+    if dst.exists() and any(dst.iterdir()):
+        if not overwrite:
+            raise FileExistsError(f"{dst} already exists and is not empty (pass overwrite=True / --overwrite)")
+        # only an earlier copy by share, and never a folder that holds the source (e.g. --out runs)
+        check_replaceable(dst, "share", protect=[src])
     checkout = hyperparams_dir().parent.resolve()
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
@@ -107,9 +115,16 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
     try:
         for path in sorted(src.rglob("*")):
             _copy_one(path, tmp / path.relative_to(src), checkout)
+        manifest = read_json(tmp / RUN_MANIFEST)
+        manifest["shared_copy"] = True  # the marker share --overwrite checks before replacing a folder
+        write_manifest(tmp, manifest)
         if dst.exists():
-            shutil.rmtree(dst)
-        tmp.rename(dst)
+            old = dst.with_name(f".{dst.name}.old-{os.getpid()}")
+            os.replace(dst, old)
+            os.replace(tmp, dst)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(dst)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

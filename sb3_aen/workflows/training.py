@@ -57,6 +57,7 @@ from sb3_aen.workflows.runs import (
     commit_run_dir,
     new_manifest,
     prepare_run_dir,
+    check_replaceable,
     read_run,
     write_manifest,
 )
@@ -67,11 +68,13 @@ REPLAY_BUFFER = "replay_buffer.pkl"
 class TrainingStopped(KeyboardInterrupt):
     """Ctrl-C / SIGTERM stopped training; ``run_dir`` holds a resumable checkpoint (``sb3-aen train --resume``)."""
 
-    def __init__(self, run_dir: Path) -> None:
-        super().__init__(
-            f"training interrupted; resumable checkpoint in {run_dir} (continue: sb3-aen train --resume {run_dir})"
-        )
+    def __init__(self, run_dir: Path, replaces: Path | None = None) -> None:
+        text = f"training interrupted; resumable checkpoint in {run_dir} (continue: sb3-aen train --resume {run_dir})"
+        if replaces is not None:
+            text += f"; the run it is to replace, {replaces}, is untouched until the resumed run completes"
+        super().__init__(text)
         self.run_dir = run_dir
+        self.replaces = replaces
 
 
 # -- building ---------------------------------------------------------------------------------------------------
@@ -359,6 +362,16 @@ def _finish(run_dir: Path, manifest: dict[str, Any], model: Any, evaluator: Peri
     write_manifest(run_dir, manifest)
 
 
+def _stage_marks(final: Path, work: Path, snapshot_freq: int) -> dict[str, Any]:
+    """Manifest entries a resumed run must know: the run an --overwrite replaces once complete, the snapshots."""
+    marks: dict[str, Any] = {}
+    if work != final:
+        marks["replaces"] = str(final.resolve())
+    if snapshot_freq:
+        marks["snapshot_freq"] = int(snapshot_freq)
+    return marks
+
+
 # -- public workflows -------------------------------------------------------------------------------------------------
 def train_run(
     algo: str,
@@ -439,16 +452,17 @@ def train_run(
     _set_tensorboard(model, kind, work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
-    if snapshot_freq:
-        manifest["snapshot_freq"] = int(snapshot_freq)
+    manifest.update(_stage_marks(final, work, snapshot_freq))
     _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
     callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
     try:
         _learn(model, kind, timesteps, callbacks, work, progress_bar, reset=True)
-    except TrainingStopped:
+    except TrainingStopped as stop:
         manifest.update(status="interrupted", num_timesteps=int(model.num_timesteps))
         write_manifest(work, manifest)
+        if work != final:
+            raise TrainingStopped(work, replaces=final) from stop
         raise
     finally:
         eval_env.close()
@@ -595,7 +609,7 @@ def finetune_run(  # noqa: C901 - checks, then one learn() per stage
     model = _load_for_training(run, train_env, kind, replay_buffer=False)
     if refill_steps is None:
         refill_steps = int(cfg.model_kwargs.get("learning_starts", 0))
-    final, work = prepare_run_dir(out, overwrite)
+    final, work = prepare_run_dir(out, overwrite, protect=[run.path])
     _set_tensorboard(model, kind, work / TB_DIR)
     t0 = time.time()
     total = timesteps * len(deltas)
@@ -718,8 +732,17 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     rb = run.path / REPLAY_BUFFER
     if rb.is_file():
         rb.unlink()
+    replaces = manifest.pop("replaces", None)
     _finish(run.path, manifest, model, evaluator, t0)
     train_env.close()
+    if replaces:
+        # an interrupted --overwrite, now complete: it takes the place of the run it was started to replace
+        target = Path(replaces)
+        if target.exists() and any(target.iterdir()):
+            check_replaceable(target, "run", protect=[])
+        else:
+            target.mkdir(parents=True, exist_ok=True)
+        return commit_run_dir(target, run.path)
     return run.path
 
 

@@ -1,0 +1,122 @@
+"""Writing commands replace only what they wrote: --overwrite never deletes a parent, a sibling, the source or
+another kind of folder, and an interrupted --overwrite takes the old run's place only once it completes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sb3_aen.workflows import train_run
+from sb3_aen.workflows.runs import RunError, run_folder_kind
+from sb3_aen.workflows.share import share_run
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = {"learning_starts": 20, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def runs(tmp_path) -> Path:
+    """``runs/td3`` (a shipped run folder) and a sibling ``runs/notes/`` that is nobody's run."""
+    root = tmp_path / "runs"
+    shutil.copytree(ROOT / "checkpoints" / "td3", root / "td3")
+    (root / "notes").mkdir()
+    (root / "notes" / "todo.txt").write_text("keep me")
+    return root
+
+
+def test_share_never_replaces_the_source_its_parent_or_another_kind(runs, tmp_path):
+    before = snapshot(runs)
+    with pytest.raises(RunError, match="holds or lies inside"):
+        share_run(runs / "td3", runs, overwrite=True)  # --out runs: the source's parent
+    with pytest.raises(RunError, match="inside the run folder"):
+        share_run(runs / "td3", runs / "td3" / "copy", overwrite=True)
+    with pytest.raises(RunError, match="only replaces a copy written by sb3-aen share"):
+        share_run(runs / "td3", runs / "notes", overwrite=True)
+    other = tmp_path / "other_run"
+    shutil.copytree(runs / "td3", other)
+    with pytest.raises(RunError, match="is a run folder of sb3-aen train"):
+        share_run(runs / "td3", other, overwrite=True)  # a run, not a copy share wrote
+    assert snapshot(runs) == before
+
+    copy = share_run(runs / "td3", tmp_path / "shared")
+    assert run_folder_kind(copy) == "share"
+    (copy / "stale.txt").write_text("old")
+    share_run(runs / "td3", tmp_path / "shared", overwrite=True)  # an earlier copy: replaced as a whole
+    assert not (copy / "stale.txt").exists() and run_folder_kind(copy) == "share"
+    assert snapshot(runs) == before
+
+
+def test_train_overwrite_replaces_only_a_run_folder(tmp_path):
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("keep me")
+    with pytest.raises(RunError, match="only replaces a run folder"):
+        train_run("td3", 0, 40, notes, env="cooperative", model_kwargs=SMALL, eval_freq=0, overwrite=True)
+    assert (notes / "todo.txt").read_text() == "keep me" and len(list(tmp_path.iterdir())) == 1
+
+    run = train_run("td3", 0, 40, tmp_path / "run", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+    again = train_run("td3", 1, 40, run, env="cooperative", model_kwargs=SMALL, eval_freq=0, overwrite=True)
+    assert again == run and json.loads((run / "run.json").read_text())["seed"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes", "run"]  # no partial or old folder left
+
+
+def test_finetune_overwrite_never_replaces_its_parent(tmp_path):
+    from sb3_aen.workflows.config import ConfigError
+    from sb3_aen.workflows.training import finetune_run
+
+    parent = tmp_path / "aen"
+    shutil.copytree(ROOT / "checkpoints" / "aen_td3", parent)
+    before = snapshot(parent)
+    with pytest.raises((RunError, ConfigError)):
+        finetune_run(parent, [0.015], timesteps=5, out_dir=tmp_path, overwrite=True)  # --out: the parent's parent
+    assert snapshot(parent) == before
+
+
+def test_interrupted_overwrite_keeps_the_old_run_and_resume_moves_the_new_one_in(tmp_path):
+    run = train_run("td3", 0, 40, tmp_path / "run", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+    old = snapshot(run)
+    script = Path(sys.executable).with_name("sb3-aen")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "sb3_aen.cli"]
+    tiny = ["--set", "learning_starts=20", "batch_size=16", "buffer_size=1000", "policy_kwargs=dict(net_arch=[16])"]
+    proc = subprocess.Popen(
+        [*cmd, "train", "--algo", "td3", "--env", "cooperative", "--timesteps", "100000", "--out", str(run),
+         "--overwrite", "--eval-freq", "0", "--no-progress-bar", "--seed", "5", *tiny],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not list(tmp_path.glob(".run.partial-*/episodes.csv")):
+            time.sleep(0.5)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "is untouched until the resumed run completes" in err
+    assert snapshot(run) == old  # the old run is intact
+    (partial,) = tmp_path.glob(".run.partial-*")
+    manifest = json.loads((partial / "run.json").read_text())
+    assert manifest["status"] == "interrupted" and manifest["replaces"] == str(run.resolve())
+    manifest["timesteps"] = manifest["num_timesteps"] + 10  # finish quickly
+    (partial / "run.json").write_text(json.dumps(manifest))
+
+    from sb3_aen.workflows.training import resume_run
+
+    done = resume_run(partial, eval_freq=0)
+    assert done == run and not partial.exists()
+    final = json.loads((run / "run.json").read_text())
+    assert final["seed"] == 5 and final["status"] == "complete" and "replaces" not in final
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
