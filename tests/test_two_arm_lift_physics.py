@@ -279,3 +279,37 @@ def test_snapshots_along_a_run(tmp_path):
     with pytest.raises(ConfigError, match="multiple of eval_freq"):
         train_run("td3", 0, 200, tmp_path / "bad", env="cooperative", model_kwargs=small, eval_freq=50,
                   snapshot_freq=75)
+
+
+# -- wrong types are refused, not converted (issue 15) -----------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"delta": True}, "delta must be a number"),
+        ({"horizon": float("inf")}, "horizon must be a finite number"),
+        ({"horizon": 1.5}, "horizon must be a positive integer"),
+        ({"control_freq": "4"}, "control_freq must be a number"),
+        ({"control_freq": 0.05}, "control_freq must be between"),
+        ({"render_width": -10}, "render_width must be a finite number > 0"),
+        ({"render_height": "480"}, "render_height must be a number"),
+        ({"angle_weight": float("nan")}, "angle_weight must be a finite number"),
+    ],
+)
+def test_wrong_types_are_refused_quickly(kwargs, match):
+    import time
+
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=match):
+        parallel_env(**kwargs)
+    assert time.perf_counter() - start < 5.0  # refused before any scene is built (0.05 Hz used to take 68 s)
+
+
+def test_string_and_bool_actions_are_refused(mujoco_env):
+    mujoco_env.reset()
+    for bad in (["0.01", "0", "0"], np.array([True, False, True])):
+        with pytest.raises(ValueError, match="not numeric"):
+            mujoco_env.step({"left": bad, "right": np.zeros(3)})
+    genv = gym.make("sb3_aen/TwoArmLift-v0")
+    genv.reset()
+    with pytest.raises(ValueError, match="not numeric"):
+        genv.step(["0"] * 6)

@@ -76,10 +76,10 @@ class CentralizedTwoArmLift(gym.Env):
         return self._joint_obs(obs), dict(infos[AGENTS[0]])
 
     def step(self, action):
-        try:
-            action = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action is not numeric: {action!r}") from None
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "iuf":  # strings, bools, objects: refused rather than converted
+            raise ValueError(f"action is not numeric: {action!r}")
+        action = raw.astype(np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}; expected {self.action_space.shape} ([left 3, right 3])")
         actions = {AGENTS[0]: action[: self._split], AGENTS[1]: action[self._split :]}

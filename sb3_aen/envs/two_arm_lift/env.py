@@ -228,10 +228,10 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         velocities = np.zeros((2, 6))
         clipped = {}
         for i, agent in enumerate(AGENTS):
-            try:
-                a = np.asarray(actions[agent], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action for {agent!r} is not numeric: {actions[agent]!r}") from None
+            raw = np.asarray(actions[agent])
+            if raw.dtype.kind not in "iuf":  # strings, bools, objects: refused rather than converted
+                raise ValueError(f"action for {agent!r} is not numeric: {actions[agent]!r}")
+            a = raw.astype(np.float64)
             if a.shape != self._action_space.shape:
                 raise ValueError(
                     f"action for {agent!r} has shape {a.shape}; expected {self._action_space.shape} "

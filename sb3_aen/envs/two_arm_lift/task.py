@@ -136,19 +136,21 @@ class TwoArmLiftConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"unknown backend {self.backend!r}; choose one of {BACKENDS}")
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
-        self.horizon = int(self.horizon)
-        if not self.control_freq > 0:
-            raise ValueError(f"control_freq must be > 0, got {self.control_freq!r}")
+        self.horizon = _whole_number("horizon", self.horizon)
+        self.control_freq = _real_number("control_freq", self.control_freq)
+        if not MIN_CONTROL_FREQ <= self.control_freq <= MAX_CONTROL_FREQ:
+            raise ValueError(f"control_freq must be between {MIN_CONTROL_FREQ} and {MAX_CONTROL_FREQ} Hz, "
+                             f"got {self.control_freq!r}")
         self.delta = validate_delta(self.delta)
         self.shared_feature_names = resolve_shared_features(self.shared_features)
         if self.render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
+        self.render_width = _whole_number("render_width", self.render_width)
+        self.render_height = _whole_number("render_height", self.render_height)
+        if not isinstance(self.camera, str):
+            raise ValueError(f"camera must be a camera name (str), got {self.camera!r}")
         for name in ("success_height", "height_weight", "height_offset", "angle_weight", "termination_penalty"):
-            value = getattr(self, name)
-            if not math.isfinite(float(value)):
-                raise ValueError(f"{name} must be finite, got {value!r}")
+            setattr(self, name, _real_number(name, getattr(self, name), positive=False))
         self._check_physics_and_starts()
         if self.extra:
             raise ValueError(f"unknown arguments: {sorted(self.extra)}")
@@ -170,10 +172,36 @@ class TwoArmLiftConfig:
             raise ValueError("perturbed starts (init_noise > 0) need backend='mujoco'; the robosuite backend "
                              "replays the nominal start")
         self.randomize_ranges = resolve_randomize(self.randomize)
+        # refuse a frequency that gives no whole number of physics steps now, not after building the scene
+        substeps_per_control_step(self.control_freq, self.physics_settings.timestep)
+
+
+MIN_CONTROL_FREQ = 0.5  # Hz: a 2 s control period; slower would be thousands of substeps per action
+MAX_CONTROL_FREQ = 500.0  # Hz: one 2 ms physics step per action
+
+
+def _real_number(name: str, value: object, positive: bool = True) -> float:
+    """``value`` as a finite float (``> 0`` when ``positive``); bools and strings are refused, not converted."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+    value = float(value)
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise ValueError(f"{name} must be a finite number{' > 0' if positive else ''}, got {value!r}")
+    return value
+
+
+def _whole_number(name: str, value: object) -> int:
+    """``value`` as an int >= 1 (a float like 200.0 is accepted; 1.5, inf, bools and strings are not)."""
+    number = _real_number(name, value)
+    if number != int(number):
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(number)
 
 
 def validate_delta(value: float) -> float:
     """Return ``value`` as a float, or raise ``ValueError`` unless it is a finite number > 0."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"delta must be a number > 0 (metres), got {value!r}")
     try:
         value = float(value)
     except (TypeError, ValueError):
