@@ -40,6 +40,7 @@ from sb3_aen.workflows.config import (
 from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, summarize
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
+from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume, save_single_checkpoint
 from sb3_aen.workflows.runs import (
     BEST_DIR,
     SNAPSHOTS_DIR,
@@ -48,7 +49,6 @@ from sb3_aen.workflows.runs import (
     EPISODES_CSV,
     EVALUATIONS_CSV,
     EVALUATIONS_JSON,
-    MODEL_ZIP,
     RUN_MANIFEST,
     TB_DIR,
     TEAM_DIR,
@@ -62,7 +62,6 @@ from sb3_aen.workflows.runs import (
     write_manifest,
 )
 
-REPLAY_BUFFER = "replay_buffer.pkl"
 
 
 class TrainingStopped(KeyboardInterrupt):
@@ -319,14 +318,7 @@ def save_model(model: Any, kind: str, run_dir: Path, replay_buffer: bool = False
     run_dir.mkdir(parents=True, exist_ok=True)
     if kind == "team":
         return model.save(run_dir / TEAM_DIR, include_replay_buffers=replay_buffer)
-    tmp = run_dir / f".{MODEL_ZIP}.tmp-{os.getpid()}.zip"
-    model.save(tmp)
-    os.replace(tmp, run_dir / MODEL_ZIP)
-    if replay_buffer:
-        tmp_rb = run_dir / f".{REPLAY_BUFFER}.tmp-{os.getpid()}.pkl"
-        model.save_replay_buffer(tmp_rb)
-        os.replace(tmp_rb, run_dir / REPLAY_BUFFER)
-    return run_dir / MODEL_ZIP
+    return save_single_checkpoint(model, run_dir, replay_buffer)
 
 
 def _config_record(cfg: ResolvedConfig, **extra: Any) -> dict[str, Any]:
@@ -687,6 +679,7 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
             f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}"
         )
     kind = run.kind
+    repairs = prepare_resume(run.path, kind)
     raw = run.config.get("hyperparams") or {}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
     if kind == "team":
@@ -714,6 +707,8 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     remaining = int(run.manifest["timesteps"]) - int(model.num_timesteps)
     manifest = dict(run.manifest)
     manifest.update(status="running", resumed_from=int(model.num_timesteps))
+    if repairs:
+        manifest["repairs"] = [*manifest.get("repairs", []), *repairs]
     write_manifest(run.path, manifest)
     _set_tensorboard(model, kind, run.path / TB_DIR)
     t0 = time.time() - float(run.manifest.get("wall_s", 0.0))
@@ -729,21 +724,22 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     finally:
         eval_env.close()
     save_model(model, kind, run.path)
-    rb = run.path / REPLAY_BUFFER
-    if rb.is_file():
-        rb.unlink()
+    for done in (REPLAY_BUFFER, CHECKPOINT_JSON):  # complete: no longer a resumable checkpoint
+        (run.path / done).unlink(missing_ok=True)
     replaces = manifest.pop("replaces", None)
     _finish(run.path, manifest, model, evaluator, t0)
     train_env.close()
-    if replaces:
-        # an interrupted --overwrite, now complete: it takes the place of the run it was started to replace
-        target = Path(replaces)
-        if target.exists() and any(target.iterdir()):
-            check_replaceable(target, "run", protect=[])
-        else:
-            target.mkdir(parents=True, exist_ok=True)
-        return commit_run_dir(target, run.path)
-    return run.path
+    return _take_replaced_place(run.path, replaces) if replaces else run.path
+
+
+def _take_replaced_place(run_dir: Path, replaces: str) -> Path:
+    """An interrupted ``--overwrite``, now complete, takes the place of the run it was started to replace."""
+    target = Path(replaces)
+    if target.exists() and any(target.iterdir()):
+        check_replaceable(target, "run", protect=[])
+    else:
+        target.mkdir(parents=True, exist_ok=True)
+    return commit_run_dir(target, run_dir)
 
 
 def remove_partial(path: str | os.PathLike) -> None:

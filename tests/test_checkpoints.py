@@ -1,0 +1,92 @@
+"""A resumable checkpoint is one unit: a save cut short at any point is completed or discarded on resume, a
+model and a replay buffer from different saves are refused, and logs never repeat the steps a crash lost."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sb3_aen.workflows import train_run
+from sb3_aen.workflows import checkpoints as ckpt
+from sb3_aen.workflows.runs import RunError, read_run
+from sb3_aen.workflows.training import _load_for_training, resume_run, save_model
+from sb3_aen.workflows.envs import make_single_env
+
+SMALL = {"learning_starts": 20, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
+
+
+def interrupted_single_run(tmp_path: Path) -> tuple[Path, object]:
+    """A complete tiny td3 run turned into an interrupted one at 40 of 60 steps, with its model loaded."""
+    run = train_run("td3", 0, 40, tmp_path / "run", env="cooperative", model_kwargs=SMALL, eval_freq=20)
+    manifest = json.loads((run / "run.json").read_text())
+    manifest.update(status="interrupted", timesteps=60, num_timesteps=40)
+    (run / "run.json").write_text(json.dumps(manifest))
+    model = _load_for_training(read_run(run), make_single_env("cooperative", "mujoco", {}), "single", replay_buffer=False)
+    return run, model
+
+
+def test_a_save_cut_after_its_commit_point_is_completed(tmp_path, monkeypatch):
+    run, model = interrupted_single_run(tmp_path)
+    with monkeypatch.context() as m:
+        m.setattr(ckpt, "_complete", lambda run_dir, record: None)  # killed right after the commit record
+        save_model(model, "single", run, replay_buffer=True)
+    assert (run / ckpt.PENDING_JSON).is_file() and not (run / ckpt.REPLAY_BUFFER).exists()
+    with pytest.warns(RuntimeWarning, match="completed a checkpoint save cut short at 40 steps"):
+        notes = ckpt.prepare_resume(run, "single")
+    assert notes and (run / ckpt.REPLAY_BUFFER).is_file() and (run / ckpt.CHECKPOINT_JSON).is_file()
+    assert not list(run.glob(".*tmp*"))
+
+
+def test_a_save_that_never_finished_is_discarded(tmp_path):
+    run, model = interrupted_single_run(tmp_path)
+    save_model(model, "single", run, replay_buffer=True)
+    good = (run / ckpt.REPLAY_BUFFER).read_bytes()
+    (run / ".model.zip.tmp-999.zip").write_bytes(b"half a zip")  # killed before the commit record
+    with pytest.warns(RuntimeWarning, match="never finished"):
+        ckpt.prepare_resume(run, "single")
+    assert not (run / ".model.zip.tmp-999.zip").exists() and (run / ckpt.REPLAY_BUFFER).read_bytes() == good
+
+
+def test_model_and_buffer_from_different_saves_are_refused(tmp_path):
+    run, model = interrupted_single_run(tmp_path)
+    save_model(model, "single", run, replay_buffer=True)
+    older = (run / ckpt.REPLAY_BUFFER).read_bytes()
+    model.replay_buffer.rewards[0] = 123.0  # a different buffer, saved as the next checkpoint
+    save_model(model, "single", run, replay_buffer=True)
+    (run / ckpt.REPLAY_BUFFER).write_bytes(older)
+    with pytest.raises(RunError, match="from different saves"):
+        resume_run(run, eval_freq=0)
+
+
+def test_resume_drops_log_rows_past_the_checkpoint(tmp_path):
+    run, model = interrupted_single_run(tmp_path)
+    save_model(model, "single", run, replay_buffer=True)
+    with open(run / "evaluations.csv") as f:
+        header = f.readline().strip().split(",")
+    rows_before = (run / "evaluations.csv").read_text().splitlines()
+    ahead = {k: "" for k in header}
+    ahead["timesteps"] = "50"  # written after the checkpoint at 40 steps, then the process was killed
+    with open(run / "evaluations.csv", "a") as f:
+        f.write(",".join(ahead[k] for k in header) + "\n")
+    with pytest.warns(RuntimeWarning, match="dropped 1 row"):
+        ckpt.prepare_resume(run, "single")
+    assert (run / "evaluations.csv").read_text().splitlines() == rows_before
+    resume_run(run, eval_freq=20)
+    steps = [line.split(",")[header.index("timesteps")] for line in (run / "evaluations.csv").read_text().splitlines()[1:]]
+    assert steps == sorted(set(steps), key=float)  # no step evaluated twice
+    assert not (run / ckpt.CHECKPOINT_JSON).exists() and not (run / ckpt.REPLAY_BUFFER).exists()  # complete now
+
+
+def test_team_save_cut_between_its_renames_is_restored(tmp_path):
+    run = train_run("aen_td3", 0, 40, tmp_path / "team_run", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+    team = run / "team"
+    shutil.copytree(team, run / ".team.tmp-abc")  # the new checkpoint, complete (its manifest is written last)
+    shutil.copytree(team, run / ".team.old-def")
+    shutil.rmtree(team)  # killed between os.rename(team, old) and os.rename(tmp, team)
+    (run / ".team.tmp-zzz").mkdir()  # an older, unfinished save
+    notes = ckpt.repair_checkpoint(run, "team")
+    assert team.is_dir() and (team / "manifest.json").is_file()
+    assert not list(run.glob(".team.*")) and any("restored team/" in n for n in notes)
