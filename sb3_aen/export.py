@@ -19,6 +19,8 @@ crash or Ctrl-C never leaves a half-written export, and an existing export is on
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import os
 import platform
 import shutil
@@ -118,7 +120,13 @@ def load_model(source: Any, algo: Any = None) -> tuple[Any, Path | None]:
     if not path.is_file():
         raise ExportError(f"{path}: no such checkpoint file")
     cls = algo or algorithm_of_zip(path)
-    return cls.load(path, device="cpu"), path
+    try:
+        return cls.load(path, device="cpu"), path
+    except Exception as exc:  # torch/zipfile/pickle errors of a damaged file: name the file, not the internals
+        text = " ".join(str(exc).split()).split(". ")[0][:200]  # the first sentence says what failed
+        raise ExportError(
+            f"{path}: cannot load this {getattr(cls, '__name__', 'SB3')} checkpoint ({type(exc).__name__}: {text}); "
+            "the zip or its policy.pth is damaged or incomplete: copy it again or re-save the model") from None
 
 
 def _check_spaces(policy: Any, where: str) -> tuple[int, int]:
@@ -184,12 +192,18 @@ def _normalization(vec_normalize: Any, obs_dim: int) -> Normalization | None:
     if isinstance(vec_normalize, (str, os.PathLike)):
         from stable_baselines3.common.vec_env import VecNormalize
 
-        with open(vec_normalize, "rb") as f:
-            import pickle
+        path = vec_normalize
+        try:
+            with open(path, "rb") as f:
+                import pickle
 
-            vec_normalize = pickle.load(f)  # export side only: the controller never unpickles
+                vec_normalize = pickle.load(f)  # export side only: the controller never unpickles
+        except Exception as exc:
+            text = " ".join(str(exc).split())[:200]
+            raise ExportError(f"{path}: cannot read the VecNormalize statistics ({type(exc).__name__}: {text}); "
+                              "the file is damaged: copy it again or save the statistics again") from None
         if not isinstance(vec_normalize, VecNormalize):
-            raise ExportError(f"{vec_normalize!r} is not a VecNormalize pickle")
+            raise ExportError(f"{path} is not a VecNormalize pickle")
     if not getattr(vec_normalize, "norm_obs", False):
         return None
     rms = vec_normalize.obs_rms
@@ -290,15 +304,39 @@ def _entry(model: Any, zip_path: Path | None, name: str, onnx_file: str, folder:
         onnx_sha256=sha256_file(folder / onnx_file))
 
 
-def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_dim: int) -> tuple[Any, Any]:
+def _check_whole_team(name: str, model: Any, agents: list[str]) -> None:
+    """Refuse lift fields for an agent exported without its partners.
+
+    The team's arm order is the member names, so one agent alone would be a one-arm "team": its
+    partner's joint angles would be labelled ``shared`` (which no robot state provides), only its own
+    arm would be commanded, and the deploy side, which runs an export folder as the whole controller,
+    could never drive the lift with it.
+    """
+    layout = getattr(model, "observation_layout", None)  # AENTD3 keeps the dict form; its policy the object
+    partners = layout.get("partners") if isinstance(layout, Mapping) else getattr(layout, "partners", None)
+    n_partners = None if partners is None else len(partners)
+    if len(agents) >= 2 and n_partners in (None, len(agents) - 1):
+        return
+    seen = "" if n_partners is None else f" (its observation holds {n_partners} partner(s))"
+    raise ExportError(
+        f"policy '{name}' is one agent of a team{seen}, but the export holds only {agents}: export the whole team "
+        "into one folder (export_team({'left': 'left.zip', 'right': 'right.zip'}, ...), or `sb3-aen export` of the "
+        "team folder), or export it with generic fields (fields=None) as a graph that cannot drive a robot")
+
+
+def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_dim: int,
+                   model: Any = None) -> tuple[Any, Any]:
     """``(observation_fields, action_fields)`` of member ``name`` under :func:`export_team`'s ``fields``."""
     if fields in ("two_arm_lift", "auto"):
         try:
-            return lift_fields(None if name == "team" else name, agents, obs_dim, act_dim)
+            out = lift_fields(None if name == "team" else name, agents, obs_dim, act_dim)
         except ExportError:
             if fields == "two_arm_lift":
                 raise
             return None, None  # "auto": not shaped like the lift, export generic fields
+        if name != "team":
+            _check_whole_team(name, model, agents)
+        return out
     if isinstance(fields, Mapping):
         return fields.get(name, (None, None))
     if fields is None:
@@ -341,6 +379,9 @@ def export_team(
     """
     if not members:
         raise ExportError("nothing to export: no members given")
+    if isinstance(policy_rate_hz, bool) or not isinstance(policy_rate_hz, numbers.Real) \
+            or not (math.isfinite(policy_rate_hz) and policy_rate_hz > 0):
+        raise ExportError(f"policy_rate_hz must be a positive, finite number of Hz, got {policy_rate_hz!r}")
     out, tmp = _atomic_folder(out_dir, overwrite)
     try:
         loaded = {name: load_model(src, algo) for name, src in members.items()}
@@ -348,7 +389,7 @@ def export_team(
         agents = [n for n in members if n != "team"] or ["left", "right"]
         for name, (model, zip_path) in loaded.items():
             obs_dim, act_dim = _check_spaces(model.policy, name)
-            ofields, afields = _member_fields(name, fields, agents, obs_dim, act_dim)
+            ofields, afields = _member_fields(name, fields, agents, obs_dim, act_dim, model)
             onnx_file = f"{name}.onnx"
             _export_onnx(model, tmp / onnx_file, obs_dim, opset)
             vn = (vec_normalize or {}).get(name)

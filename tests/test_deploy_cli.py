@@ -71,8 +71,10 @@ def test_export_single_zip_generic_fields(zips, tmp_path):
     "argv, message",
     [
         (["export", "{tmp}/nope", "--out", "{tmp}/x"], "no such file or folder"),
-        (["export", "{zips}/models/left.zip", "--out", "{zips}"], "already exists"),
-        (["export", "{zips}/models/left.zip", "--out", "{zips}", "--overwrite"], "not an sb3-aen export folder"),
+        (["export", "{zips}/pendulum.zip", "--out", "{zips}"], "already exists"),
+        (["export", "{zips}/pendulum.zip", "--out", "{zips}", "--overwrite"], "not an sb3-aen export folder"),
+        (["export", "{zips}/models/left.zip", "--out", "{tmp}/x"],
+         "left.zip is one agent of a team run; export the team folder instead"),
         (["deploy", "{tmp}", "--sim"], "not an export folder"),
         (["deploy", "--sim"], "an export folder is required"),
         (["deploy", "{tmp}", "--sim", "--scripted"], "either an export folder or --scripted"),
@@ -93,3 +95,66 @@ def test_team_folder_missing_an_agent(zips, tmp_path, capsys):
     assert main(["export", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
     assert "missing right.zip" in _one_error_line(capsys)
     assert not (tmp_path / "x").exists()
+
+
+@pytest.fixture(scope="module")
+def team_export(zips, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli_export") / "exp"
+    assert main(["export", str(zips), "--out", str(out), "--parity-samples", "0"]) == 0
+    return out
+
+
+def test_export_of_one_team_member_zip_is_refused_unless_generic(zips, tmp_path, capsys):
+    assert main(["export", str(zips / "models" / "right.zip"), "--out", str(tmp_path / "x")]) == 2
+    line = _one_error_line(capsys)
+    assert f"export the team folder instead (`sb3-aen export {zips / 'models'} --out ...`" in line
+    assert not (tmp_path / "x").exists()
+    assert main(["export", str(zips / "models" / "right.zip"), "--out", str(tmp_path / "g"), "--fields", "generic",
+                 "--parity-samples", "0"]) == 0
+    assert [p.name for p in load_manifest(tmp_path / "g").policies] == ["right"]
+
+
+def test_damaged_checkpoint_on_export_is_one_line_and_exit_2(zips, tmp_path, capsys):
+    from tests.test_export import _damaged_zip
+
+    bad = _damaged_zip(zips / "pendulum.zip", tmp_path / "model.zip")
+    assert main(["export", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "model.zip: cannot load this TD3 checkpoint" in _one_error_line(capsys)
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\x08\x07garbage" * 20, "left.onnx: policy 'left': not a loadable ONNX graph"),
+    ((12, 4), "policy 'left': left.onnx output 'action' has shape [batch, 4], but the manifest's action fields sum to 3"),
+])
+def test_bad_graph_on_deploy_is_one_line_and_exit_2(team_export, tmp_path, capsys, content, message):
+    import shutil
+
+    from tests.test_export import replace_graph
+
+    out = shutil.copytree(team_export, tmp_path / "exp")
+    replace_graph(out, "left", content)
+    assert main(["deploy", str(out), "--sim"]) == 2
+    assert message in _one_error_line(capsys)
+
+
+@pytest.mark.parametrize("duration", ["inf", "nan", "-1", "0"])
+def test_bad_duration_is_refused_before_connecting(team_export, monkeypatch, capsys, duration):
+    import sb3_aen.deploy.robots as robots
+    from tests.test_deploy import FakeRTDE
+
+    calls, real = [], robots.URBackend
+
+    def fake(hosts):
+        def factory(host):
+            calls.append(host)
+            return FakeRTDE(host, [])
+
+        return real(hosts, control_factory=factory, receive_factory=factory)
+
+    monkeypatch.setattr(robots, "URBackend", fake)
+    argv = ["deploy", str(team_export), "--ur", "left=10.0.0.1", "right=10.0.0.2", "--duration", duration,
+            "--out", str(team_export.parent / "ur_runs")]
+    assert main(argv) == 2
+    assert f"--duration must be a positive, finite number of seconds, got {float(duration)}" in _one_error_line(capsys)
+    assert calls == []  # refused before any arm was connected

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -59,10 +60,17 @@ def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _find_members(run: Path) -> dict[str, Path]:
+def _find_members(run: Path, generic: bool = False) -> dict[str, Path]:
     if run.is_file():
         if run.suffix != ".zip":
             raise CliError(f"{run}: not a .zip checkpoint")
+        if run.stem in AGENT_NAMES and not generic:
+            # One agent alone is not a controller: its partner's joints would have no name and its
+            # partner's arm no command. The team folder exports all agents into one manifest.
+            raise CliError(
+                f"{run} is one agent of a team run; export the team folder instead "
+                f"(`sb3-aen export {run.parent} --out ...`, which exports {' and '.join(a + '.zip' for a in AGENT_NAMES)} "
+                "together), or pass --fields generic for a graph that cannot drive a robot")
         name = run.stem if run.stem in AGENT_NAMES else "team"
         return {name: run}
     if not run.is_dir():
@@ -87,7 +95,7 @@ def _find_members(run: Path) -> dict[str, Path]:
 def run_export(args: argparse.Namespace) -> int:
     """Handler of ``sb3-aen export``."""
     try:
-        members = _find_members(Path(args.run))
+        members = _find_members(Path(args.run), generic=args.fields == "generic")
         from sb3_aen.export import export_team  # lazy: torch
 
         vec_normalize = {}
@@ -164,6 +172,9 @@ def _check_deploy_args(args: argparse.Namespace) -> None:
         raise CliError("--scripted replays only in the simulator (--sim)")
     if args.policy_steps < 1:
         raise CliError(f"--policy-steps must be positive, got {args.policy_steps}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        # Checked before any arm is connected; inf would otherwise fail only when the tick count is computed.
+        raise CliError(f"--duration must be a positive, finite number of seconds, got {args.duration}")
 
 
 def _sim_runs(args: argparse.Namespace, policy: Any, limits: Any) -> list[Any]:

@@ -34,7 +34,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Mapping, Sequence
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,16 +73,43 @@ def _require(data: Mapping[str, Any], key: str, where: str) -> Any:
     return data[key]
 
 
+def _is_number(value: Any) -> bool:
+    """A JSON number: int or float, never a bool (``True`` is an int in Python, not a number here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _positive_number(value: Any, where: str) -> float:
+    if not (_is_number(value) and math.isfinite(value) and value > 0):
+        raise ManifestError(f"{where}: expected a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _list(value: Any, where: str) -> list[Any]:
+    if not isinstance(value, list):
+        raise ManifestError(f"{where}: expected a list, got {type(value).__name__}")
+    return value
+
+
+def _mapping(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ManifestError(f"{where}: expected an object, got {type(value).__name__}")
+    return value
+
+
+def _name(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ManifestError(f"{where}: expected a non-empty string, got {value!r}")
+    return value
+
+
 def _float_list(value: Any, where: str, size: int | None = None) -> list[float]:
-    if not isinstance(value, Sequence) or isinstance(value, str):
-        raise ManifestError(f"{where}: expected a list of numbers, got {type(value).__name__}")
-    try:
-        out = [float(v) for v in value]
-    except (TypeError, ValueError) as exc:
-        raise ManifestError(f"{where}: not a list of numbers ({exc})") from None
-    if size is not None and len(out) != size:
-        raise ManifestError(f"{where}: expected {size} numbers, got {len(out)}")
-    return out
+    """A list of finite numbers (bools, strings and NaN/Infinity are refused, not converted)."""
+    for i, v in enumerate(_list(value, where)):
+        if not (_is_number(v) and math.isfinite(v)):
+            raise ManifestError(f"{where}[{i}]: expected a finite number, got {v!r}")
+    if size is not None and len(value) != size:
+        raise ManifestError(f"{where}: expected {size} numbers, got {len(value)}")
+    return [float(v) for v in value]
 
 
 @dataclass(frozen=True)
@@ -112,16 +140,18 @@ class Field:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str) -> Field:
-        name = _require(data, "name", where)
+        name = _name(_require(data, "name", where), f"{where}.name")
         size = _require(data, "size", where)
-        if not isinstance(name, str) or not name:
-            raise ManifestError(f"{where}.name: expected a non-empty string")
         if not isinstance(size, int) or isinstance(size, bool) or size <= 0:
             raise ManifestError(f"{where}.size: expected a positive integer, got {size!r}")
-        joints = tuple(data.get("joints", ()))
+        arm = data.get("arm")
+        if arm is not None:
+            _name(arm, f"{where}.arm")
+        joints = tuple(_name(j, f"{where}.joints[{i}]") for i, j in enumerate(_list(data.get("joints", []),
+                                                                                      f"{where}.joints")))
         if joints and len(joints) != size:
             raise ManifestError(f"{where}: {len(joints)} joints named for a field of size {size}")
-        return cls(name=name, size=size, arm=data.get("arm"), joints=joints)
+        return cls(name=name, size=size, arm=arm, joints=joints)
 
 
 @dataclass(frozen=True)
@@ -146,9 +176,8 @@ class Normalization:
         var = np.asarray(_float_list(_require(data, "var", where), f"{where}.var", dim), dtype=np.float64)
         if np.any(var < 0) or not np.all(np.isfinite(var)) or not np.all(np.isfinite(mean)):
             raise ManifestError(f"{where}: mean/var must be finite and var non-negative")
-        eps, clip = float(_require(data, "epsilon", where)), float(_require(data, "clip", where))
-        if not (eps > 0 and clip > 0):
-            raise ManifestError(f"{where}: epsilon and clip must be positive")
+        eps = _positive_number(_require(data, "epsilon", where), f"{where}.epsilon")
+        clip = _positive_number(_require(data, "clip", where), f"{where}.clip")
         return cls(mean=mean, var=var, epsilon=eps, clip=clip)
 
 
@@ -165,7 +194,7 @@ class PolicyEntry:
     :param layout: the AEN observation layout (own/partners/shared index ranges), or ``None``.
     :param normalization: observation normalisation applied before the ONNX graph, or ``None``.
     :param source: where the policy came from (file, sha256, algorithm).
-    :param onnx_sha256: SHA-256 of the ONNX file, checked on load.
+    :param onnx_sha256: SHA-256 of the ONNX file (64 hex digits), required and checked on load.
     """
 
     name: str
@@ -207,17 +236,26 @@ class PolicyEntry:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str) -> PolicyEntry:
-        name = _require(data, "name", where)
+        name = _name(_require(data, "name", where), f"{where}.name")
         onnx = _require(data, "onnx", where)
         if not isinstance(onnx, str) or not onnx or Path(onnx).name != onnx:
             # A bare file name only: a manifest must not point the controller outside its folder.
             raise ManifestError(f"{where}.onnx: expected a file name inside the export folder, got {onnx!r}")
-        obs = _require(data, "observation", where)
-        act = _require(data, "action", where)
+        if "onnx_sha256" not in data:
+            # Required: without it nothing ties the graph to what was exported (and parity-checked).
+            raise ManifestError(f"{where}: missing key 'onnx_sha256' (the SHA-256 of {onnx}, checked on load); "
+                                "re-export the policy with `sb3-aen export`")
+        sha = data["onnx_sha256"]
+        if not (isinstance(sha, str) and re.fullmatch(r"[0-9a-fA-F]{64}", sha)):
+            raise ManifestError(f"{where}.onnx_sha256: expected 64 hex digits (a SHA-256), got {sha!r}")
+        obs = _mapping(_require(data, "observation", where), f"{where}.observation")
+        act = _mapping(_require(data, "action", where), f"{where}.action")
         ofields = tuple(Field.from_dict(f, f"{where}.observation.fields[{i}]")
-                        for i, f in enumerate(_require(obs, "fields", f"{where}.observation")))
+                        for i, f in enumerate(_list(_require(obs, "fields", f"{where}.observation"),
+                                                    f"{where}.observation.fields")))
         afields = tuple(Field.from_dict(f, f"{where}.action.fields[{i}]")
-                        for i, f in enumerate(_require(act, "fields", f"{where}.action")))
+                        for i, f in enumerate(_list(_require(act, "fields", f"{where}.action"),
+                                                    f"{where}.action.fields")))
         if not ofields or not afields:
             raise ManifestError(f"{where}: observation and action need at least one field each")
         adim = sum(f.size for f in afields)
@@ -228,11 +266,15 @@ class PolicyEntry:
         norm = obs.get("normalization")
         normalization = None
         if norm is not None:
-            normalization = Normalization.from_dict(norm, f"{where}.observation.normalization",
-                                                    sum(f.size for f in ofields))
-        return cls(name=str(name), onnx=onnx, observation_fields=ofields, action_fields=afields,
-                   action_low=low, action_high=high, layout=obs.get("layout"), normalization=normalization,
-                   source=dict(data.get("source", {})), onnx_sha256=str(data.get("onnx_sha256", "")))
+            normalization = Normalization.from_dict(_mapping(norm, f"{where}.observation.normalization"),
+                                                    f"{where}.observation.normalization", sum(f.size for f in ofields))
+        layout = obs.get("layout")
+        if layout is not None:
+            layout = dict(_mapping(layout, f"{where}.observation.layout"))
+        source = dict(_mapping(data.get("source", {}), f"{where}.source"))
+        return cls(name=name, onnx=onnx, observation_fields=ofields, action_fields=afields,
+                   action_low=low, action_high=high, layout=layout, normalization=normalization,
+                   source=source, onnx_sha256=sha.lower())
 
 
 @dataclass(frozen=True)
@@ -259,9 +301,7 @@ class Manifest:
         """Raise :class:`ManifestError` naming the first inconsistency."""
         if not self.policies:
             raise ManifestError("manifest: no policies")
-        if not (isinstance(self.policy_rate_hz, (int, float)) and math.isfinite(self.policy_rate_hz)
-                and self.policy_rate_hz > 0):
-            raise ManifestError(f"manifest.policy_rate_hz: expected a positive number, got {self.policy_rate_hz!r}")
+        _positive_number(self.policy_rate_hz, "manifest.policy_rate_hz")
         names = [p.name for p in self.policies]
         if len(set(names)) != len(names):
             raise ManifestError(f"manifest.policies: duplicate names {names}")
@@ -306,22 +346,26 @@ class Manifest:
         if fmt != FORMAT:
             raise ManifestError(f"manifest.format: expected '{FORMAT}', got {fmt!r}")
         version = _require(data, "schema_version", "manifest")
+        if not isinstance(version, int) or isinstance(version, bool):
+            raise ManifestError(f"manifest.schema_version: expected an integer, got {version!r}")
         if version != SCHEMA_VERSION:
             raise ManifestError(
                 f"manifest.schema_version {version!r} is not supported by this controller (it reads {SCHEMA_VERSION}); "
                 "re-export the policy with this version of sb3-aen")
-        policies = _require(data, "policies", "manifest")
-        if not isinstance(policies, list):
-            raise ManifestError("manifest.policies: expected a list")
-        arms = data.get("arms", {}) or {}
-        if not isinstance(arms, Mapping):
-            raise ManifestError("manifest.arms: expected an object")
+        policies = _list(_require(data, "policies", "manifest"), "manifest.policies")
+        arms = data.get("arms")
+        arms = {} if arms is None else _mapping(arms, "manifest.arms")
+        for arm, spec in arms.items():
+            joints = _list(_require(_mapping(spec, f"manifest.arms.{arm}"), "joints", f"manifest.arms.{arm}"),
+                           f"manifest.arms.{arm}.joints")
+            for i, j in enumerate(joints):
+                _name(j, f"manifest.arms.{arm}.joints[{i}]")
         return cls(
             policies=tuple(PolicyEntry.from_dict(p, f"manifest.policies[{i}]") for i, p in enumerate(policies)),
-            policy_rate_hz=float(_require(data, "policy_rate_hz", "manifest")),
+            policy_rate_hz=_positive_number(_require(data, "policy_rate_hz", "manifest"), "manifest.policy_rate_hz"),
             arms={str(k): dict(v) for k, v in arms.items()},
-            versions=dict(data.get("versions", {})),
-            extra=dict(data.get("extra", {})),
+            versions=dict(_mapping(data.get("versions", {}), "manifest.versions")),
+            extra=dict(_mapping(data.get("extra", {}), "manifest.extra")),
         )
 
     def write(self, folder: str | Path) -> Path:
@@ -335,7 +379,7 @@ def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
     """Read and validate ``folder/manifest.json``.
 
     :param folder: an export folder (or the manifest file itself).
-    :param verify: check that every ONNX file exists and matches its recorded SHA-256.
+    :param verify: check that every ONNX file exists and matches its recorded (required) SHA-256.
     :raises ManifestError: with a one-line message naming what is wrong.
     """
     path = Path(folder)
@@ -353,6 +397,15 @@ def load_manifest(folder: str | Path, verify: bool = True) -> Manifest:
             onnx_path = path.parent / p.onnx
             if not onnx_path.is_file():
                 raise ManifestError(f"{onnx_path}: ONNX file of policy '{p.name}' is missing")
-            if p.onnx_sha256 and sha256_file(onnx_path) != p.onnx_sha256:
-                raise ManifestError(f"{onnx_path}: SHA-256 does not match the manifest (file changed after export)")
+            check_onnx_sha256(onnx_path, p, sha256_file(onnx_path))
     return manifest
+
+
+def check_onnx_sha256(onnx_path: str | Path, entry: PolicyEntry, digest: str) -> None:
+    """Raise unless ``digest`` (of the bytes read from ``onnx_path``) is the entry's recorded SHA-256."""
+    if not entry.onnx_sha256:
+        raise ManifestError(f"policy '{entry.name}': no onnx_sha256 recorded for {Path(onnx_path).name}; "
+                            "re-export the policy with `sb3-aen export`")
+    if digest != entry.onnx_sha256.lower():
+        raise ManifestError(f"{onnx_path}: SHA-256 does not match the manifest (file changed after export: "
+                            "truncated or edited); copy the export folder again or re-export it")

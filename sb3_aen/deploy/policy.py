@@ -9,6 +9,7 @@ outputs into one flat command vector whose order is described by a :class:`Comma
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,14 +18,14 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from sb3_aen.deploy.manifest import Manifest, ManifestError, PolicyEntry, load_manifest
+from sb3_aen.deploy.manifest import Manifest, ManifestError, PolicyEntry, check_onnx_sha256, load_manifest
 
 INPUT_NAME = "obs"
 OUTPUT_NAME = "action"
 
 
-def make_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
-    """An onnxruntime CPU session tuned for one tiny MLP per tick.
+def make_session(path: str | Path | bytes, threads: int = 1) -> ort.InferenceSession:
+    """An onnxruntime CPU session (from a file or the model's bytes) tuned for one tiny MLP per tick.
 
     One thread and sequential execution: for a 2x256 MLP thread hand-offs cost more than the matmuls,
     and a controller must not compete with the robot driver for cores.
@@ -34,11 +35,62 @@ def make_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+    model = path if isinstance(path, bytes) else str(path)
+    return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
+
+
+def _shape(dims: Sequence[Any]) -> str:
+    return "[" + ", ".join("?" if d is None else str(d) for d in dims) + "]"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:300]}" if text else type(exc).__name__
+
+
+def check_graph(session: ort.InferenceSession, entry: PolicyEntry, onnx_name: str) -> None:
+    """Refuse a graph whose input/output names, types or shapes differ from what ``entry`` says.
+
+    Checks the declared signature (one float input ``obs`` of shape ``[batch, obs_dim]``, one float
+    output ``action`` of shape ``[batch, action_dim]``), then runs one zero observation through the graph
+    and checks the output it really produces, since declared shapes may be symbolic or wrong.
+    Without this, a graph with one output too many would shift every later command of a team onto the
+    wrong joint (the team's concatenated command only has to match in total).
+
+    :raises ManifestError: one line naming the policy, the graph's shape and the manifest's.
+    """
+    where = f"policy '{entry.name}': {onnx_name}"
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    if [i.name for i in inputs] != [INPUT_NAME] or [o.name for o in outputs] != [OUTPUT_NAME]:
+        raise ManifestError(
+            f"{where} has inputs {[i.name for i in inputs]} and outputs {[o.name for o in outputs]}; "
+            f"expected one input '{INPUT_NAME}' and one output '{OUTPUT_NAME}' (re-export with `sb3-aen export`)")
+    for arg, role, dim, fields in ((inputs[0], "input", entry.obs_dim, "observation"),
+                                   (outputs[0], "output", entry.action_dim, "action")):
+        if arg.type != "tensor(float)":
+            raise ManifestError(f"{where} {role} '{arg.name}' is {arg.type}, expected tensor(float)")
+        dims = list(arg.shape)
+        if len(dims) != 2 or (isinstance(dims[1], int) and dims[1] != dim):
+            raise ManifestError(
+                f"{where} {role} '{arg.name}' has shape {_shape(dims)}, but the manifest's {fields} fields "
+                f"sum to {dim} (expected [batch, {dim}]); the manifest and the graph are from different exports")
+    try:
+        (probe,) = session.run([OUTPUT_NAME], {INPUT_NAME: np.zeros((1, entry.obs_dim), dtype=np.float32)})
+    except Exception as exc:  # onnxruntime's errors derive from Exception only
+        raise ManifestError(f"{where} fails on a (1, {entry.obs_dim}) observation ({_one_line(exc)})") from None
+    if np.shape(probe) != (1, entry.action_dim) or np.asarray(probe).dtype != np.float32:
+        raise ManifestError(
+            f"{where} output '{OUTPUT_NAME}' is {np.asarray(probe).dtype} of shape {_shape(np.shape(probe))} for one "
+            f"observation, but the manifest's action fields sum to {entry.action_dim} "
+            f"(expected float32 [1, {entry.action_dim}])")
 
 
 class OnnxPolicy:
     """One exported actor.
+
+    Loading checks, each failing with a one-line :class:`ManifestError`: the file's bytes match the
+    entry's SHA-256 (the bytes checked are the bytes loaded), onnxruntime can parse the graph, and the
+    graph's input and output shapes match the entry's observation and action sizes (:func:`check_graph`).
 
     :param onnx_path: the ONNX file.
     :param entry: its manifest entry (bounds, fields, normalisation).
@@ -47,14 +99,19 @@ class OnnxPolicy:
 
     def __init__(self, onnx_path: str | Path, entry: PolicyEntry, threads: int = 1) -> None:
         self.entry = entry
-        self.session = make_session(onnx_path, threads)
-        inputs = self.session.get_inputs()
-        if len(inputs) != 1 or inputs[0].name != INPUT_NAME:
-            raise ManifestError(f"{onnx_path}: expected one input named '{INPUT_NAME}', got {[i.name for i in inputs]}")
-        width = inputs[0].shape[-1]
-        if isinstance(width, int) and width != entry.obs_dim:
+        onnx_path = Path(onnx_path)
+        try:
+            model = onnx_path.read_bytes()
+        except OSError as exc:
+            raise ManifestError(f"{onnx_path}: cannot read the ONNX file of policy '{entry.name}' ({exc})") from None
+        check_onnx_sha256(onnx_path, entry, hashlib.sha256(model).hexdigest())
+        try:
+            self.session = make_session(model, threads)
+        except Exception as exc:  # onnxruntime's errors (InvalidProtobuf, Fail, ...) derive from Exception only
             raise ManifestError(
-                f"{onnx_path}: graph takes {width} inputs but the manifest's observation fields sum to {entry.obs_dim}")
+                f"{onnx_path}: policy '{entry.name}': not a loadable ONNX graph ({_one_line(exc)}); "
+                "the file is truncated or damaged, re-export it with `sb3-aen export`") from None
+        check_graph(self.session, entry, onnx_path.name)
         self.low = entry.action_low.astype(np.float32)
         self.high = entry.action_high.astype(np.float32)
         self._buf = np.zeros((1, entry.obs_dim), dtype=np.float32)
