@@ -92,20 +92,31 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
     return float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
 
 
+JUDGE: dict[str, Any] = {"physics": None, "starts": 0}
+"""How the report judges checkpoints (``--judge-physics``, ``--judge-starts``); ``None``: the run's own physics."""
+
+
 def checkpoint_evaluation(run_dir: Path) -> dict[str, Any]:
-    """The noise-free evaluation of a finished run's saved checkpoint (``sb3-aen evaluate``; cached in
-    ``RUN/evaluation.json``). The study's "final" columns use it rather than the run's last training-time
-    evaluation: before sb3-aen 0.1's fix that one ran one gradient update before the saved weights, and on the
-    lift's contact-rich physics one update can turn a lift into a drop."""
-    from sb3_aen.workflows.evaluation import evaluate_run
+    """The noise-free evaluation of a finished run's saved checkpoint (``sb3-aen evaluate``, on the judge's physics
+    and perturbed starts; cached in the run folder under the name ``evaluate`` gives it). The study's "final" columns
+    use it rather than the run's last training-time evaluation: before sb3-aen 0.1's fix that one ran one gradient
+    update before the saved weights, and on the lift's contact-rich physics one update can turn a lift into a drop."""
+    from sb3_aen.workflows.evaluation import evaluate_run, evaluation_filename
 
     run = read_run(run_dir)
-    cached = run_dir / "evaluation.json"
+    physics, starts = JUDGE["physics"], int(JUDGE["starts"])
+    cached = run_dir / evaluation_filename(run, run.backend, physics=physics, starts=starts)
     if cached.is_file():
         result = read_json(cached)
         if int(result.get("num_timesteps", -1)) == run.num_timesteps and result.get("backend") == run.backend:
             return result
-    return evaluate_run(run_dir)
+    return evaluate_run(run_dir, physics=physics, starts=starts)
+
+
+def holds(result: dict[str, Any], min_starts: int) -> bool:
+    """A checkpoint *holds the lift*: it lifts at the nominal start and on at least ``min_starts`` perturbed starts."""
+    nominal = float(result.get("success") or 0.0) >= 0.5
+    return nominal and (not result.get("starts") or int(result["starts"].get("successes", 0)) >= min_starts)
 
 
 def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
@@ -117,9 +128,12 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     # save (status "running"/"broken"): its evaluations are still what it reached.
     r["trained"] = r["status"] in ("complete", "interrupted") or bool(evals)
     final = {}
+    r["starts_held"] = r["starts_n"] = None
     if r["status"] == "complete":
         final = checkpoint_evaluation(run_dir)
         r["success"] = float(final.get("success") or 0.0) >= 0.5
+        if final.get("starts"):
+            r["starts_held"], r["starts_n"] = int(final["starts"]["successes"]), int(final["starts"]["episodes"])
     elif r["status"] == "interrupted":
         final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
     last = final or (evals[-1] if evals else {})
@@ -155,6 +169,10 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> tuple[
                 trained=len(present),
                 complete=sum(r["status"] == "complete" for r in rows),
                 successes=sum(bool(r.get("success")) for r in present),
+                starts_median=med(values("starts_held")),
+                starts_n=max(values("starts_n"), default=None),
+                holding=sum(bool(r.get("success")) and (r.get("starts_held") or 0) >= 0.9 * (r.get("starts_n") or 0)
+                            for r in present),
                 ever_succeeded=len(values("first_success")),
                 median_first_success=med(values("first_success")),
                 median_steps=med(values("steps")),
@@ -177,15 +195,18 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
     """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
     lines = [
         "| algorithm | seed | status | steps | first noise-free success (steps) | best eval pot height (m) | "
+        "final checkpoint lifts (nominal start) | perturbed starts lifted | "
         "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
         "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         stop = r.get("final_safety_stop")
+        lifted = "-" if r["status"] != "complete" else ("yes" if r.get("success") else "no")
+        starts = "-" if r.get("starts_held") is None else f"{r['starts_held']}/{r['starts_n']}"
         lines.append(
             f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
-            f"{_f(r['best_height'])} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
+            f"{_f(r['best_height'])} | {lifted} | {starts} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
             f"{_f(r['final_max_tilt'])} | {'-' if stop is None else ('yes' if stop else 'no')} | "
             f"{_f(r['aen_error'], '{:.2f}')} |"
         )
@@ -200,14 +221,17 @@ def format_table(table: list[dict[str, Any]]) -> str:
 
     lines = [
         "| algorithm | seeds trained / planned | steps per seed (median) | successes (final checkpoint, noise-free) | "
+        "perturbed starts lifted (median) | seeds holding the lift (nominal + >= 90 % of starts) | "
         "seeds with any noise-free success | median steps to first success | final eval return | final pot height (m) | "
         "best eval pot height (m) | max tilt (rad) | safety stop in final eval | AEN RMS error / 0.04 (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
+        starts = "-" if r.get("starts_median") is None else f"{r['starts_median']:g}/{r['starts_n']}"
         lines.append(
             f"| {r['label']} | {r['trained']} / {r['seeds']} | {f(r['median_steps'], '{:.0f}')} | "
-            f"{r['successes']} of {r['trained']} | {r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | "
+            f"{r['successes']} of {r['trained']} | {starts} | {r['holding']} | "
+            f"{r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | "
             f"{f(r['final_return'], '{:.1f}')} | {f(r['final_height'])} | {f(r['best_height'])} | {f(r['max_tilt'])} | "
             f"{f(r['violation_rate'], '{:.0%}')} | {f(r['aen_error'], '{:.2f}')} |"
         )
@@ -215,6 +239,7 @@ def format_table(table: list[dict[str, Any]]) -> str:
 
 
 def report(args: argparse.Namespace) -> None:
+    JUDGE.update(physics=args.judge_physics, starts=args.judge_starts)
     out = Path(args.out)
     seeds = parse_seeds(args.seeds)
     table, per_seed = summarize(out, args.algos, seeds, args.tag)
@@ -326,6 +351,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jobs", type=int, default=2, help="parallel training processes (one per core)")
     parser.add_argument("--timesteps", type=int, default=150_000)
     parser.add_argument("--eval-freq", type=int, default=5000)
+    parser.add_argument("--judge-physics", choices=("reference", "fast"), default=None,
+                        help="--report judges final checkpoints on this physics (default: each run's own)")
+    parser.add_argument("--judge-starts", type=int, default=0,
+                        help="--report also judges final checkpoints on the perturbed starts 0..N-1 (init_noise 1.0)")
     parser.add_argument("--snapshot-freq", type=int, default=0,
                         help="keep RUN/snapshots/<steps>/ at every multiple of this many steps (a multiple of --eval-freq)")
     parser.add_argument("--out", default="runs/study")

@@ -22,9 +22,9 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env  # noqa: E402
+from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env
 
 COMBOS = ("reference/reference", "reference/holding", "fast/reference", "fast/holding")
 
