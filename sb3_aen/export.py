@@ -36,6 +36,7 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from sb3_aen.deploy.manifest import FORMAT as MANIFEST_FORMAT
 from sb3_aen.deploy.manifest import (
     LIFT_ACTUATED_JOINTS,
     MANIFEST_NAME,
@@ -263,20 +264,45 @@ def _versions(opset: int) -> dict[str, Any]:
             "python": platform.python_version()}
 
 
-def _atomic_folder(out_dir: str | Path, overwrite: bool) -> tuple[Path, Path]:
+def _export_files(folder: Path) -> set[str] | None:
+    """Names an earlier export wrote into ``folder`` (its manifest and the graphs it names), or ``None`` when
+    ``folder`` holds no export manifest (a team checkpoint also has a ``manifest.json``, of another format)."""
+    try:
+        data = json.loads((folder / MANIFEST_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        return None
+    graphs = {p.get("onnx") for p in data.get("policies", []) if isinstance(p, dict) and isinstance(p.get("onnx"), str)}
+    return {MANIFEST_NAME, *graphs}
+
+
+def _atomic_folder(out_dir: str | Path, overwrite: bool, sources: Sequence[str | Path] = ()) -> tuple[Path, Path]:
     out = Path(out_dir).absolute()
+    for src in sources:  # never write over (or around) what is being exported
+        s = Path(src).resolve()
+        r = out.resolve()
+        if r == s or s.is_relative_to(r):
+            raise ExportError(f"{out} is or holds the checkpoint {src} being exported; choose another --out")
     if out.exists() and not overwrite:
         raise ExportError(f"{out} already exists; pass overwrite=True (--overwrite) to replace it")
-    if out.exists() and not (out / MANIFEST_NAME).is_file():
-        # Refuse to delete a folder that is not an earlier export: it may hold anything.
-        raise ExportError(f"{out} exists and is not an sb3-aen export folder; choose another destination")
+    if out.exists() and _export_files(out) is None:
+        # Refuse to delete a folder that is not an earlier export (a team checkpoint, a run...): it may hold anything.
+        raise ExportError(f"{out} exists and is not an sb3-aen export folder; --overwrite only replaces an earlier "
+                          "export. Choose another destination")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     return out, tmp
 
 
 def _commit_folder(tmp: Path, out: Path) -> None:
+    """Swap the new export in. What the old export folder held besides the export itself (``deploy_runs/``,
+    a user's notes) is moved into the new one first: re-exporting replaces only what export wrote."""
     if out.exists():
+        written = _export_files(out) or set()
+        for entry in out.iterdir():
+            if entry.name not in written and not (tmp / entry.name).exists():
+                os.replace(entry, tmp / entry.name)
         old = out.with_name(f".{out.name}.old-{os.getpid()}")
         os.replace(out, old)
         os.replace(tmp, out)
@@ -382,7 +408,7 @@ def export_team(
     if isinstance(policy_rate_hz, bool) or not isinstance(policy_rate_hz, numbers.Real) \
             or not (math.isfinite(policy_rate_hz) and policy_rate_hz > 0):
         raise ExportError(f"policy_rate_hz must be a positive, finite number of Hz, got {policy_rate_hz!r}")
-    out, tmp = _atomic_folder(out_dir, overwrite)
+    out, tmp = _atomic_folder(out_dir, overwrite, sources=[s for s in members.values() if isinstance(s, (str, Path))])
     try:
         loaded = {name: load_model(src, algo) for name, src in members.items()}
         entries = []

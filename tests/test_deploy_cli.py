@@ -71,8 +71,8 @@ def test_export_single_zip_generic_fields(zips, tmp_path):
     "argv, message",
     [
         (["export", "{tmp}/nope", "--out", "{tmp}/x"], "no such file or folder"),
-        (["export", "{zips}/pendulum.zip", "--out", "{zips}"], "already exists"),
-        (["export", "{zips}/pendulum.zip", "--out", "{zips}", "--overwrite"], "not an sb3-aen export folder"),
+        (["export", "{zips}/pendulum.zip", "--out", "{zips}"], "is or holds the checkpoint"),
+        (["export", "{zips}/pendulum.zip", "--out", "{zips}", "--overwrite"], "is or holds the checkpoint"),
         (["export", "{zips}/models/left.zip", "--out", "{tmp}/x"],
          "left.zip is one agent of a team run; export the team folder instead"),
         (["deploy", "{tmp}", "--sim"], "not an export folder"),

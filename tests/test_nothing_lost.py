@@ -120,3 +120,31 @@ def test_interrupted_overwrite_keeps_the_old_run_and_resume_moves_the_new_one_in
     final = json.loads((run / "run.json").read_text())
     assert final["seed"] == 5 and final["status"] == "complete" and "replaces" not in final
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_export_never_replaces_a_team_checkpoint_and_keeps_what_it_did_not_write(tmp_path, capsys):
+    from sb3_aen.cli import main
+
+    run = tmp_path / "aen"
+    shutil.copytree(ROOT / "checkpoints" / "aen_td3", run)
+    before = snapshot(run)
+    assert main(["export", str(run), "--out", str(run / "team"), "--overwrite"]) == 2  # a team checkpoint
+    assert "is or holds the checkpoint" in capsys.readouterr().err
+    assert snapshot(run) == before
+
+    out = tmp_path / "exported"
+    assert main(["export", str(run), "--out", str(out)]) == 0
+    (out / "deploy_runs").mkdir()
+    (out / "deploy_runs" / "summary.json").write_text("{}")  # written by deploy, not by export
+    (out / "notes.txt").write_text("keep me")
+    graphs = sorted(p.name for p in out.glob("*.onnx"))
+    assert main(["export", str(run), "--out", str(out)]) == 2  # exists: only with --overwrite
+    assert "already exists" in capsys.readouterr().err
+    assert main(["export", str(run), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "deploy_runs" / "summary.json").read_text() == "{}" and (out / "notes.txt").read_text() == "keep me"
+    assert sorted(p.name for p in out.glob("*.onnx")) == graphs
+    assert not list(tmp_path.glob(".exported.*"))
+    other = tmp_path / "other"
+    shutil.copytree(run, other)
+    assert main(["export", str(run), "--out", str(other), "--overwrite"]) == 2  # a run folder, not an export
+    assert "only replaces an earlier export" in capsys.readouterr().err
