@@ -159,6 +159,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.runs import RUN_MANIFEST, read_run
 
     overrides = parse_overrides(args.set)
+    if args.json:
+        from sb3_aen.workflows.io import check_output_file, is_evaluation_json
+
+        check_output_file(args.json, args.overwrite, (".json",), "evaluation JSON", is_evaluation_json)
     rows, written = [], []
     for target in args.runs:
         p = Path(target)
@@ -211,6 +215,9 @@ def _plot(args: argparse.Namespace) -> int:
 def _video(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.video import record_run_video
 
+    from sb3_aen.workflows.io import check_output_file
+
+    check_output_file(args.out, args.overwrite, (".gif", ".mp4"), "video")
     info = record_run_video(
         args.run,
         args.out,
@@ -417,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", choices=envs, default="two_arm_lift", help="env of a bare zip/team folder (default two_arm_lift)")
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[], help="env kwargs, e.g. horizon=100")
     p.add_argument("--json", metavar="FILE", help="write the results here instead of RUN/evaluation.json")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file (an earlier evaluation)")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser(
@@ -438,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("video", help="render a noise-free episode of a run to GIF/MP4")
     p.add_argument("run", help="a two-arm lift run folder")
     p.add_argument("--out", required=True, metavar="FILE", help="output .gif or .mp4")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing video file")
     p.add_argument("--backend", choices=backends, default=None, help="default: the run's")
     p.add_argument("--delta", type=_delta, default=None, help="safety limit (m; default: the run's)")
     p.add_argument("--width", type=_positive_int, default=480)

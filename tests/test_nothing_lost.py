@@ -148,3 +148,27 @@ def test_export_never_replaces_a_team_checkpoint_and_keeps_what_it_did_not_write
     shutil.copytree(run, other)
     assert main(["export", str(run), "--out", str(other), "--overwrite"]) == 2  # a run folder, not an export
     assert "only replaces an earlier export" in capsys.readouterr().err
+
+
+def test_evaluate_json_and_video_out_never_overwrite_silently(tmp_path, capsys):
+    from sb3_aen.cli import main
+
+    run = tmp_path / "td3"
+    shutil.copytree(ROOT / "checkpoints" / "td3", run)
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"mine": 1}')
+    target = tmp_path / "eval.json"
+    args = ["evaluate", str(run), "--set", "horizon=2", "--json"]
+    assert main([*args, str(target)]) == 0
+    assert main([*args, str(target)]) == 2 and "already exists; pass --overwrite" in capsys.readouterr().err
+    assert main([*args, str(target), "--overwrite"]) == 0  # an earlier evaluation: replaced
+    assert main([*args, str(notes), "--overwrite"]) == 2 and "not an earlier evaluation JSON" in capsys.readouterr().err
+    assert notes.read_text() == '{"mine": 1}'
+    video = tmp_path / "clip.gif"
+    video.write_bytes(b"GIF89a")
+    for argv, message in (
+        (["video", str(run), "--out", str(video), "--max-steps", "1"], "already exists"),
+        (["video", str(run), "--out", str(tmp_path), "--max-steps", "1"], "must end in .gif or .mp4"),
+    ):
+        assert main(argv) == 2 and message in capsys.readouterr().err
+    assert video.read_bytes() == b"GIF89a"

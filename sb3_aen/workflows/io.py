@@ -139,3 +139,32 @@ def read_csv(path: str | os.PathLike) -> list[dict[str, str]]:
         return []
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def check_output_file(path: str | os.PathLike, overwrite: bool, suffixes: tuple[str, ...], what: str,
+                      looks_right: Any = None) -> Path:
+    """Refuse to write ``path`` over something: a folder, a file of another type, or (without ``overwrite``) any
+    existing file; with ``overwrite``, only a file of this type that ``looks_right(path)`` accepts (an earlier
+    output of the same command). Returns the path."""
+    from sb3_aen.workflows.config import ConfigError
+
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise ConfigError(f"{what} must end in {' or '.join(suffixes)}, got {str(path)!r}")
+    if path.is_dir():
+        raise ConfigError(f"{path} is a folder; give a file name ending in {' or '.join(suffixes)}")
+    if path.exists():
+        if not overwrite:
+            raise ConfigError(f"{path} already exists; pass --overwrite to replace it")
+        if not path.is_file() or (looks_right is not None and not looks_right(path)):
+            raise ConfigError(f"{path} is not an earlier {what}; --overwrite only replaces one. Choose another name")
+    return path
+
+
+def is_evaluation_json(path: str | os.PathLike) -> bool:
+    """An ``sb3-aen evaluate --json`` output (one evaluation, or ``{"evaluations": [...]}``)."""
+    try:
+        data = read_json(path)
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and ("evaluations" in data or {"run", "success", "episodes"} <= set(data))
