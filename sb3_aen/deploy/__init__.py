@@ -13,6 +13,7 @@ Typical use::
 
 from sb3_aen.deploy.controller import build_controller
 from sb3_aen.deploy.interpolator import Interpolator, tick_ratio
+from sb3_aen.deploy.kinematics import Calibration, CalibrationError, PotEstimator, load_calibration, ur5e_fk
 from sb3_aen.deploy.loop import ControlLoop, LoopConfig, LoopReport
 from sb3_aen.deploy.manifest import (
     FORMAT,
@@ -32,6 +33,8 @@ from sb3_aen.deploy.safety import SafetyFilter, SafetyLimits, SafetyResult
 __all__ = [
     "FORMAT",
     "SCHEMA_VERSION",
+    "Calibration",
+    "CalibrationError",
     "CommandLayout",
     "ControlLoop",
     "Field",
@@ -44,6 +47,7 @@ __all__ = [
     "Normalization",
     "OnnxPolicy",
     "PolicyEntry",
+    "PotEstimator",
     "RobotBackend",
     "RobotState",
     "RunLog",
@@ -54,7 +58,9 @@ __all__ = [
     "TeamPolicy",
     "URBackend",
     "build_controller",
+    "load_calibration",
     "load_manifest",
     "plot_runs",
     "tick_ratio",
+    "ur5e_fk",
 ]

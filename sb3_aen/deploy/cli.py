@@ -122,7 +122,9 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Run an export folder through the standalone controller: every 4 Hz action is spread "
         "over five 20 Hz ticks by linear interpolation, each command passes the safety filter, and a run log "
         "(CSV + plot) is written. --sim replays in the two-arm lift simulator (and, with --compare, also at "
-        "zero-order hold for the smoothness comparison); --ur drives real arms through ur_rtde.",
+        "zero-order hold for the smoothness comparison); --ur drives real arms through ur_rtde, checking every measured "
+        "joint against its limits each tick; with --calibration (each arm's base pose in one world frame) it computes "
+        "the gripper-distance margin and the pot height/tilt/gap the shipped teams read from forward kinematics.",
     )
     p.add_argument("export_dir", nargs="?", help="folder written by `sb3-aen export` (omit with --scripted)")
     target = p.add_mutually_exclusive_group(required=True)
@@ -137,7 +139,12 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-delta", type=float, default=0.02, help="largest command change per tick, rad/s (default 0.02)")
     p.add_argument("--delta-mode", choices=("hold", "ramp", "off"), default="hold",
                    help="what a refused command becomes: hold (resend the last; paper), ramp (step toward it), off")
-    p.add_argument("--gripper-delta", type=float, default=0.02, help="stop if |d_t - d_0| exceeds this, m (default 0.02)")
+    p.add_argument("--gripper-delta", type=_gripper_delta_arg, default=None, metavar="M|off",
+                   help="stop if |d_t - d_0| exceeds this, m (default 0.02; 'off': no gripper margin). On --ur the "
+                        "distance comes from forward kinematics and needs --calibration")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="(--ur) JSON file with each arm's base pose in a common world frame (see docs/deployment.md): "
+                        "the gripper margin and the pot height/tilt/gap shared features are computed from it")
     p.add_argument("--duration", type=float, default=None, help="(--ur) seconds to run (default: the sim episode length)")
     p.add_argument("--realtime", action="store_true", help="(--sim) pace the loop on the wall clock")
     p.add_argument("--out", default=None, help="folder for run log, plot and summary (default: EXPORT_DIR/deploy_runs)")
@@ -145,11 +152,31 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+DEFAULT_GRIPPER_DELTA = 0.02
+_OFF = "off"
+
+
+def _gripper_delta_arg(text: str) -> float | str:
+    if text.strip().lower() in (_OFF, "none"):
+        return _OFF
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres or 'off', got {text!r}") from None
+
+
+def _gripper_delta(args: argparse.Namespace) -> float | None:
+    value = getattr(args, "gripper_delta", None)
+    if value is None:
+        return DEFAULT_GRIPPER_DELTA
+    return None if value == _OFF else float(value)
+
+
 def _limits(args: argparse.Namespace) -> Any:
     from sb3_aen.deploy.safety import SafetyLimits
 
     return SafetyLimits(max_velocity=args.max_velocity, max_delta=args.max_delta, delta_mode=args.delta_mode,
-                        gripper_delta=args.gripper_delta)
+                        gripper_delta=_gripper_delta(args))
 
 
 def _print_table(rows: list[dict[str, Any]]) -> None:
@@ -175,6 +202,8 @@ def _check_deploy_args(args: argparse.Namespace) -> None:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         # Checked before any arm is connected; inf would otherwise fail only when the tick count is computed.
         raise CliError(f"--duration must be a positive, finite number of seconds, got {args.duration}")
+    if getattr(args, "calibration", None) and not args.ur:
+        raise CliError("--calibration places real arms' bases; it is for --ur (the simulator knows its own scene)")
 
 
 def _sim_runs(args: argparse.Namespace, policy: Any, limits: Any) -> list[Any]:
@@ -236,18 +265,66 @@ def run_deploy(args: argparse.Namespace) -> int:
     return 0
 
 
-def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) -> int:
-    from sb3_aen.deploy.controller import build_controller
-    from sb3_aen.deploy.robots import URBackend
-
-    hosts = {}
-    for item in args.ur:
+def _parse_hosts(items: list[str]) -> dict[str, str]:
+    hosts: dict[str, str] = {}
+    for item in items:
         arm, sep, ip = item.partition("=")
+        arm, ip = arm.strip(), ip.strip()
         if not sep or not arm or not ip:
             raise CliError(f"--ur takes ARM=IP pairs, got {item!r}")
+        if arm in hosts:
+            raise CliError(f"--ur names arm '{arm}' twice")
         hosts[arm] = ip
+    by_ip: dict[str, list[str]] = {}
+    for arm, ip in hosts.items():
+        by_ip.setdefault(ip.lower(), []).append(arm)
+    for ip, arms in by_ip.items():
+        if len(arms) > 1:
+            raise CliError(f"--ur gives arms {' and '.join(arms)} the same IP {ip}: every arm has its own controller, "
+                           "give each its own address (e.g. left=192.168.1.10 right=192.168.1.11)")
+    return hosts
+
+
+def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, str]) -> dict[str, Any]:
+    """What the UR backend needs beyond the hosts: the calibration and the shared features the policy reads."""
+    from sb3_aen.deploy.controller import sim_env_kwargs_for
+    from sb3_aen.deploy.kinematics import DEFAULT_GAP_DELTA, load_calibration
+
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    names: tuple[str, ...] = ()
+    kw = sim_env_kwargs_for(policy)
+    if kw is not None:
+        names = tuple(kw["shared_features"].split(","))
+    if calibration is None:
+        if names:
+            raise CliError(f"{args.export_dir}: the policy reads the shared features {','.join(names)} (pot height, "
+                           "tilt, ...), which a UR arm does not measure; give --calibration FILE (each arm's base pose "
+                           "in one world frame) so they are estimated from the arms' forward kinematics")
+        if _gripper_delta(args) is not None:
+            raise CliError(f"--gripper-delta {_gripper_delta(args)} m needs the gripper distance, which on --ur comes from "
+                           "forward kinematics of both arms and the bases' placement: give --calibration FILE "
+                           "(docs/deployment.md), or --gripper-delta off to run without the gripper margin")
+        return {}
+    missing = sorted(set(hosts) - set(calibration.arms))
+    if missing or len(hosts) != 2:
+        raise CliError(f"{args.calibration}: the calibration must place both arms {sorted(hosts)} "
+                       f"(it has {sorted(calibration.arms)})")
+    delta = policy.manifest.extra.get("delta", DEFAULT_GAP_DELTA)
+    if not (isinstance(delta, (int, float)) and not isinstance(delta, bool) and math.isfinite(delta) and delta > 0):
+        delta = DEFAULT_GAP_DELTA
+    return {"calibration": calibration, "shared_features": names, "gap_delta": float(delta)}
+
+
+def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) -> int:
+    from sb3_aen.deploy import robots
+    from sb3_aen.deploy.controller import build_controller
+    from sb3_aen.deploy.policy import TeamPolicy
+
+    hosts = _parse_hosts(args.ur)
+    policy = TeamPolicy(policy)  # validated, and its shared features known, before any arm is connected
+    kwargs = _ur_backend_kwargs(args, policy, hosts)
     try:
-        backend = URBackend(hosts)
+        backend = robots.URBackend(hosts, **kwargs)
     except (RuntimeError, OSError) as exc:  # ur_rtde raises RuntimeError when it cannot connect
         raise CliError(f"could not connect to the UR arms {hosts}: {exc}") from None
     with backend:
@@ -261,6 +338,8 @@ def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) ->
             log.write_csv(out / "ur_run.csv")
     (out / "summary.json").write_text(json.dumps(report.summary(), indent=2))
     print(json.dumps(report.summary(), indent=2))
+    if report.safe_stopped:
+        print(f"safe stop: {report.end_reason}", file=sys.stderr)
     return 1 if report.safe_stopped else 0
 
 

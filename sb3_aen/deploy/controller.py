@@ -27,6 +27,7 @@ def build_controller(
     config: LoopConfig | None = None,
     layout: CommandLayout | None = None,
     policy_rate_hz: float | None = None,
+    joint_limits: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[ControlLoop, RunLog]:
     """A ready :class:`ControlLoop` (and its :class:`RunLog`) for an exported policy on ``backend``.
 
@@ -39,6 +40,11 @@ def build_controller(
     :param config: loop timing and stop rules; its rate is replaced by ``control_rate_hz``.
     :param layout: command layout, for a policy that is not a :class:`TeamPolicy`.
     :param policy_rate_hz: policy rate, for a policy that is not a :class:`TeamPolicy`.
+    :param joint_limits: arm -> (lower, upper) joint limits (rad) the loop checks every measured joint
+        against each tick. Default: the manifest's (``arms.<arm>.q_min/q_max``) where it has them, else
+        the backend's (``backend.joint_limits``: the UR5e's on a :class:`URBackend`). The commanded joints'
+        limits also go to the safety filter (``q_min``/``q_max``) unless ``limits`` sets its own, so a
+        joint about to cross one is slowed within the change limit.
     """
     if isinstance(policy, (str, Path)):
         policy = TeamPolicy(policy)
@@ -54,10 +60,19 @@ def build_controller(
         if tuple(joints) != tuple(backend.arms[arm]):
             raise ValueError(f"arm '{arm}': policy joints {list(joints)} differ from the backend's {list(backend.arms[arm])}")
     config = replace(config or LoopConfig(), control_rate_hz=control_rate_hz)
+    if joint_limits is None:
+        merged = dict(backend.joint_limits or {})
+        if isinstance(policy, TeamPolicy):
+            merged.update(policy.manifest.joint_limits())
+        joint_limits = merged
+    limits = limits or SafetyLimits()
+    if limits.q_min is None and joint_limits and all(arm in joint_limits for arm, _ in layout.slots):
+        limits = replace(limits, q_min=np.array([joint_limits[arm][0][j] for arm, j in layout.slots]),
+                         q_max=np.array([joint_limits[arm][1][j] for arm, j in layout.slots]))
     interp = Interpolator(layout.size, policy_rate_hz, control_rate_hz, interpolate=interpolate)
-    safety = SafetyFilter(layout.size, limits or SafetyLimits(), control_rate_hz)
+    safety = SafetyFilter(layout.size, limits, control_rate_hz)
     log = RunLog(layout.slot_names())
-    return ControlLoop(backend, policy, layout, interp, safety, config, log=log), log
+    return ControlLoop(backend, policy, layout, interp, safety, config, log=log, joint_limits=joint_limits), log
 
 
 def lift_layout(arms: Sequence[str] = ("left", "right")) -> CommandLayout:

@@ -8,8 +8,11 @@ scheduled at the next slot on the original grid (late ticks are skipped, never b
 
 Safe stop (``backend.stop()``: zero velocity, ``speedStop`` on a UR) happens on:
 
-- a stale state: the backend's timestamp has not advanced for ``max_state_age_s``, or it reports
-  itself not ok (disconnected, protective stop), or it contains NaN/inf;
+- a stale state: the backend's timestamp has not advanced for ``max_state_age_s`` or is not finite
+  (a NaN timestamp never "advances"), or the backend reports itself not ok (disconnected, protective
+  stop, an empty ``getActualQ``), or the joint angles are missing, of the wrong size or NaN/inf;
+- a measured joint outside the arm's joint limits (``joint_limits``: the manifest's, else the
+  backend's), checked on every joint of every arm, commanded or not;
 - a non-finite policy output;
 - a stop requested by the safety filter (gripper margin, joint limit, refusal streak, non-finite command);
 - the missed-deadline streak;
@@ -125,6 +128,8 @@ class ControlLoop:
     :param log: optional run log, filled per tick.
     :param clock: monotonic clock override (seconds); default the backend's clock or ``time.monotonic``.
     :param sleep: sleep override, for tests.
+    :param joint_limits: arm name -> (lower, upper) joint-position limits (rad), checked against every
+        measured joint each tick; default ``backend.joint_limits`` (``None``: not checked).
     """
 
     def __init__(
@@ -138,6 +143,7 @@ class ControlLoop:
         log: RunLog | None = None,
         clock: Callable[[], float] | None = None,
         sleep: Callable[[float], None] | None = None,
+        joint_limits: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
         self.config = config or LoopConfig()
         if interpolator.size != layout.size or safety.size != layout.size:
@@ -161,6 +167,16 @@ class ControlLoop:
         self.sleep = sleep or (time.sleep if realtime else (lambda _s: None))
         self.period = 1.0 / self.config.control_rate_hz
         self.report = LoopReport()
+        limits = joint_limits if joint_limits is not None else getattr(backend, "joint_limits", None)
+        self.joint_limits: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for arm, (lo, hi) in (limits or {}).items():
+            if arm not in backend.arms:
+                continue  # limits of an arm this backend does not drive
+            lo_a = np.broadcast_to(np.asarray(lo, dtype=np.float64), (len(backend.arms[arm]),)).copy()
+            hi_a = np.broadcast_to(np.asarray(hi, dtype=np.float64), (len(backend.arms[arm]),)).copy()
+            if not np.all(lo_a < hi_a):
+                raise ValueError(f"arm '{arm}': joint limits need lower < upper, got {lo_a} and {hi_a}")
+            self.joint_limits[arm] = (lo_a, hi_a)
 
     def _safe_stop(self, reason: str) -> None:
         self.report.safe_stopped = True
@@ -177,12 +193,37 @@ class ControlLoop:
         """Raise :class:`SafeStop` if the reading must not be acted on."""
         if not state.ok:
             raise SafeStop(f"robot_not_ok: {state.reason}")
-        if self._last_stamp is None or state.timestamp != self._last_stamp:
-            self._last_stamp, self._last_change = state.timestamp, now
-        elif now - self._last_change > self.config.max_state_age_s:
-            raise SafeStop(f"stale_state: no new reading for {now - self._last_change:.3f} s")
+        self._check_stamp(state.timestamp, now)
+        for arm, joints in self.backend.arms.items():
+            q = state.q.get(arm)
+            if q is None or np.shape(q) != (len(joints),):
+                got = "nothing" if q is None else f"{np.size(q)} values"
+                raise SafeStop(f"bad_state: arm '{arm}' reported {got} for its {len(joints)} joint angles")
         if not all(np.all(np.isfinite(q)) for q in state.q.values()):
             raise SafeStop("nonfinite_state")
+        self._check_joint_limits(state)
+
+    def _check_stamp(self, stamp: float, now: float) -> None:
+        try:
+            finite = math.isfinite(float(stamp))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            # NaN != NaN: compared as usual, a NaN timestamp would look new on every tick forever.
+            raise SafeStop(f"stale_state: the state's timestamp is not finite ({stamp!r})")
+        if self._last_stamp is None or stamp != self._last_stamp:
+            self._last_stamp, self._last_change = stamp, now
+        elif now - self._last_change > self.config.max_state_age_s:
+            raise SafeStop(f"stale_state: no new reading for {now - self._last_change:.3f} s")
+
+    def _check_joint_limits(self, state: RobotState) -> None:
+        for arm, (lo, hi) in self.joint_limits.items():
+            q = np.asarray(state.q[arm], dtype=np.float64)
+            bad = np.flatnonzero((q < lo) | (q > hi))
+            if bad.size:
+                j = int(bad[0])
+                raise SafeStop(f"joint_limit: {arm}.{self.backend.arms[arm][j]} measured at {q[j]:.4f} rad, "
+                               f"outside its limits [{lo[j]:.4f}, {hi[j]:.4f}]")
 
     def _tick(self, k: int, now: float, t0: float) -> bool:
         """One control tick: read, (maybe) infer, interpolate, filter, send. False when the episode is over."""

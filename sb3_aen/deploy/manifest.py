@@ -329,6 +329,11 @@ class Manifest:
     def is_team(self) -> bool:
         return len(self.policies) > 1
 
+    def joint_limits(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Arm -> (q_min, q_max) for the arms whose entry declares limits (optional ``q_min``/``q_max``)."""
+        return {arm: (np.asarray(spec["q_min"], dtype=np.float64), np.asarray(spec["q_max"], dtype=np.float64))
+                for arm, spec in self.arms.items() if "q_min" in spec and "q_max" in spec}
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "format": FORMAT,
@@ -360,6 +365,13 @@ class Manifest:
                            f"manifest.arms.{arm}.joints")
             for i, j in enumerate(joints):
                 _name(j, f"manifest.arms.{arm}.joints[{i}]")
+            if ("q_min" in spec) != ("q_max" in spec):
+                raise ManifestError(f"manifest.arms.{arm}: give both q_min and q_max (joint limits, rad), or neither")
+            if "q_min" in spec:
+                lo = _float_list(spec["q_min"], f"manifest.arms.{arm}.q_min", len(joints))
+                hi = _float_list(spec["q_max"], f"manifest.arms.{arm}.q_max", len(joints))
+                if not all(a < b for a, b in zip(lo, hi)):
+                    raise ManifestError(f"manifest.arms.{arm}: q_min must be below q_max for every joint")
         return cls(
             policies=tuple(PolicyEntry.from_dict(p, f"manifest.policies[{i}]") for i, p in enumerate(policies)),
             policy_rate_hz=_positive_number(_require(data, "policy_rate_hz", "manifest"), "manifest.policy_rate_hz"),

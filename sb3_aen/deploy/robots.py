@@ -24,7 +24,18 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.deploy.kinematics import (
+    DEFAULT_GAP_DELTA,
+    UR5E_Q_MAX,
+    UR5E_Q_MIN,
+    Calibration,
+    PotEstimator,
+    shared_vector,
+)
 from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
+
+#: arm name -> (lower, upper) joint-position limits (rad), one value per joint of the arm.
+JointLimits = dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass
@@ -59,9 +70,12 @@ class RobotBackend(abc.ABC):
     """The interface the control loop drives.
 
     :attr arms: arm name -> joint names, in the order :meth:`send_joint_velocities` expects.
+    :attr joint_limits: arm name -> (lower, upper) position limits of its joints (rad), or ``None`` when
+        the backend knows none. The control loop checks every measured joint against them each tick.
     """
 
     arms: dict[str, tuple[str, ...]]
+    joint_limits: JointLimits | None = None
 
     @abc.abstractmethod
     def read_state(self) -> RobotState:
@@ -157,6 +171,12 @@ class SimBackend(RobotBackend):
         self.env = env
         self.agents = tuple(env.possible_agents)
         self.arms = {a: UR_JOINTS for a in self.agents}
+        space = env.observation_space(self.agents[0]) if callable(getattr(env, "observation_space", None)) else None
+        if space is not None and getattr(space, "shape", None) is not None and space.shape[0] >= len(UR_JOINTS):
+            lo = np.asarray(space.low, dtype=np.float64)[: len(UR_JOINTS)]
+            hi = np.asarray(space.high, dtype=np.float64)[: len(UR_JOINTS)]
+            if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi):
+                self.joint_limits = {a: (lo.copy(), hi.copy()) for a in self.agents}
         # The lift env actuates shoulder_lift, elbow, wrist_1 and holds the other joints itself.
         self.actuated = tuple(UR_JOINTS.index(j) for j in LIFT_ACTUATED_JOINTS)
         self.dt = 1.0 / float(control_freq)
@@ -222,15 +242,28 @@ def _default_factory(module: str, cls: str) -> Callable[[str], Any]:
 class URBackend(RobotBackend):
     """Universal Robots arms over RTDE with ``ur_rtde``, one control and one receive interface per arm.
 
-    :param hosts: arm name -> robot IP, e.g. ``{"left": "192.168.1.10", "right": "192.168.1.11"}``.
+    Every reading is checked: ``getActualQ()`` must return 6 finite angles (an empty or short list, or an
+    exception from the interface, makes the state not ok, so the loop safe-stops with the reason). The
+    arms' joint limits (:attr:`joint_limits`, UR5e defaults: +-2 pi, elbow +-pi) are checked by the loop
+    every tick.
+
+    :param hosts: arm name -> robot IP, e.g. ``{"left": "192.168.1.10", "right": "192.168.1.11"}``; every
+        arm needs its own controller, so two arms with one IP are refused.
     :param acceleration: ``speedJ`` acceleration of the leading joint (rad/s^2). The safety filter already
         bounds the command change per tick; this is the robot-side ramp between two commands.
     :param speedj_time: ``speedJ`` time argument (s); 0 returns immediately, which a fixed-rate loop wants.
     :param stop_deceleration: ``speedStop`` deceleration (rad/s^2).
-    :param base_in_world: optional arm name -> 4x4 pose of the arm base in a common frame. With it the
-        backend measures the gripper distance from ``getActualTCPPose()`` and reports
-        ``gripper_dist_dev = |d_t - d_0|`` (``d_0`` = the distance at the first reading), so the
-        safety filter's gripper margin works on hardware too.
+    :param calibration: the bases' placement (:class:`~sb3_aen.deploy.kinematics.Calibration`, e.g. from
+        ``--calibration FILE``). With it and two arms, a :class:`~sb3_aen.deploy.kinematics.PotEstimator`
+        computes from UR5e forward kinematics of the measured joints the gripper distance
+        (``gripper_dist_dev = |d_t - d_0|``, ``d_0`` at the first reading, the grasped start), and the
+        pot's ``pot_height``, ``tilt`` and ``gap``, reported in the state's extras.
+    :param shared_features: names of the ``shared`` observation a policy reads (``("height", "tilt",
+        "gap")`` for the shipped teams); needs ``calibration``.
+    :param gap_delta: the delta ``gap`` is measured in (the one the policy was trained with, 0.02 m).
+    :param joint_limits: arm name -> (lower, upper) limits (rad); default the UR5e's for every arm.
+    :param base_in_world: older alternative to ``calibration``: arm name -> 4x4 base pose; the gripper
+        distance is then taken from ``getActualTCPPose()`` (the TCP configured on the robot).
     :param control_factory: ``host -> control interface``; default ``rtde_control.RTDEControlInterface``.
     :param receive_factory: ``host -> receive interface``; default ``rtde_receive.RTDEReceiveInterface``.
     """
@@ -244,21 +277,46 @@ class URBackend(RobotBackend):
         base_in_world: Mapping[str, np.ndarray] | None = None,
         control_factory: Callable[[str], Any] | None = None,
         receive_factory: Callable[[str], Any] | None = None,
+        calibration: Calibration | None = None,
+        shared_features: Sequence[str] = (),
+        gap_delta: float = DEFAULT_GAP_DELTA,
+        joint_limits: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
     ) -> None:
         if not hosts:
             raise ValueError("URBackend needs at least one arm: hosts={'left': '192.168.1.10', ...}")
+        by_ip: dict[str, list[str]] = {}
+        for arm, host in hosts.items():
+            by_ip.setdefault(str(host).strip().lower(), []).append(arm)
+        shared_ip = {ip: arms for ip, arms in by_ip.items() if len(arms) > 1}
+        if shared_ip:
+            ip, arms = next(iter(shared_ip.items()))
+            raise ValueError(f"arms {' and '.join(arms)} were both given the IP {ip}: every arm needs its own "
+                             "controller (e.g. left=192.168.1.10 right=192.168.1.11)")
         self.arms = {arm: UR_JOINTS for arm in hosts}
+        self.joint_limits = {
+            arm: (np.asarray(lo, dtype=np.float64).copy(), np.asarray(hi, dtype=np.float64).copy())
+            for arm, (lo, hi) in (joint_limits or {a: (UR5E_Q_MIN, UR5E_Q_MAX) for a in hosts}).items()}
         self.acceleration = float(acceleration)
         self.speedj_time = float(speedj_time)
         self.stop_deceleration = float(stop_deceleration)
+        self.base_in_world = {a: np.asarray(T, dtype=np.float64) for a, T in (base_in_world or {}).items()}
+        if self.base_in_world and set(self.base_in_world) != set(hosts):
+            raise ValueError(f"base_in_world must give a pose for every arm {sorted(hosts)}")
+        self.estimator: PotEstimator | None = None
+        if calibration is not None:
+            if len(hosts) != 2:
+                raise ValueError(f"the calibration's pot estimate needs two arms, got {sorted(hosts)}")
+            self.estimator = PotEstimator(calibration, tuple(hosts), gap_delta=gap_delta)
+        self.shared_features = tuple(shared_features)
+        if self.shared_features and self.estimator is None:
+            raise ValueError(f"the policy reads shared features {list(self.shared_features)} that a UR arm does not "
+                             "measure; give the bases' placement (calibration=..., --calibration FILE) so they are "
+                             "estimated from the arms' forward kinematics")
         make_c = control_factory or _default_factory("rtde_control", "RTDEControlInterface")
         make_r = receive_factory or _default_factory("rtde_receive", "RTDEReceiveInterface")
         # Receive interfaces first: if a control connection fails, nothing has been commanded yet.
         self.receive = {arm: make_r(host) for arm, host in hosts.items()}
         self.control = {arm: make_c(host) for arm, host in hosts.items()}
-        self.base_in_world = {a: np.asarray(T, dtype=np.float64) for a, T in (base_in_world or {}).items()}
-        if self.base_in_world and set(self.base_in_world) != set(hosts):
-            raise ValueError(f"base_in_world must give a pose for every arm {sorted(hosts)}")
         self._d0: float | None = None
 
     def _gripper_dev(self) -> dict[str, float]:
@@ -273,6 +331,29 @@ class URBackend(RobotBackend):
             self._d0 = d
         return {"gripper_distance": d, "gripper_dist_dev": abs(d - self._d0)}
 
+    def _read_q(self, arm: str, r: Any, problems: list[str]) -> np.ndarray:
+        try:
+            raw = r.getActualQ()
+            q = np.asarray(raw if raw is not None else [], dtype=np.float64).reshape(-1)
+        except Exception as exc:  # a dropped connection raises from ur_rtde; report it, do not crash the tick
+            problems.append(f"{arm}: getActualQ failed ({type(exc).__name__}: {exc})")
+            return np.full(len(UR_JOINTS), np.nan)
+        if q.shape != (len(UR_JOINTS),):
+            problems.append(f"{arm}: getActualQ returned {q.size} joint angles, expected {len(UR_JOINTS)}")
+            return np.full(len(UR_JOINTS), np.nan)
+        if not np.all(np.isfinite(q)):
+            problems.append(f"{arm}: getActualQ returned non-finite joint angles {q.tolist()}")
+        return q
+
+    @staticmethod
+    def _read_stamp(r: Any) -> float:
+        if not hasattr(r, "getTimestamp"):
+            return time.monotonic()
+        try:
+            return float(r.getTimestamp())
+        except (TypeError, ValueError):
+            return math.nan  # the loop treats a non-finite timestamp as stale
+
     def read_state(self) -> RobotState:
         q, stamps, problems = {}, [], []
         for arm, r in self.receive.items():
@@ -281,14 +362,22 @@ class URBackend(RobotBackend):
             for flag in ("isProtectiveStopped", "isEmergencyStopped"):
                 if hasattr(r, flag) and getattr(r, flag)():
                     problems.append(f"{arm}: {flag[2:]}")
-            q[arm] = np.asarray(r.getActualQ(), dtype=np.float64)
-            stamps.append(float(r.getTimestamp()) if hasattr(r, "getTimestamp") else time.monotonic())
+            q[arm] = self._read_q(arm, r, problems)
+            stamps.append(self._read_stamp(r))
         for arm, c in self.control.items():
             if hasattr(c, "isConnected") and not c.isConnected():
                 problems.append(f"{arm}: control interface disconnected")
-        extras = self._gripper_dev() if not problems else {}
-        # The oldest arm's timestamp: the state is only as fresh as its stalest part.
-        return RobotState(timestamp=min(stamps), q=q, extras=extras, ok=not problems, reason="; ".join(problems))
+        extras: dict[str, Any] = {}
+        if not problems:
+            if self.estimator is not None:
+                extras.update(self.estimator.estimate(q))
+                if self.shared_features:
+                    extras["shared"] = shared_vector(extras, self.shared_features)
+            else:
+                extras.update(self._gripper_dev())
+        # The oldest arm's timestamp: the state is only as fresh as its stalest part (NaN if any is NaN).
+        stamp = math.nan if any(not math.isfinite(t) for t in stamps) else min(stamps)
+        return RobotState(timestamp=stamp, q=q, extras=extras, ok=not problems, reason="; ".join(problems))
 
     def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
         for arm, c in self.control.items():
