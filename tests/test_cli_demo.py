@@ -37,5 +37,7 @@ def test_demo_quick_leaves_everything_in_one_folder(tmp_path, capsys):
 def test_demo_refuses_a_foreign_folder(tmp_path, capsys):
     (tmp_path / "precious.txt").write_text("keep me")
     assert main(["demo", "--out", str(tmp_path)]) == 2
-    assert "does not look like a demo folder" in capsys.readouterr().err
+    assert "is not an earlier demo folder" in capsys.readouterr().err
+    assert main(["demo", "--out", str(tmp_path), "--overwrite"]) == 2  # --overwrite does not make it one
+    assert (tmp_path / "precious.txt").read_text() == "keep me"
     assert (tmp_path / "precious.txt").read_text() == "keep me"

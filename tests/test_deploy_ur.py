@@ -196,9 +196,9 @@ def test_cli_refuses_gripper_delta_without_calibration(team_export, monkeypatch,
 def test_cli_gripper_deviation_is_logged_with_a_calibration(team_export, monkeypatch, tmp_path, calibration_file):  # noqa: F811
     patch_ur_backend(monkeypatch)
     argv = ["deploy", str(team_export), "--ur", "left=10.0.0.1", "right=10.0.0.2", "--calibration",
-            str(calibration_file), "--gripper-delta", "0.015", "--duration", "0.5", "--out", str(tmp_path)]
+            str(calibration_file), "--gripper-delta", "0.015", "--duration", "0.5", "--out", str(tmp_path / "ur_out")]
     assert main(argv) in (0, 1)  # a random tiny policy may trip the margin; the point is the column
-    rows = list(csv.DictReader(open(tmp_path / "ur_run.csv")))
+    rows = list(csv.DictReader(open(tmp_path / "ur_out" / "ur_run.csv")))
     dev = np.array([float(r["gripper_dist_dev"]) for r in rows])
     assert len(dev) and np.all(np.isfinite(dev)) and dev[0] == 0.0
 

@@ -172,3 +172,32 @@ def test_evaluate_json_and_video_out_never_overwrite_silently(tmp_path, capsys):
     ):
         assert main(argv) == 2 and message in capsys.readouterr().err
     assert video.read_bytes() == b"GIF89a"
+
+
+def test_deploy_logs_are_a_fresh_folder_replaced_only_when_it_is_a_deploy_output(tmp_path, capsys):
+    from sb3_aen.cli import main
+
+    out = tmp_path / "deploy_out"
+    args = ["deploy", "--sim", "--scripted", "--policy-steps", "2", "--out", str(out)]
+    assert main(args) in (0, 1)  # 1: two policy steps do not lift the pot; the logs are written either way
+    assert (out / "summary.json").is_file()
+    (out / "events.csv").write_text("stale safe stop of an older run\\n")
+    assert main(args) == 2 and "pass --overwrite" in capsys.readouterr().err
+    assert main([*args, "--overwrite"]) in (0, 1)
+    assert not (out / "events.csv").exists() and (out / "summary.json").is_file()  # no stale log survives
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("keep me")
+    assert main([*args[:-1], str(notes), "--overwrite"]) == 2
+    assert "not an earlier deploy output" in capsys.readouterr().err and (notes / "todo.txt").read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["deploy_out", "notes"]
+
+
+def test_demo_never_deletes_a_folder_that_is_not_a_demo(tmp_path):
+    from sb3_aen.workflows.config import ConfigError
+    from sb3_aen.workflows.demo import run_demo
+
+    (tmp_path / "todo.txt").write_text("keep me")
+    with pytest.raises(ConfigError, match="not an earlier demo folder"):
+        run_demo(tmp_path, quick=True, overwrite=True)
+    assert (tmp_path / "todo.txt").read_text() == "keep me"

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.deploy.manifest import MANIFEST_NAME, ManifestError
+from sb3_aen.deploy.outputs import DeployOutput
 
 AGENT_NAMES = ("left", "right")
 
@@ -147,7 +148,9 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "the gripper margin and the pot height/tilt/gap shared features are computed from it")
     p.add_argument("--duration", type=float, default=None, help="(--ur) seconds to run (default: the sim episode length)")
     p.add_argument("--realtime", action="store_true", help="(--sim) pace the loop on the wall clock")
-    p.add_argument("--out", default=None, help="folder for run log, plot and summary (default: EXPORT_DIR/deploy_runs)")
+    p.add_argument("--out", default=None, help="folder for run log, plot and summary (default: EXPORT_DIR/deploy_runs, "
+                   "which holds the latest deploy); an existing --out is replaced only with --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out that holds an earlier deploy's logs")
     p.set_defaults(func=run_deploy)
     return p
 
@@ -242,14 +245,21 @@ def run_deploy(args: argparse.Namespace) -> int:
         _check_deploy_args(args)
         limits = _limits(args)
         default_out = Path(args.export_dir) / "deploy_runs" if args.export_dir else Path("deploy_runs")
-        out = Path(args.out) if args.out else default_out
-        policy: Any = "scripted" if args.scripted else args.export_dir
-        if args.ur:
-            return _deploy_ur(args, policy, limits, out)
-        runs = _sim_runs(args, policy, limits)
+        output = DeployOutput(Path(args.out) if args.out else default_out, args.overwrite, is_default=not args.out)
     except (CliError, ManifestError, ValueError, ImportError) as exc:
         return _fail(str(exc))
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        policy: Any = "scripted" if args.scripted else args.export_dir
+        if args.ur:
+            return _deploy_ur(args, policy, limits, output)
+        runs = _sim_runs(args, policy, limits)
+    except (CliError, ManifestError, ValueError, ImportError) as exc:
+        output.discard()
+        return _fail(str(exc))
+    except BaseException:
+        output.discard()
+        raise
+    out = output.path
     for i, run in enumerate(runs):
         run.log.write_csv(out / f"run{i}_{'interp' if run.label.startswith('20') else 'hold'}.csv")
     plot = plot_runs({r.label: r.log for r in runs}, out / "command_profile.png",
@@ -257,6 +267,7 @@ def run_deploy(args: argparse.Namespace) -> int:
     plot_runs({r.label: r.log for r in runs}, out / "command_profile_start.png", title="first 2 s", window=(0.0, 2.0))
     rows = [r.row() for r in runs]
     (out / "summary.json").write_text(json.dumps({"runs": rows, "timing_s": runs[0].report.timing_table()}, indent=2))
+    out = output.commit()
     _print_table(rows)
     print(f"run logs, {plot.name} (and _start.png, the first 2 s) and summary.json in {out}")
     if not runs[0].success:
@@ -315,7 +326,7 @@ def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, s
     return {"calibration": calibration, "shared_features": names, "gap_delta": float(delta)}
 
 
-def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) -> int:
+def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, output: DeployOutput) -> int:
     from sb3_aen.deploy import robots
     from sb3_aen.deploy.controller import build_controller
     from sb3_aen.deploy.policy import TeamPolicy
@@ -334,9 +345,11 @@ def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, out: Path) ->
         try:
             report = loop.run(max_ticks=round(seconds * args.rate))
         finally:
-            out.mkdir(parents=True, exist_ok=True)
-            log.write_csv(out / "ur_run.csv")
-    (out / "summary.json").write_text(json.dumps(report.summary(), indent=2))
+            log.write_csv(output.path / "ur_run.csv")
+            if sys.exc_info()[0] is not None:  # the run raised: keep its log where the user looks for it
+                output.commit()
+    (output.path / "summary.json").write_text(json.dumps(report.summary(), indent=2))
+    output.commit()
     print(json.dumps(report.summary(), indent=2))
     if report.safe_stopped:
         print(f"safe stop: {report.end_reason}", file=sys.stderr)

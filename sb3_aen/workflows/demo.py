@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import shutil
 import time
@@ -100,6 +101,14 @@ def _export_available() -> str | None:
     return None
 
 
+def _is_demo_folder(folder: Path) -> bool:
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and {"budget", "steps"} <= set(summary)
+
+
 def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overwrite: bool = False) -> dict[str, Any]:  # noqa: C901 - a linear script of six steps
     """Run the demo into ``out_dir``; returns the report (also ``out_dir/summary.json`` and ``README.md``)."""
     from sb3_aen.workflows.evaluation import evaluate_run, format_table, rollout_team, summarize
@@ -108,9 +117,12 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
-        if not overwrite and not (out / "summary.json").is_file():
-            raise ConfigError(f"{out} exists and does not look like a demo folder; choose another --out")
-        shutil.rmtree(out)  # an earlier demo's output is replaced (that is what `make demo` expects)
+        # only an earlier demo's output is replaced (that is what `make demo` expects), with or without
+        # --overwrite: a folder that is not one is never deleted
+        if not _is_demo_folder(out):
+            raise ConfigError(f"{out} exists and is not an earlier demo folder; the demo replaces only its own output. "
+                              "Choose another --out")
+        shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     budget = _QUICK if quick else _FULL
     log = _Log(out)
