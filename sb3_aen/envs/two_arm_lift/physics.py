@@ -19,7 +19,7 @@ Grips:
 - ``"reference"``: robosuite's contact model as compiled (elliptic cones, impratio 20, no noslip pass).
 - ``"holding"``: adds MuJoCo's noslip post-processing (``noslip_iterations``), which removes the slow
   creep of the handle through the fingers under load: the scripted lift then keeps a pot of several times
-  the nominal mass (``docs/two_arm_lift.md``, grip-margin table).
+  the nominal mass (``docs/results/grip_margin.md``, ``benchmarks/probe_grip.py``).
 
 A step is *unstable* when MuJoCo raised one of its divergence warnings during it (``BADQACC``: the
 accelerations were not finite and MuJoCo reset the simulation; ``BADQPOS`` / ``BADQVEL``) or the state it
