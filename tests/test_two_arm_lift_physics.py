@@ -313,3 +313,15 @@ def test_string_and_bool_actions_are_refused(mujoco_env):
     genv.reset()
     with pytest.raises(ValueError, match="not numeric"):
         genv.step(["0"] * 6)
+
+
+def test_gymnasium_id_and_run_configs_take_the_settings():
+    from sb3_aen.workflows.envs import make_parallel_env, make_single_env
+
+    genv = gym.make("sb3_aen/TwoArmLift-v0", physics="fast", grip="holding", init_noise=0.0)
+    backend = genv.unwrapped.parallel.backend
+    assert backend.n_substeps == 25 and backend.model.opt.noslip_iterations == 5
+    single = make_single_env("two_arm_lift", "mujoco", {"physics": "fast"})
+    assert single.unwrapped.parallel.backend.n_substeps == 25
+    team_env = make_parallel_env("two_arm_lift", "mujoco", {"physics": "fast", "randomize": {"mass": [1.3, 1.3]}})
+    assert team_env.reset(seed=0)[1]["left"]["pot_mass_scale"] == pytest.approx(1.3)
