@@ -325,3 +325,35 @@ def test_gymnasium_id_and_run_configs_take_the_settings():
     assert single.unwrapped.parallel.backend.n_substeps == 25
     team_env = make_parallel_env("two_arm_lift", "mujoco", {"physics": "fast", "randomize": {"mass": [1.3, 1.3]}})
     assert team_env.reset(seed=0)[1]["left"]["pot_mass_scale"] == pytest.approx(1.3)
+
+
+def _grip_forces(env) -> np.ndarray:
+    """Sum of normal contact forces (N) between each gripper's geoms and the pot's geoms."""
+    m, d = env.backend.model, env.backend.data
+    pot = env.backend.index.pot_body
+    forces, f6 = np.zeros(2), np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        bodies = (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2])
+        names = (m.geom(c.geom1).name, m.geom(c.geom2).name)
+        if pot not in bodies:
+            continue
+        for r in (0, 1):
+            if any(n.startswith(f"gripper{r}_") for n in names):
+                mujoco.mj_contactForce(m, d, i, f6)
+                forces[r] += f6[0]
+    return forces
+
+
+def test_fast_physics_grips_like_the_reference():
+    # With MuJoCo's refsafe on, a 10 ms step doubled the pads' contact time constant and the grippers pressed
+    # ~2.5x harder (61 N vs 27 N); teams trained that way squeezed the pot and dropped it on the reference physics.
+    held = {}
+    for physics in ("reference", "fast"):
+        env = parallel_env(physics=physics)
+        env.reset()
+        for _ in range(8):
+            env.step({a: np.zeros(3) for a in env.agents})
+        held[physics] = _grip_forces(env)
+    assert np.all(held["reference"] > 10.0), held
+    np.testing.assert_allclose(held["fast"], held["reference"], rtol=0.25)

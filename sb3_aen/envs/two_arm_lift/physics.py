@@ -10,9 +10,12 @@ runs on every combination; measurements behind each choice are in ``docs/two_arm
 - ``"fast"``: a coarser step with MuJoCo's ``implicitfast`` integrator (the velocity actuators' damping is
   integrated implicitly, which explicit Euler cannot do at this step: the wrist's ``kv dt / I`` exceeds 2) and
   armature on the Robotiq linkage's joints (its links weigh 16-31 g with inertias of ~1e-5 kg m^2 and no
-  armature: at a coarse step the stiff gripper servo on them is what blows up). The controller's gains stay
-  those of the reference (the integral gain is robosuite's per-2-ms-substep sum), so the same action means
-  the same control law on every physics.
+  armature: at a coarse step the stiff gripper servo on them is what blows up). MuJoCo's ``refsafe`` is off, so
+  the gripper pads keep robosuite's 10 ms contact time constant (with it on, a 10 ms step doubles the pads' time
+  constant and the grippers press 2.5x harder on the handles: policies trained that way squeezed the pot and
+  dropped it on the reference physics, ``docs/results/pot_drops.md``). The controller's gains stay those of the
+  reference (the integral gain is robosuite's per-2-ms-substep sum), so the same action means the same control
+  law on every physics.
 
 Grips:
 
@@ -44,12 +47,16 @@ class PhysicsSettings:
     :param integrator: MuJoCo integrator name (``"Euler"``, ``"implicitfast"``, ``"implicit"``, ``"RK4"``).
     :param gripper_armature: armature (kg m^2) added to every Robotiq joint; ``0`` keeps robosuite's.
     :param iterations: constraint-solver iterations; ``None`` keeps the scene's (100).
+    :param keep_contact_stiffness: turn off MuJoCo's ``refsafe`` (which raises every constraint's time constant to
+        at least two timesteps), so that contacts keep robosuite's time constants (10 ms on the gripper pads) at a
+        coarse step; with it on, a 10 ms step softens the pads and the grippers squeeze 2.5x harder.
     """
 
     timestep: float
     integrator: str
     gripper_armature: float = 0.0
     iterations: int | None = None
+    keep_contact_stiffness: bool = False
 
 
 @dataclass(frozen=True)
@@ -66,7 +73,7 @@ class GripSettings:
 
 PHYSICS: dict[str, PhysicsSettings] = {
     "reference": PhysicsSettings(timestep=REFERENCE_TIMESTEP, integrator="Euler"),
-    "fast": PhysicsSettings(timestep=0.01, integrator="implicitfast", gripper_armature=0.01),
+    "fast": PhysicsSettings(timestep=0.01, integrator="implicitfast", gripper_armature=0.01, keep_contact_stiffness=True),
 }
 """Named physics settings (``physics=`` of the env)."""
 
@@ -141,6 +148,8 @@ def apply_settings(model: mujoco.MjModel, physics: PhysicsSettings, grip: GripSe
         model.opt.iterations = int(physics.iterations)
     if physics.gripper_armature:
         model.dof_armature[gripper_dofs(model)] += physics.gripper_armature
+    if physics.keep_contact_stiffness:
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_REFSAFE
     model.opt.noslip_iterations = int(grip.noslip_iterations)
     if grip.friction_scale != 1.0:
         model.geom_friction[gripper_geoms(model), 0] *= grip.friction_scale
