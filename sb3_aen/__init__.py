@@ -1,4 +1,4 @@
-"""sb3-aen: AEN-TD3 for Stable-Baselines3.
+"""sb3-aen: AEN-TD3 and AEN-SAC for Stable-Baselines3.
 
 Importing the package registers the gymnasium ids (``sb3_aen/TwoArmLift-v0``). The learners are loaded
 lazily so that ``sb3_aen.deploy`` (the robot-side controller) can be imported without torch or SB3.
@@ -19,12 +19,14 @@ except ImportError:  # a deploy-only install without the simulator stack
 _LAZY = {
     "AENTD3": "sb3_aen.aen_td3",
     "AENTD3Policy": "sb3_aen.aen_td3",
+    "AENSAC": "sb3_aen.aen_sac",
+    "AENSACPolicy": "sb3_aen.aen_sac",
     "ObservationLayout": "sb3_aen.aen_td3.layout",
     "Coordinator": "sb3_aen.multiagent",
     "TD3": "sb3_aen.td3",
 }
 
-__all__ = ["AENTD3", "TD3", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
+__all__ = ["AENSAC", "AENTD3", "TD3", "AENSACPolicy", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
 
 
 def __getattr__(name: str) -> Any:

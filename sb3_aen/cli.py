@@ -88,7 +88,9 @@ def _train(args: argparse.Namespace) -> int:
         )
     else:
         if not args.algo:
-            return _fail("train needs --algo (aen_td3, itd3 or td3), or --resume RUN")
+            from sb3_aen.registry import ALGORITHMS
+
+            return _fail(f"train needs --algo ({', '.join(ALGORITHMS)}), or --resume RUN")
         out = args.out or os.path.join("runs", f"{args.algo}_seed{args.seed}")
         path = train_run(
             args.algo,
@@ -340,8 +342,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo",
         choices=algos,
-        help="aen_td3: AEN-TD3 team (one model per arm); itd3: independent TD3 team "
-        "(the ablation); td3: centralized TD3 on the joint view (the paper's baseline)",
+        help="; ".join(
+            f"{name}: {spec['label']} "
+            + ("team (one model per arm)" if spec["kind"] == "team" else "on the joint view")
+            for name, spec in ALGOS.items()
+        ),
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--timesteps", type=_positive_int, default=None, help="env steps (default: n_timesteps of the file)")

@@ -47,18 +47,31 @@ from sb3_aen.deploy.manifest import (
     PolicyEntry,
     sha256_file,
 )
+from sb3_aen import registry
 from sb3_aen.version import __version__
 
 DEFAULT_OPSET = 17
 PARITY_ATOL = 1e-5
 
-# Policy module (as SB3 records it in a zip's "data") -> "module:Class" of the algorithm that loads it.
+# Policy module (as SB3 records it in a zip's "data") -> "module:Class" of the algorithm that loads it; the
+# entries of sb3_aen.registry whose policy is ours are added by _algos_by_policy_module.
 _ALGOS_BY_POLICY_MODULE = {
     "stable_baselines3.td3.policies": "stable_baselines3:TD3",
     "stable_baselines3.sac.policies": "stable_baselines3:SAC",
-    "sb3_aen.aen_td3.policies": "sb3_aen.aen_td3:AENTD3",
     "sb3_contrib.tqc.policies": "sb3_contrib:TQC",
 }
+
+
+def _algos_by_policy_module() -> dict[str, str]:
+    table = dict(_ALGOS_BY_POLICY_MODULE)
+    for spec in registry.REGISTRY:
+        try:
+            module = spec.load().policy_aliases["MlpPolicy"].__module__
+        except (ImportError, AttributeError, KeyError):
+            continue
+        if module.startswith("sb3_aen."):
+            table.setdefault(module, spec.cls)
+    return table
 
 
 class ExportError(ValueError):
@@ -104,11 +117,13 @@ def algorithm_of_zip(path: str | Path) -> Any:
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
         raise ExportError(f"{path}: not an SB3 checkpoint zip ({exc})") from None
     module = data.get("policy_class", {}).get("__module__", "")
-    if module not in _ALGOS_BY_POLICY_MODULE:
+    table = _algos_by_policy_module()
+    if module not in table:
+        ours = ", ".join(dict.fromkeys(spec.load().__name__ for spec in registry.REGISTRY if spec.kind == registry.TEAM))
         raise ExportError(
-            f"{path}: policy from '{module}' is not exportable (supported: TD3, DDPG, SAC, TQC, AENTD3); "
+            f"{path}: policy from '{module}' is not exportable (supported: TD3, DDPG, SAC, TQC, {ours}); "
             "pass algo= to load it with a specific class")
-    return _import(_ALGOS_BY_POLICY_MODULE[module])
+    return _import(table[module])
 
 
 def load_model(source: Any, algo: Any = None) -> tuple[Any, Path | None]:

@@ -332,7 +332,7 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch):
 
 
 def test_module_constants_are_consistent():
-    assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "td3"}
+    assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "aen_sac", "td3"}
     assert cfgmod.BACKENDS == ("mujoco", "robosuite")
 
 

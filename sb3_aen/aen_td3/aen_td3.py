@@ -15,24 +15,27 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 
-from sb3_aen.aen_td3.buffers import AENReplayBuffer, AENReplayBufferSamples
-from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
-from sb3_aen.aen_td3.layout import ObservationLayout
-from sb3_aen.aen_td3.policies import ActionEstimator, AENTD3Policy, MlpPolicy
+from sb3_aen.aen_td3.policies import AENTD3Policy, MlpPolicy
+from sb3_aen.common.aen_mixin import AENMixin
+from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.exploration import ExplorationOptionsMixin
+from sb3_aen.common.layout import ObservationLayout
 
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
 
 
-class AENTD3(ExplorationOptionsMixin, TD3):
+class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     """AEN-TD3 for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     The agent observes x = (s^i, s^{-i} [, shared]) and acts a^i; it never sees a^{-i}. Its Action
     Estimation Network e(s^{-i}) estimates the partners' actions; the estimate made at collection time is
-    stored with each transition and fed to the twin critics Q_j(x, a^i, a^o).
+    stored with each transition and fed to the twin critics Q_j(x, a^i, a^o). The AEN itself (its networks,
+    the rollout, the diagnostics hooks, its persistence) comes from :class:`~sb3_aen.common.aen_mixin.AENMixin`;
+    this class adds TD3's update (Algorithm 1).
 
     :param policy: ``"MlpPolicy"`` or an :class:`AENTD3Policy` subclass.
     :param env: the agent's view (a gymnasium env or VecEnv whose observation is x and action is a^i).
@@ -79,9 +82,6 @@ class AENTD3(ExplorationOptionsMixin, TD3):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: AENTD3Policy
-    aen: ActionEstimator | None
-    aen_target: ActionEstimator | None
-    replay_buffer: AENReplayBuffer
 
     def __init__(
         self,
@@ -118,13 +118,7 @@ class AENTD3(ExplorationOptionsMixin, TD3):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if replay_buffer_class is None:
-            replay_buffer_class = AENReplayBuffer
-        elif not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, AENReplayBuffer)):
-            raise ValueError(
-                f"AENTD3 stores a^o with every transition: replay_buffer_class must subclass AENReplayBuffer, "
-                f"got {replay_buffer_class}"
-            )
+        replay_buffer_class = self._aen_replay_buffer_class(replay_buffer_class)
         if policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
         super().__init__(
@@ -153,139 +147,15 @@ class AENTD3(ExplorationOptionsMixin, TD3):
             device=device,
             _init_setup_model=False,
         )
-        # Stored as plain data so the zip's JSON part shows the layout to anyone who opens it.
-        self.observation_layout = (
-            ObservationLayout.coerce(observation_layout).to_dict() if observation_layout is not None else None
-        )
-        self.partner_action_space = partner_action_space
-        self.independent = bool(independent)
-        self.aen_objective = aen_objective
-        self.partner_action_observation = partner_action_observation
+        self._init_aen(observation_layout, partner_action_space, independent, aen_objective, partner_action_observation)
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
             self._setup_model()
 
-    # -- setup ----------------------------------------------------------------------------------------
+    # -- setup (the AEN's part is AENMixin._setup_model) ---------------------------------------------
     def _setup_model(self) -> None:
-        layout = ObservationLayout.coerce(self.observation_layout) if self.observation_layout is not None else None
-        if layout is None:
-            raise ValueError(
-                "AENTD3 needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) "
-                "(sb3_aen.multiagent derives it for a PettingZoo env)"
-            )
-        layout.validate(self.observation_space)
-        if self.partner_action_space is None:
-            raise ValueError("AENTD3 needs partner_action_space, a gymnasium Box of the partners' joint action")
-        self._check_aen_objective()
-        self.policy_kwargs = {
-            **self.policy_kwargs,
-            "observation_layout": layout.to_dict(),
-            "partner_action_space": self.partner_action_space,
-            "independent": self.independent,
-        }
-        self.replay_buffer_kwargs = {
-            **self.replay_buffer_kwargs,
-            "partner_action_dim": int(np.prod(self.partner_action_space.shape)),
-        }
-        if getattr(self, "n_steps", 1) > 1:
-            raise ValueError("AENTD3 does not support n_steps > 1 yet (its buffer would need n-step a^o bookkeeping)")
-        # TD3._setup_model -> OffPolicyAlgorithm._setup_model builds buffer and policy, then aliases.
         super()._setup_model()
         self._apply_actor_init_scale()
-        self.aen_batch_norm_stats = get_parameters_by_name(self.aen, ["running_"]) if self.aen is not None else []
-        self.aen_batch_norm_stats_target = (
-            get_parameters_by_name(self.aen_target, ["running_"]) if self.aen_target is not None else []
-        )
-
-    AEN_OBJECTIVES = ("q", "observed", "q+observed")
-
-    def _check_aen_objective(self) -> None:
-        if self.aen_objective not in self.AEN_OBJECTIVES:
-            raise ValueError(f"aen_objective must be one of {self.AEN_OBJECTIVES}, got {self.aen_objective!r}")
-        if self.aen_objective == "q":
-            return
-        spec = self.partner_action_observation
-        if not isinstance(spec, dict) or "indices" not in spec or "dt" not in spec:
-            raise ValueError(
-                f"aen_objective={self.aen_objective!r} needs partner_action_observation=dict(indices=[...], dt=...)"
-            )
-        indices = [int(i) for i in spec["indices"]]
-        dim = int(np.prod(self.partner_action_space.shape))  # type: ignore[union-attr]
-        n = int(np.prod(self.observation_space.shape))  # type: ignore[union-attr]
-        if len(indices) != dim:
-            raise ValueError(
-                f"partner_action_observation.indices has {len(indices)} entries, the partners' action has {dim}"
-            )
-        if any(i < 0 or i >= n for i in indices):
-            raise ValueError(f"partner_action_observation.indices {indices} out of range for an observation of size {n}")
-        if not float(spec["dt"]) > 0:
-            raise ValueError(f"partner_action_observation.dt must be > 0, got {spec['dt']}")
-        self.partner_action_observation = {"indices": indices, "dt": float(spec["dt"])}
-
-    def observed_partner_actions(self, observations: th.Tensor, next_observations: th.Tensor) -> th.Tensor:
-        """The partners' action as seen in their state change, in the partners' rescaled [-1, 1] units."""
-        spec = self.partner_action_observation
-        assert spec is not None
-        idx = th.as_tensor(spec["indices"], device=observations.device)
-        rate = (next_observations.index_select(1, idx) - observations.index_select(1, idx)) / spec["dt"]
-        low = th.as_tensor(self.partner_action_space.low, device=rate.device)  # type: ignore[union-attr]
-        high = th.as_tensor(self.partner_action_space.high, device=rate.device)  # type: ignore[union-attr]
-        return (2.0 * (rate - low) / (high - low) - 1.0).clamp(-1.0, 1.0)
-
-    def _create_aliases(self) -> None:
-        super()._create_aliases()
-        self.aen = self.policy.aen
-        self.aen_target = self.policy.aen_target
-
-    @property
-    def layout(self) -> ObservationLayout:
-        """The observation layout as an :class:`ObservationLayout`."""
-        return ObservationLayout.coerce(self.observation_layout)  # type: ignore[arg-type]
-
-    @property
-    def has_aen(self) -> bool:
-        """False for the ITD3 ablation (``independent=True``)."""
-        return self.aen is not None
-
-    # -- rollout: a^o = e(s^{-i}) is computed and stored with every transition -------------------------
-    def _estimate_scaled(self, obs: np.ndarray) -> np.ndarray:
-        """AEN output in the partners' rescaled [-1, 1] units, for a batch of (preprocessed) observations."""
-        assert self.aen is not None
-        obs_tensor, _ = self.policy.obs_to_tensor(obs)
-        with th.no_grad():
-            return self.aen(obs_tensor).cpu().numpy()
-
-    def estimate_partner_actions(self, observation: np.ndarray) -> np.ndarray:
-        """The AEN's estimate a^o of the partners' actions, in the partners' action units.
-
-        :param observation: one observation of this agent's view, or a batch of them.
-        :return: the estimate, shaped like the partners' action space (with a batch dimension if given one).
-        """
-        if self.aen is None:
-            raise RuntimeError("This AENTD3 model is the ITD3 ablation (independent=True): it has no AEN")
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.ndim == 1
-        scaled = self._estimate_scaled(obs.reshape(1, -1) if single else obs)
-        unscaled = self.policy.unscale_partner_action(scaled)
-        return unscaled[0] if single else unscaled
-
-    def _store_transition(
-        self,
-        replay_buffer: ReplayBuffer,
-        buffer_action: np.ndarray,
-        new_obs: np.ndarray | dict[str, np.ndarray],
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        # self._last_obs is the observation the action was chosen on (normalized if VecNormalize is used,
-        # which is also what the networks see at training time).
-        if isinstance(replay_buffer, AENReplayBuffer):
-            if self.aen is not None:
-                replay_buffer.stage_partner_actions(self._estimate_scaled(self._last_obs))  # type: ignore[arg-type]
-            else:
-                replay_buffer.stage_partner_actions(np.zeros((self.n_envs, replay_buffer.partner_action_dim)))
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     # -- training: Algorithm 1 ------------------------------------------------------------------------
     def td_target(self, batch: AENReplayBufferSamples) -> th.Tensor:
@@ -323,8 +193,7 @@ class AENTD3(ExplorationOptionsMixin, TD3):
                 return self._actor_objective(q1, own, batch.actions), None
             estimate = self.aen(x)
             n = x.shape[0]
-            use_q = self.aen_objective in ("q", "q+observed")
-            if use_q:
+            if self._aen_uses_q:
                 q1 = self.critic.q1_forward(
                     th.cat([x, x]),
                     th.cat(
@@ -338,18 +207,12 @@ class AENTD3(ExplorationOptionsMixin, TD3):
                 aen_loss = th.zeros((), device=x.device)
         finally:
             self.critic.requires_grad_(True)
-        if self.aen_objective in ("observed", "q+observed"):
-            # Beyond the paper: regress on the partners' action read from their state change.
-            # SB3 stores the true terminal observation as x', so every transition is usable.
-            observed = self.observed_partner_actions(x, batch.next_observations)
-            aen_loss = aen_loss + F.mse_loss(estimate, observed)
-        return actor_loss, aen_loss
+        # Beyond the paper: regress on the partners' action read from their state change.
+        return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
-        optimizers = [self.actor.optimizer, self.critic.optimizer]
-        if self.aen is not None:
-            optimizers.append(self.aen.optimizer)
+        optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
         self._update_learning_rate(optimizers)
 
         critic_losses, actor_losses, aen_losses = [], [], []
@@ -389,9 +252,7 @@ class AENTD3(ExplorationOptionsMixin, TD3):
                 polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
                 polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
-                if self.aen is not None and self.aen_target is not None:
-                    polyak_update(self.aen.parameters(), self.aen_target.parameters(), self.tau)
-                    polyak_update(self.aen_batch_norm_stats, self.aen_batch_norm_stats_target, 1.0)
+                self._update_aen_target()
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", np.mean(critic_losses))
@@ -417,13 +278,3 @@ class AENTD3(ExplorationOptionsMixin, TD3):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-
-    # -- persistence: the AEN, its target (inside "policy") and its optimizer go into the zip ------------
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "aen", "aen_target"]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, tensors = super()._get_torch_save_params()
-        if self.aen is not None:
-            state_dicts = [*state_dicts, "aen.optimizer"]
-        return state_dicts, tensors

@@ -10,13 +10,15 @@ from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_aen import registry
 from sb3_aen.multiagent.coordinator import Coordinator
 from sb3_aen.multiagent.views import make_views
 
 # Algorithm names a user may pass as a string; the value is "module:attribute" (imported lazily so that
-# optional packages such as sb3_contrib are only needed when named).
+# optional packages such as sb3_contrib are only needed when named). sb3-aen's own algorithms (AENTD3, ITD3,
+# AENSAC) come from sb3_aen.registry, with the constructor arguments their name implies.
 ALGORITHMS: dict[str, str] = {
-    "AENTD3": "sb3_aen.aen_td3:AENTD3",
+    **{name: spec.cls for name, spec in registry.team_algorithms().items() if not spec.kwargs},
     "TD3": "stable_baselines3:TD3",
     "SAC": "stable_baselines3:SAC",
     "DDPG": "stable_baselines3:DDPG",
@@ -25,8 +27,11 @@ ALGORITHMS: dict[str, str] = {
     "PPO": "stable_baselines3:PPO",
     "A2C": "stable_baselines3:A2C",
 }
-# The independent-TD3 ablation of the paper is AENTD3 without the AEN.
-_PRESETS: dict[str, tuple[str, dict[str, Any]]] = {"ITD3": ("AENTD3", {"independent": True})}
+# Names that are a registered class plus constructor arguments: the independent-TD3 ablation of the paper
+# is AENTD3 without the AEN.
+_PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
+    name: (spec.cls, dict(spec.kwargs)) for name, spec in registry.team_algorithms().items() if spec.kwargs
+}
 
 
 def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
@@ -38,10 +43,12 @@ def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorit
     key = algo.upper()
     preset: dict[str, Any] = {}
     if key in _PRESETS:
-        key, preset = _PRESETS[key][0], dict(_PRESETS[key][1])
-    if key not in ALGORITHMS:
+        target, preset = _PRESETS[key][0], dict(_PRESETS[key][1])
+    elif key in ALGORITHMS:
+        target = ALGORITHMS[key]
+    else:
         raise ValueError(f"unknown algorithm {algo!r}; known: {sorted(ALGORITHMS) + sorted(_PRESETS)}, or pass a class")
-    module, _, name = ALGORITHMS[key].partition(":")
+    module, _, name = target.partition(":")
     try:
         cls = getattr(importlib.import_module(module), name)
     except ImportError as exc:
@@ -72,7 +79,7 @@ def make_team(
         team.learn(5_000)
 
     :param env: a PettingZoo ``ParallelEnv`` with flat Box spaces.
-    :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"TD3"``, ``"SAC"``, ...).
+    :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"AENSAC"``, ``"TD3"``, ``"SAC"``, ...).
     :param policy: the policy passed to each model.
     :param seed: agent k's model gets ``seed + k`` (different exploration streams); the env's first
         reset gets ``seed``. ``None``: unseeded.

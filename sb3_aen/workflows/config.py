@@ -33,12 +33,13 @@ from typing import Any
 
 import numpy as np
 
-# Algorithm names of the command line -> how they are trained.
+from sb3_aen import registry
+
+# Algorithm names of the command line -> how they are trained, read from sb3_aen.registry.
 #   team: one model per arm through make_team (the Coordinator); single: one SB3 model on the joint view.
 ALGOS: dict[str, dict[str, Any]] = {
-    "aen_td3": {"kind": "team", "team_algo": "AENTD3", "label": "AEN-TD3"},
-    "itd3": {"kind": "team", "team_algo": "ITD3", "label": "ITD3"},
-    "td3": {"kind": "single", "team_algo": None, "label": "TD3 (centralized)"},
+    spec.name: {"kind": spec.kind, "team_algo": spec.team_name, "label": spec.label, "preset": spec.preset}
+    for spec in registry.REGISTRY
 }
 # Short env names of the command line -> hyperparameter key (the gymnasium id where there is one).
 ENVS: dict[str, str] = {
@@ -201,7 +202,7 @@ def _eval_kwargs(text: str, key: str) -> Any:
 class ResolvedConfig:
     """Hyperparameters of one run, interpreted.
 
-    :param algo: ``aen_td3``, ``itd3`` or ``td3``.
+    :param algo: a name of :mod:`sb3_aen.registry` (``aen_td3``, ``itd3``, ``aen_sac``, ``td3``).
     :param env_id: the hyperparameter key (``sb3_aen/TwoArmLift-v0``, ...).
     :param hyperparams: the raw entry after overrides (plain data: what ``config.json``/``config.yml`` store).
     :param source: the file it came from (``None``: given as a dict).
@@ -304,14 +305,8 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
 
 
 def model_class(algo: str) -> type:
-    """The SB3 class ``algo`` trains (``AENTD3`` for both team algorithms, our ``TD3`` for ``td3``)."""
-    if ALGOS[check_algo(algo)]["kind"] == "team":
-        from sb3_aen.aen_td3 import AENTD3
-
-        return AENTD3
-    from sb3_aen.td3 import TD3
-
-    return TD3
+    """The SB3 class ``algo`` trains (its registry entry's: ``AENTD3`` for aen_td3 and itd3, ``AENSAC``, our ``TD3``)."""
+    return registry.get(check_algo(algo)).load()
 
 
 def _constructor_parameters(cls: type) -> set[str]:
@@ -343,14 +338,14 @@ def load_hyperparams(
 ) -> ResolvedConfig:
     """Read ``zoo_hyperparams/<algo>.yml`` (or ``path``), pick the entry of ``env``, apply ``overrides``, interpret.
 
-    :param algo: ``aen_td3``, ``itd3`` or ``td3``.
+    :param algo: a name of :mod:`sb3_aen.registry` (``aen_td3``, ``itd3``, ``aen_sac``, ``td3``).
     :param env: ``two_arm_lift`` / ``cooperative`` or the env id.
     :param path: a hyperparameter file in rl-zoo3's format (default: this checkout's ``zoo_hyperparams/<algo>.yml``).
     :param overrides: ``{key: value}`` or ``["key=value", ...]`` (``--set``).
     """
     algo = check_algo(algo)
     env_id = ENVS[check_env(env)]
-    file = Path(path) if path is not None else hyperparams_dir() / f"{algo}.yml"
+    file = Path(path) if path is not None else hyperparams_dir() / ALGOS[algo]["preset"]
     raw = read_hyperparams_file(file, env_id)
     if overrides is not None and not isinstance(overrides, Mapping):
         overrides = parse_overrides(overrides)

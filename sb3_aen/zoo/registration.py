@@ -9,27 +9,23 @@ from __future__ import annotations
 
 from typing import Any
 
+from sb3_aen import registry
 from sb3_aen.zoo.hyperparams_opt import convert_aen_td3_params, sample_aen_td3_params
 
 
 def zoo_algorithms() -> dict[str, Any]:
-    """``{rl-zoo3 name: class}`` of what we register."""
-    from sb3_aen.td3 import TD3
-    from sb3_aen.zoo.team_facade import AENTeam, ITD3Team
-
-    return {
-        "aen_td3": AENTeam,  # one AENTD3 learner per agent, behind one model's face
-        "itd3": ITD3Team,  # the paper's independent-TD3 ablation (AENTD3 without the AEN), same face
-        # SB3's TD3 plus warmup_action_std / actor_init_scale (exactly SB3's TD3 without them): the centralized baseline
-        "td3": TD3,
-    }
+    """``{rl-zoo3 name: class}`` of what we register: every entry of :mod:`sb3_aen.registry` (a team algorithm
+    as its facade, one learner per agent behind one model's face; ``td3`` as our TD3, SB3's TD3 plus
+    ``warmup_action_std`` / ``actor_init_scale``)."""
+    return {spec.name: spec.load_zoo() for spec in registry.REGISTRY}
 
 
-ZOO_ALGOS = ("aen_td3", "itd3", "td3")
+ZOO_ALGOS = tuple(spec.name for spec in registry.REGISTRY)
 
 
 def register() -> None:
-    """Register ``aen_td3``, ``itd3`` and ``td3`` (our TD3) into rl-zoo3, and our gymnasium ids. Idempotent."""
+    """Register the algorithms of :mod:`sb3_aen.registry` (``aen_td3``, ``itd3``, ``aen_sac``, ``td3``: our TD3)
+    into rl-zoo3, and our gymnasium ids. Idempotent."""
     from rl_zoo3 import hyperparams_opt, utils
 
     utils.ALGOS.update(zoo_algorithms())

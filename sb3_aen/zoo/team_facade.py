@@ -640,6 +640,22 @@ class ITD3Team(AENTeam):
     algorithm: ClassVar[str] = "ITD3"
 
 
+_FACADES: dict[str, type[AENTeam]] = {"AENTD3": AENTeam, "ITD3": ITD3Team}
+
+
+def team_facade(algorithm: str) -> type[AENTeam]:
+    """The facade class of a team algorithm (a name :func:`~sb3_aen.multiagent.make_team` knows): ``AENTeam``
+    for AENTD3, ``ITD3Team``, and for any other (``"AENSAC"``) an :class:`AENTeam` subclass made once, so a
+    registry entry needs no class here."""
+    if algorithm not in _FACADES:
+        _FACADES[algorithm] = type(
+            f"{algorithm}Team",
+            (AENTeam,),
+            {"algorithm": algorithm, "__module__": __name__, "__doc__": f"A team of {algorithm} learners as one model."},
+        )
+    return _FACADES[algorithm]
+
+
 __all__ = [
     "AENTeam",
     "ITD3Team",
@@ -647,5 +663,6 @@ __all__ = [
     "SpacesOnlyParallelEnv",
     "find_parallel_env",
     "split_action_noise",
+    "team_facade",
     "team_folder_of",
 ]

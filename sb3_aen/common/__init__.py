@@ -1,0 +1,3 @@
+"""Pieces shared by the AEN algorithms and the multi-agent layer: the observation layout, the replay buffer
+that stores a^o, the exploration options, and the AEN mixins (:mod:`sb3_aen.common.aen_mixin` for the
+algorithm, :mod:`sb3_aen.common.aen_policy` for its policy)."""

@@ -1,0 +1,177 @@
+"""The policy side of an AEN algorithm: the Action Estimation Network e(s^{-i}) and critics on (x, a^i, a^o).
+
+:class:`AENPolicyMixin` goes in front of an SB3 actor-critic policy (``TD3Policy``, ``SACPolicy``) whose
+``_build`` creates the actor and the critics through ``make_actor`` / ``make_critic``; it adds the AEN, its
+target and its optimizer, and widens the critics' action input to (a^i, a^o).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.td3.policies import Actor
+
+from sb3_aen.common.layout import ObservationLayout
+
+# The keys of an actor's kwargs the AEN takes (SAC's actor has more: use_sde, log_std_init, ...).
+_AEN_KWARGS = ("observation_space", "action_space", "net_arch", "activation_fn", "normalize_images")
+
+
+class SliceExtractor(BaseFeaturesExtractor):
+    """Features = a fixed subset of the flat observation (s^i for the actor, s^{-i} for the AEN).
+
+    :param observation_space: the agent's whole observation space (x).
+    :param indices: which entries of x to keep, in order.
+    """
+
+    def __init__(self, observation_space: spaces.Box, indices: list[int] | np.ndarray):
+        indices = [int(i) for i in indices]
+        super().__init__(observation_space, features_dim=len(indices))
+        self.indices = indices
+        # A buffer (not a parameter): moves with .to(device), saved in state_dict, never trained.
+        self.register_buffer("_index", th.as_tensor(indices, dtype=th.long), persistent=False)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return observations.flatten(1).index_select(1, self._index)
+
+
+class ActionEstimator(Actor):
+    """The AEN: TD3's actor structure (MLP, tanh) on the partners' state, estimating their actions.
+
+    Outputs are in [-1, 1], the partners' action space rescaled like SB3 rescales the agent's own actions;
+    :meth:`AENPolicyMixin.unscale_partner_action` maps them to the partners' bounds. It is deterministic
+    for every AEN algorithm (AEN-SAC's actor is stochastic, its estimate of the partners is not).
+    """
+
+
+def require_layout(observation_layout: Any) -> ObservationLayout:
+    if observation_layout is None:
+        raise ValueError(
+            "An AEN policy needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) telling which "
+            "entries of the observation are the agent's own state, its partners' state and shared features "
+            "(sb3_aen.multiagent builds it for you from a PettingZoo env)"
+        )
+    return ObservationLayout.coerce(observation_layout)
+
+
+def require_partner_space(partner_action_space: Any) -> spaces.Box:
+    if partner_action_space is None:
+        raise ValueError("An AEN policy needs partner_action_space, a gymnasium Box of the partners' joint action")
+    if not isinstance(partner_action_space, spaces.Box) or len(partner_action_space.shape) != 1:
+        raise ValueError(f"partner_action_space must be a 1-D gymnasium Box, got {partner_action_space}")
+    if not (np.all(np.isfinite(partner_action_space.low)) and np.all(np.isfinite(partner_action_space.high))):
+        raise ValueError("partner_action_space must be bounded: the AEN's tanh output is scaled to its bounds")
+    return partner_action_space
+
+
+class AENPolicyMixin:
+    """Adds the AEN e(s^{-i}) and its target, and critics on (x, a^i, a^o), to an SB3 actor-critic policy.
+
+    The subclass calls :meth:`_init_aen_policy` before the SB3 policy's ``__init__`` and builds its actor
+    on :meth:`own_state_extractor` in ``make_actor``.
+    """
+
+    observation_layout: ObservationLayout
+    partner_action_space: spaces.Box
+    independent: bool
+    aen_net_arch: list[int] | None
+    aen: ActionEstimator | None
+    aen_target: ActionEstimator | None
+
+    def _init_aen_policy(
+        self,
+        observation_space: spaces.Space,
+        observation_layout: ObservationLayout | dict[str, Any] | None,
+        partner_action_space: spaces.Box | None,
+        independent: bool,
+        aen_net_arch: list[int] | None,
+        share_features_extractor: bool,
+    ) -> None:
+        self.observation_layout = require_layout(observation_layout)
+        self.observation_layout.validate(observation_space)
+        self.partner_action_space = require_partner_space(partner_action_space)
+        if share_features_extractor:
+            raise ValueError(
+                f"{type(self).__name__}: share_features_extractor=True is not supported "
+                "(actor and critic see different inputs)"
+            )
+        self.independent = bool(independent)
+        self.aen_net_arch = aen_net_arch
+
+    # -- network construction ------------------------------------------------------------------------
+    @property
+    def partner_action_dim(self) -> int:
+        return int(self.partner_action_space.shape[0])
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]  # actor, critics, targets, optimizers
+        if self.independent:
+            self.aen, self.aen_target = None, None
+            return
+        self.aen = self.make_aen()
+        self.aen_target = self.make_aen()
+        self.aen_target.load_state_dict(self.aen.state_dict())
+        self.aen.optimizer = self.optimizer_class(  # type: ignore[attr-defined]
+            self.aen.parameters(),
+            lr=lr_schedule(1),  # type: ignore[call-arg]
+            **self.optimizer_kwargs,  # type: ignore[attr-defined]
+        )
+        self.aen_target.set_training_mode(False)
+
+    def own_state_extractor(self) -> SliceExtractor:
+        """The actor's features: s^i only."""
+        return SliceExtractor(self.observation_space, self.observation_layout.own_indices)  # type: ignore[attr-defined]
+
+    def make_aen(self) -> ActionEstimator:
+        extractor = SliceExtractor(self.observation_space, self.observation_layout.partner_indices)  # type: ignore[attr-defined]
+        base = {k: v for k, v in self.actor_kwargs.items() if k in _AEN_KWARGS}  # type: ignore[attr-defined]
+        kwargs = self._update_features_extractor(base, extractor)  # type: ignore[attr-defined]
+        kwargs["action_space"] = self.partner_action_space
+        if self.aen_net_arch is not None:
+            kwargs["net_arch"] = list(self.aen_net_arch)
+        return ActionEstimator(**kwargs).to(self.device)  # type: ignore[attr-defined]
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
+        if not self.independent:
+            # The critic's "action" input is the concatenation (a^i, a^o).
+            own = self.action_space  # type: ignore[attr-defined]
+            low = np.concatenate([-np.ones(own.shape), -np.ones(self.partner_action_space.shape)]).astype(np.float32)
+            critic_kwargs["action_space"] = spaces.Box(low=low, high=-low, dtype=np.float32)
+        return ContinuousCritic(**critic_kwargs).to(self.device)  # type: ignore[attr-defined]
+
+    # -- helpers used by the algorithm ----------------------------------------------------------------
+    def critic_input(self, actions: th.Tensor, partner_actions: th.Tensor | None) -> th.Tensor:
+        """The action part of the critics' input: (a^i, a^o), or a^i alone for the independent ablation."""
+        if self.independent or partner_actions is None:
+            return actions
+        return th.cat([actions, partner_actions], dim=1)
+
+    def unscale_partner_action(self, scaled: np.ndarray) -> np.ndarray:
+        low, high = self.partner_action_space.low, self.partner_action_space.high
+        return low + 0.5 * (scaled + 1.0) * (high - low)
+
+    def scale_partner_action(self, action: np.ndarray) -> np.ndarray:
+        low, high = self.partner_action_space.low, self.partner_action_space.high
+        return 2.0 * (action - low) / (high - low) - 1.0
+
+    def set_training_mode(self, mode: bool) -> None:
+        super().set_training_mode(mode)  # type: ignore[misc]
+        if self.aen is not None:
+            self.aen.set_training_mode(mode)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data.update(
+            observation_layout=self.observation_layout.to_dict(),
+            partner_action_space=self.partner_action_space,
+            independent=self.independent,
+            aen_net_arch=self.aen_net_arch,
+        )
+        return data

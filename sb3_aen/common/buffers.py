@@ -1,0 +1,108 @@
+"""Replay buffer that also stores a^o, the AEN's estimate of the partners' actions at collection time."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class AENReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` plus ``partner_actions`` (a^o, in the partners' [-1, 1] units)."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    partner_actions: th.Tensor
+    discounts: th.Tensor | None = None
+
+
+class AENReplayBuffer(ReplayBuffer):
+    """Transitions (x, a^i, a^o, r, x', done), as in Algorithm 1 of the paper.
+
+    a^o is whatever the AEN estimated when the transition was collected (not the true partner action,
+    which the agent never sees). SB3's collection loop calls ``add`` with a fixed signature, so the
+    algorithm hands a^o over first with :meth:`stage_partner_actions`, or passes ``partner_actions=``.
+
+    :param partner_action_dim: size of a^o (the partners' actions, concatenated).
+    Other parameters as in :class:`stable_baselines3.common.buffers.ReplayBuffer`.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        partner_action_dim: int = 1,
+    ):
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        if partner_action_dim < 1:
+            raise ValueError(f"AENReplayBuffer: partner_action_dim must be >= 1, got {partner_action_dim}")
+        self.partner_action_dim = int(partner_action_dim)
+        self.partner_actions = np.zeros((self.buffer_size, self.n_envs, self.partner_action_dim), dtype=np.float32)
+        self._staged: np.ndarray | None = None
+
+    def stage_partner_actions(self, partner_actions: np.ndarray) -> None:
+        """Hold a^o for the next :meth:`add` (one row per env)."""
+        self._staged = np.asarray(partner_actions, dtype=np.float32).reshape(self.n_envs, self.partner_action_dim)
+
+    def discard_staged(self) -> None:
+        """Forget a staged a^o whose transition is not stored (a dropped, diverged step)."""
+        self._staged = None
+
+    def add(  # type: ignore[override]
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+        partner_actions: np.ndarray | None = None,
+    ) -> None:
+        if partner_actions is None:
+            if self._staged is None:
+                raise RuntimeError(
+                    "AENReplayBuffer.add needs a^o: pass partner_actions= or call stage_partner_actions() first"
+                )
+            partner_actions = self._staged
+        self.partner_actions[self.pos] = np.asarray(partner_actions, dtype=np.float32).reshape(
+            self.n_envs, self.partner_action_dim
+        )
+        self._staged = None
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AENReplayBufferSamples:  # type: ignore[override]
+        # Same as SB3's, but the env index drawn for each row must also pick that row's a^o.
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if self.optimize_memory_usage:
+            next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
+        else:
+            next_obs = self.next_observations[batch_inds, env_indices, :]
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(next_obs, env),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+            self.partner_actions[batch_inds, env_indices, :],
+        )
+        return AENReplayBufferSamples(*tuple(map(self.to_torch, data)))

@@ -1,0 +1,90 @@
+"""The one table of sb3-aen's algorithms, read by the CLI, ``make_team``, the workflows, the zoo and export.
+
+Adding an algorithm is one :class:`AlgorithmSpec` here plus its own files (its class, its preset
+``zoo_hyperparams/<name>.yml``). Classes are named as
+``"module:attribute"`` strings and imported on demand, so reading the table imports neither torch nor SB3.
+
+Adding AEN-SAC was: the ``aen_sac`` line below, ``sb3_aen/aen_sac/`` (class and policy) and
+``zoo_hyperparams/aen_sac.yml``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any
+
+TEAM, SINGLE = "team", "single"
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """One algorithm of sb3-aen.
+
+    :param name: the name of the command line, the zoo and the preset (``aen_sac``).
+    :param cls: ``"module:Class"`` of the SB3 algorithm each model is (``sb3_aen.aen_sac:AENSAC``).
+    :param kind: ``"team"`` (one model per agent through :func:`~sb3_aen.multiagent.make_team`) or
+        ``"single"`` (one model on the centralized joint view).
+    :param preset: the hyperparameter file's name in ``zoo_hyperparams/``.
+    :param label: how plots and tables name it.
+    :param team_name: the name :func:`~sb3_aen.multiagent.make_team` knows it by (team algorithms).
+    :param kwargs: constructor arguments the name implies (ITD3 is AENTD3 with ``independent=True``).
+    :param zoo_cls: ``"module:Class"`` registered into rl-zoo3 under ``name`` (default: ``cls`` for a single
+        algorithm, :func:`sb3_aen.zoo.team_facade.team_facade` of ``team_name`` for a team one).
+    """
+
+    name: str
+    cls: str
+    kind: str
+    preset: str
+    label: str
+    team_name: str | None = None
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    zoo_cls: str | None = None
+
+    def load(self) -> type:
+        """The algorithm class."""
+        return import_object(self.cls)
+
+    def load_zoo(self) -> type:
+        """The class rl-zoo3 trains under :attr:`name` (a team algorithm without ``zoo_cls``: a generic facade)."""
+        if self.zoo_cls is not None:
+            return import_object(self.zoo_cls)
+        if self.kind == TEAM:
+            # imported here: the zoo layer (rl-zoo3's stack) is optional for the rest of sb3-aen
+            from sb3_aen.zoo.team_facade import team_facade
+
+            return team_facade(self.team_name or self.name.upper())
+        return import_object(self.cls)
+
+
+REGISTRY: tuple[AlgorithmSpec, ...] = (
+    AlgorithmSpec("aen_td3", "sb3_aen.aen_td3:AENTD3", TEAM, "aen_td3.yml", "AEN-TD3", team_name="AENTD3",
+                  zoo_cls="sb3_aen.zoo.team_facade:AENTeam"),
+    AlgorithmSpec("itd3", "sb3_aen.aen_td3:AENTD3", TEAM, "itd3.yml", "ITD3", team_name="ITD3",
+                  kwargs={"independent": True}, zoo_cls="sb3_aen.zoo.team_facade:ITD3Team"),
+    AlgorithmSpec("aen_sac", "sb3_aen.aen_sac:AENSAC", TEAM, "aen_sac.yml", "AEN-SAC", team_name="AENSAC"),
+    # SB3's TD3 plus warmup_action_std / actor_init_scale (exactly SB3's TD3 without them): the centralized baseline
+    AlgorithmSpec("td3", "sb3_aen.td3:TD3", SINGLE, "td3.yml", "TD3 (centralized)"),
+)  # fmt: skip
+
+ALGORITHMS: dict[str, AlgorithmSpec] = {spec.name: spec for spec in REGISTRY}
+
+
+def get(name: str) -> AlgorithmSpec:
+    """The entry of ``name`` (``aen-sac`` and ``AEN_SAC`` work too); ``KeyError`` naming the known ones."""
+    key = str(name).lower().replace("-", "_")
+    if key not in ALGORITHMS:
+        raise KeyError(f"unknown algorithm {name!r}; known: {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[key]
+
+
+def team_algorithms() -> dict[str, AlgorithmSpec]:
+    """``{make_team name: entry}`` of the team algorithms (``AENTD3``, ``ITD3``, ``AENSAC``)."""
+    return {spec.team_name: spec for spec in REGISTRY if spec.kind == TEAM and spec.team_name}
+
+
+def import_object(spec: str) -> Any:
+    """``"module:attribute"`` -> the attribute (``ImportError`` names the missing package)."""
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)

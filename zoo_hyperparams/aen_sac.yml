@@ -1,0 +1,46 @@
+# AEN-SAC (decentralized team, one model per arm; sb3-aen train --algo aen_sac)
+# rl-zoo3 format, keyed by env id. Read by sb3_aen.workflows.config.load_hyperparams; --set key=value overrides.
+# SAC with the AEN of AEN-TD3 (sb3_aen.AENSAC). The settings follow aen_td3.yml where the two algorithms share
+# a setting (buffer, batch, gamma, tau, warm-up, networks); SAC's own ones are SB3's defaults: the entropy
+# coefficient is learned ('auto', target entropy -dim(a^i)) and there is no action noise (SAC explores
+# through its Gaussian). Not tuned: no AEN-SAC lift study has been run with them yet.
+sb3_aen/TwoArmLift-v0:
+  n_timesteps: 150000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 'auto'
+  target_update_interval: 1
+  learning_starts: 2000
+  warmup_action_std: 0.1
+  # as for AEN-TD3: the warm-up acts the scripted lift, and a behaviour-cloning term keeps the actor near the
+  # buffer's actions (on SAC's soft value min_j Q_j - alpha log pi, see sb3_aen.AENSAC)
+  warmup_policy: 'scripted'
+  actor_bc_weight: 0.4
+  actor_init_scale: 0.01
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[128, 128])"
+  env_kwargs:
+    shared_features: 'height,tilt,gap'
+
+# The fast cooperative bar-lift (sb3_aen.envs.cooperative): the settings of aen_td3.yml's entry, SAC's own
+# ones at SB3's defaults.
+sb3_aen/CooperativeLift-v0:
+  n_timesteps: 5000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  batch_size: 128
+  gamma: 0.95
+  tau: 0.005
+  ent_coef: 'auto'
+  learning_starts: 500
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  env_kwargs:
+    shared_features: true
