@@ -8,6 +8,7 @@ run in this process through :func:`sb3_aen.zoo.cli.main` (the code path of ``pyt
 from __future__ import annotations
 
 import json
+import sys
 import zipfile
 from pathlib import Path
 
@@ -303,3 +304,17 @@ def test_zoo_trial_id_needs_a_study(tmp_path: Path, conf_file: Path):
     with pytest.raises(ValueError, match="--trial-id needs --storage and --study-name"):
         zoo_main(["train", "--algo", "aen_td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file),
                   "-f", str(tmp_path), "--trial-id", "1"])  # fmt: skip
+
+
+def test_zoo_train_defaults_to_one_torch_thread(monkeypatch):
+    import rl_zoo3.train
+
+    from sb3_aen.zoo.cli import main as zoo_main
+
+    seen = []
+    monkeypatch.setattr(rl_zoo3.train, "train", lambda: seen.append(list(sys.argv)))
+    zoo_main(["train", "--algo", "td3", "--env", "Pendulum-v1"])
+    zoo_main(["train", "--algo", "td3", "--env", "Pendulum-v1", "--num-threads", "2"])
+    first, second = seen
+    assert first[first.index("--num-threads") + 1] == "1"  # not torch's one-per-core default (oversubscribes)
+    assert second.count("--num-threads") == 1 and second[second.index("--num-threads") + 1] == "2"

@@ -82,6 +82,10 @@ def _train(argv: list[str]) -> None:
         conf = default_conf_file(algo, _option(argv, "--env") or "CartPole-v1")
         if conf is not None:
             argv = [*argv, "--conf-file", str(conf)]
+    if not _has(argv, "--num-threads"):
+        # torch's default (one thread per core) oversubscribes as soon as two processes run, e.g. `-optimize`
+        # with 2 workers: 4 trials took 161-170 s against 14-25 s with one thread each. `sb3-aen train` does the same.
+        argv = [*argv, "--num-threads", "1"]
     # rl-zoo3's train() builds `ExperimentManager` from its module namespace.
     rl_zoo3.train.ExperimentManager = ZooExperimentManager  # type: ignore[misc]
     sys.argv = ["python -m sb3_aen.zoo train", *argv]
