@@ -48,6 +48,7 @@ from sb3_aen.deploy.manifest import (
     sha256_file,
 )
 from sb3_aen import registry
+from sb3_aen.common.files import as_created
 from sb3_aen.version import __version__
 
 DEFAULT_OPSET = 17
@@ -306,7 +307,7 @@ def _atomic_folder(out_dir: str | Path, overwrite: bool, sources: Sequence[str |
         raise ExportError(f"{out} exists and is not an sb3-aen export folder; --overwrite only replaces an earlier "
                           "export. Choose another destination")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    tmp = as_created(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent), folder=True)
     return out, tmp
 
 

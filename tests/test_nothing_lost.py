@@ -201,3 +201,24 @@ def test_demo_never_deletes_a_folder_that_is_not_a_demo(tmp_path):
     with pytest.raises(ConfigError, match="not an earlier demo folder"):
         run_demo(tmp_path, quick=True, overwrite=True)
     assert (tmp_path / "todo.txt").read_text() == "keep me"
+
+
+def test_written_files_follow_the_umask_not_mkstemps_0600(tmp_path):
+    import os
+    import stat
+
+    from sb3_aen.cli import main
+
+    old = os.umask(0o022)
+    try:
+        run = train_run("aen_td3", 0, 30, tmp_path / "run", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+        assert main(["share", str(run), "--out", str(tmp_path / "shared")]) == 0
+        lift = tmp_path / "lift"
+        shutil.copytree(ROOT / "checkpoints" / "aen_td3", lift)
+        assert main(["export", str(lift), "--out", str(tmp_path / "exported"), "--parity-samples", "0"]) == 0
+    finally:
+        os.umask(old)
+    for root in (run, tmp_path / "shared", tmp_path / "exported"):
+        for path in [root, *root.rglob("*")]:
+            mode = stat.S_IMODE(path.stat().st_mode)
+            assert mode == (0o755 if path.is_dir() else 0o644), (str(path), oct(mode))

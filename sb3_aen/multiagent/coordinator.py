@@ -37,6 +37,7 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
 from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.common.files import as_created
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 
 MANIFEST = "manifest.json"
@@ -710,7 +711,7 @@ class Coordinator:
         """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+        tmp = as_created(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent), folder=True)
         try:
             files: dict[str, dict[str, str]] = {}
             stems: set[str] = set()

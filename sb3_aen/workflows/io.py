@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.common.files import umask
+
 
 def to_plain(obj: Any) -> Any:
     """JSON-safe copy of ``obj``: numpy scalars/arrays to Python, NaN/inf to ``None``, other objects to ``repr``."""
@@ -42,6 +44,8 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp creates 0600; a run file is an ordinary file (shared with colleagues by `sb3-aen share`)
+        os.fchmod(fd, 0o666 & ~umask())
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()

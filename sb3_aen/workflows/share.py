@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.common.files import as_created
 from sb3_aen.workflows.config import hyperparams_dir
 from sb3_aen.workflows.io import read_json
 from sb3_aen.workflows.runs import RUN_MANIFEST, RunError, check_replaceable, read_run, write_manifest
@@ -110,8 +111,7 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
         check_replaceable(dst, "share", protect=[src])
     checkout = hyperparams_dir().parent.resolve()
     dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent))
-    tmp.chmod(0o755)  # mkdtemp's 0700 would follow the copy to its final name
+    tmp = as_created(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent), folder=True)  # not mkdtemp's 0700
     try:
         for path in sorted(src.rglob("*")):
             _copy_one(path, tmp / path.relative_to(src), checkout)
