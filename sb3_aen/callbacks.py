@@ -45,6 +45,8 @@ EPISODE_FIELDS = (
     "delta",
     "time_s",
     "sim_unstable",
+    "peak_handle_force",
+    "mean_handle_force",
 )
 EVAL_FIELDS = (
     "timesteps",
@@ -59,6 +61,8 @@ EVAL_FIELDS = (
     "success",
     "delta",
     "sim_unstable",
+    "peak_handle_force",
+    "mean_handle_force",
 )
 
 
@@ -181,7 +185,7 @@ def _is_team(model: Any) -> bool:
 
 # -- per-episode task metrics ------------------------------------------------------------------------------
 class _Episode:
-    __slots__ = ("length", "max_dev", "max_height", "max_tilt", "ret")
+    __slots__ = ("force_sum", "forces", "length", "max_dev", "max_force", "max_height", "max_tilt", "ret")
 
     def __init__(self) -> None:
         self.ret = 0.0
@@ -189,6 +193,9 @@ class _Episode:
         self.max_height = -np.inf
         self.max_tilt = 0.0
         self.max_dev = 0.0
+        self.max_force = 0.0
+        self.force_sum = 0.0
+        self.forces = 0  # steps that reported a handle force
 
     def add(self, reward: float, info: Mapping[str, Any]) -> None:
         self.ret += float(reward)
@@ -198,6 +205,11 @@ class _Episode:
             self.max_height = max(self.max_height, height)
         self.max_tilt = max(self.max_tilt, float(info.get("tilt", 0.0) or 0.0))
         self.max_dev = max(self.max_dev, float(info.get("gripper_dist_dev", 0.0) or 0.0))
+        force = info.get("handle_force_max")
+        if force is not None:
+            self.max_force = max(self.max_force, float(force))
+            self.force_sum += float(force)
+            self.forces += 1
 
 
 def task_height(info: Mapping[str, Any]) -> float | None:
@@ -223,6 +235,8 @@ def episode_row(ep: _Episode, info: Mapping[str, Any], terminated: bool) -> dict
         "safety_stop": safety,
         "success": None if success is None else bool(success),
         "sim_unstable": bool(info.get("sim_unstable", False)),
+        "peak_handle_force": ep.max_force if ep.forces else None,
+        "mean_handle_force": ep.force_sum / ep.forces if ep.forces else None,
     }
 
 
@@ -328,6 +342,7 @@ class TaskMetricsCallback(BaseCallback):
             ("success", "success_rate"),
             ("safety_stop", "safety_violation_rate"),
             ("sim_unstable", "sim_unstable_rate"),
+            ("peak_handle_force", "handle_force_peak"),
         ):
             value = mean(key)
             if value is not None:

@@ -22,7 +22,8 @@ from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta
 from sb3_aen.workflows.io import atomic_write_json, read_json
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
 
-SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop")
+SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop",
+                "peak_handle_force", "mean_handle_force")
 
 
 class SpaceMismatchError(ConfigError):
@@ -31,10 +32,14 @@ class SpaceMismatchError(ConfigError):
 
 # -- rollouts ---------------------------------------------------------------------------------------------------
 def _episode_record(
-    heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool
+    heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool,
+    forces: list | None = None,
 ) -> dict[str, Any]:
     success = info.get("is_success")
+    forces = [f for f in (forces or []) if f is not None]
     return {
+        "peak_handle_force": float(np.max(forces)) if forces else None,
+        "mean_handle_force": float(np.mean(forces)) if forces else None,
         "return": float(np.sum(rewards)),
         "length": len(rewards),
         "final_height": heights[-1] if heights and heights[-1] is not None else None,
@@ -48,7 +53,9 @@ def _episode_record(
     }
 
 
-def _measure(info: Mapping[str, Any], heights: list, tilts: list, devs: list) -> None:
+def _measure(info: Mapping[str, Any], heights: list, tilts: list, devs: list, forces: list | None = None) -> None:
+    if forces is not None and "handle_force_max" in info:
+        forces.append(float(info["handle_force_max"]))
     heights.append(task_height(info))
     tilts.append(float(info.get("tilt", 0.0) or 0.0))
     if "gripper_dist_dev" in info:
@@ -61,6 +68,7 @@ def rollout_single(model: Any, env: Any, deterministic: bool = True, seed: int |
     heights: list = []
     tilts: list = []
     devs: list = []
+    forces: list = []
     rewards: list[float] = []
     _measure(info, heights, tilts, devs)
     terminated = truncated = False
@@ -68,8 +76,8 @@ def rollout_single(model: Any, env: Any, deterministic: bool = True, seed: int |
         action, _ = model.predict(obs, deterministic=deterministic)
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(float(reward))
-        _measure(info, heights, tilts, devs)
-    return _episode_record(heights, tilts, devs, rewards, info, bool(terminated))
+        _measure(info, heights, tilts, devs, forces)
+    return _episode_record(heights, tilts, devs, rewards, info, bool(terminated), forces)
 
 
 def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
@@ -81,6 +89,7 @@ def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | No
     heights: list = []
     tilts: list = []
     devs: list = []
+    forces: list = []
     rewards: list[float] = []
     info = next(iter(infos.values()), {}) if infos else {}
     _measure(info, heights, tilts, devs)
@@ -95,9 +104,9 @@ def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | No
         obs, rew, terms, _truncs, infos = env.step(actions)
         rewards.append(float(np.mean(list(rew.values()))) if rew else 0.0)
         info = next(iter(infos.values()), {})
-        _measure(info, heights, tilts, devs)
+        _measure(info, heights, tilts, devs, forces)
         terminated = any(terms.values())
-    return _episode_record(heights, tilts, devs, rewards, info, terminated)
+    return _episode_record(heights, tilts, devs, rewards, info, terminated, forces)
 
 
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -393,7 +402,8 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The evaluation table printed by ``sb3-aen evaluate``."""
     with_starts = any(r.get("starts") for r in rows)
     headers = ["run", "backend", "physics", "episodes", "success", "final height (m)", "max height (m)",
-               "max tilt (deg)", "safety violations"] + (["perturbed starts: success"] if with_starts else [])
+               "max tilt (deg)", "safety violations", "peak handle force (N)"] + (
+                   ["perturbed starts: success"] if with_starts else [])
     lines = []
     for r in rows:
         tilt = r.get("max_tilt")
@@ -407,6 +417,7 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
             _fmt(r.get("max_height")),
             "-" if tilt is None else f"{np.degrees(tilt):.2f}",
             f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
+            "-" if r.get("peak_handle_force") is None else f"{r['peak_handle_force']:.1f}",
         ]
         if with_starts:
             line.append(_rate(r["starts"]) if r.get("starts") else "-")

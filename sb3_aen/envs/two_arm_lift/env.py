@@ -18,6 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from sb3_aen.envs.two_arm_lift.forces import HandleForces
 from sb3_aen.envs.two_arm_lift.physics import PotProperties
 from sb3_aen.envs.two_arm_lift.task import (
     ACTUATED_JOINTS,
@@ -94,6 +95,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             key = f"{scene}|{self.config.control_freq}|{self.config.physics_settings}|{self.config.grip_settings}"
             self.start_bank = StartBank(self.backend, self.config.init_noise, key)
         self.pot = PotProperties(self.backend.model, index.pot_body)
+        self.handle_forces = HandleForces(self.backend.model, self.backend.data, index.pot_body)
         self._start_rng = np.random.default_rng(self.config.seed)
         self.start_index: int | None = None  # which start of the bank the current episode began from
         self.scales = {"mass": 1.0, "friction": 1.0}
@@ -252,7 +254,12 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             return self._end_unstable(clipped)
         height, tilt, dev = self._measure()
         out: StepOutcome = evaluate_step(self.config, pot_height=height, tilt=tilt, gripper_dist_dev=dev, step=self._steps)
+        force = self.handle_forces.read()
+        norms = np.linalg.norm(force, axis=1)
         info: dict[str, Any] = {
+            "handle_force": {agent: force[i].tolist() for i, agent in enumerate(AGENTS)},
+            "handle_force_norm": {agent: float(norms[i]) for i, agent in enumerate(AGENTS)},
+            "handle_force_max": float(norms.max()),
             "pot_height": height,
             "tilt": tilt,
             "tilt_deg": float(np.degrees(tilt)),
