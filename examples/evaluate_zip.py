@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from sb3_aen.workflows import evaluate_checkpoint, evaluate_run, format_table, load_hyperparams, train_run
+from sb3_aen.workflows import evaluate_checkpoint, evaluate_run, format_table, train_run
 
 torch.set_num_threads(1)
 
@@ -36,7 +36,7 @@ for path in paths:
     if (path / "run.json").is_file():
         rows.append(evaluate_run(path, episodes=1))  # env rebuilt from the run's config
     else:
-        # a bare zip or team folder: the env comes from zoo_hyperparams/td3.yml's env_kwargs plus what is given here
-        env_kwargs = {**load_hyperparams("td3").env_kwargs, "horizon": 50}
-        rows.append(evaluate_checkpoint(path, episodes=1, env_kwargs=env_kwargs))
+        # a bare zip or team folder: the env comes from the preset's env_kwargs (zoo_hyperparams/td3.yml for a zip,
+        # aen_td3.yml for a team folder), at the task's own 200-step horizon: a shorter one would fail every lift
+        rows.append(evaluate_checkpoint(path, episodes=1))
 print(format_table(rows))

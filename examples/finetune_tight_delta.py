@@ -13,7 +13,9 @@ import gymnasium as gym
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_aen import Coordinator
 from sb3_aen.callbacks import DeltaScheduleCallback, TaskMetricsCallback
+from sb3_aen.envs.two_arm_lift import parallel_env
 from sb3_aen.td3 import TD3
 from sb3_aen.workflows import evaluate_run, finetune_run, read_run, train_run
 
@@ -39,10 +41,16 @@ for delta in (0.02, 0.015, 0.01):
     r = evaluate_run(tight, delta=delta, out="")
     print(f"delta {delta}: final height {r['final_height']:.3f} m, safety stop {bool(r['safety_violations'])}")
 
-# The callback on an ordinary SB3 model: tighten after 100 steps of this learn() call.
-env_kwargs = read_run(tight).env_kwargs  # the run's env: shared features, horizon, ...
-env = DummyVecEnv([lambda: gym.make("sb3_aen/TwoArmLift-v0", **env_kwargs)])
-model = TD3.load(f"{tight}/model.zip", env=env)
+# The callback on an ordinary SB3 model (or a team): tighten after 100 steps of this learn() call.
+info = read_run(tight)
+env_kwargs = info.env_kwargs  # the run's env: shared features, horizon, ...
 metrics = TaskMetricsCallback()
-model.learn(200, reset_num_timesteps=False, callback=[DeltaScheduleCallback({0: 0.015, 100: 0.01}), metrics])
+callbacks = [DeltaScheduleCallback({0: 0.015, 100: 0.01}), metrics]
+if info.kind == "team":  # e.g. checkpoints/aen_td3: one AENTD3 per arm, driven by the Coordinator
+    team = Coordinator.load(info.model_path, env=parallel_env(**env_kwargs))
+    team.learn(200, reset_num_timesteps=False, callback=callbacks)
+else:
+    env = DummyVecEnv([lambda: gym.make("sb3_aen/TwoArmLift-v0", **env_kwargs)])
+    model = TD3.load(info.model_path, env=env)
+    model.learn(200, reset_num_timesteps=False, callback=callbacks)
 print("deltas seen per episode:", [e["delta"] for e in metrics.episodes])

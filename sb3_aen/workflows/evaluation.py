@@ -381,7 +381,8 @@ def evaluate_checkpoint(
         policy = load_single(path, senv)
         result = evaluate_policy(policy, senv, "single", episodes, seed=seed)
         senv.close()
-    result.update(run=str(path), algo=algo, env=env, backend=backend, env_kwargs=dict(env_kwargs))
+    physics = dict(env_kwargs).get("physics", "reference") if env == "two_arm_lift" else None
+    result.update(run=str(path), algo=algo, env=env, backend=backend, physics=physics, env_kwargs=dict(env_kwargs))
     return result
 
 
