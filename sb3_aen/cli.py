@@ -118,11 +118,14 @@ def _print_run(path: Path) -> None:
     run = read_run(path)
     final = run.manifest.get("final_evaluation") or {}
     height = final.get("final_height")
+    first = run.manifest.get("first_success_timesteps")
+    wall = run.manifest.get("wall_s")
+    success = final.get("success")
     print(
-        f"run {path}: {run.algo}, {run.num_timesteps} steps in {run.manifest.get('wall_s', '?')} s; "
-        f"noise-free evaluation: success {final.get('success')}, final height "
-        f"{'-' if height is None else f'{height:.3f}'}; first noise-free success at "
-        f"{run.manifest.get('first_success_timesteps') or '-'} steps"
+        f"run {path}: {run.algo}, {run.num_timesteps} steps in {'?' if wall is None else f'{float(wall):.0f}'} s; "
+        f"noise-free evaluation: {'-' if success is None else ('lifts' if success >= 0.5 else 'does not lift')}, "
+        f"final height {'-' if height is None else f'{height:.3f} m'}; "
+        + (f"first noise-free success at {first} steps" if first else "no noise-free success yet")
     )
 
 

@@ -250,7 +250,7 @@ def test_seeds_summary(tmp_path, capsys):
     )
     assert rc == 0
     out = capsys.readouterr().out
-    assert "of 2 seeds succeed" in out
+    assert "of 2 seeds' final checkpoints succeed" in out
     summary = json.loads((tmp_path / "seeds_td3.json").read_text())
     assert summary["n"] == 2 and summary["complete"] == 2
 

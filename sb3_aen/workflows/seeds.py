@@ -237,9 +237,11 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
                         summary = write_summary()
                         if verbose:
                             row = next(r for r in summary["runs"] if r["seed"] == seed)
+                            first = row.get("first_success_timesteps")
                             print(
-                                f"seed {seed}: {row['status']}, success {row.get('success')}, "
-                                f"first noise-free success at {row.get('first_success_timesteps')} steps"
+                                f"seed {seed}: {row['status']}, final checkpoint "
+                                f"{'-' if row.get('success') is None else ('lifts' if row['success'] else 'does not lift')}, "
+                                + (f"first noise-free success at {first} steps" if first else "no noise-free success")
                             )
             except KeyboardInterrupt:
                 pool.shutdown(wait=True, cancel_futures=True)
@@ -258,7 +260,7 @@ def format_seeds_table(summary: Mapping[str, Any]) -> str:
         )
     med = summary.get("median_first_success_timesteps")
     lines.append(
-        f"{summary['algo']}: {summary['successes']} of {summary['n']} seeds succeed "
-        f"(noise-free final evaluation); median steps to first noise-free success: {'-' if med is None else int(med)}"
+        f"{summary['algo']}: {summary['successes']} of {summary['n']} seeds' final checkpoints succeed "
+        f"(noise-free evaluation); median steps to first noise-free success: {'none yet' if med is None else int(med)}"
     )
     return "\n".join(lines)
