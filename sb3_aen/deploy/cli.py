@@ -110,7 +110,8 @@ def run_export(args: argparse.Namespace) -> int:
                           extra={"run": str(Path(args.run).absolute())})
     except (CliError, ManifestError, ValueError, OSError) as exc:
         return _fail(str(exc))
-    print(f"exported {', '.join(members)} to {out}")
+    what = "the centralized policy (one graph for both arms)" if list(members) == ["team"] else ", ".join(members)
+    print(f"exported {what} to {out}")
     return 0
 
 
