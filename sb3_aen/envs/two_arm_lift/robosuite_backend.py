@@ -11,6 +11,7 @@ robosuite is imported lazily: ``import sb3_aen.envs`` stays cheap.
 from __future__ import annotations
 
 import copy
+import logging
 import os
 from dataclasses import dataclass
 
@@ -37,8 +38,14 @@ ROBOSUITE_TIMESTEP = 0.002
 def _import_robosuite():
     # numba (used by robosuite) caches into site-packages unless told otherwise; that may be read-only.
     os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "sb3_aen_numba"))
-    import robosuite
-
+    # robosuite's import logs five WARNING lines that concern setups we do not use (private macro file,
+    # robosuite_models, the GR1 robot's mink IK); they opened every command. Warnings after the import still show.
+    previous = logging.root.manager.disable
+    logging.disable(logging.WARNING)
+    try:
+        import robosuite
+    finally:
+        logging.disable(previous)
     return robosuite
 
 
