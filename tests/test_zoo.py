@@ -318,3 +318,18 @@ def test_zoo_train_defaults_to_one_torch_thread(monkeypatch):
     first, second = seen
     assert first[first.index("--num-threads") + 1] == "1"  # not torch's one-per-core default (oversubscribes)
     assert second.count("--num-threads") == 1 and second[second.index("--num-threads") + 1] == "2"
+
+
+def test_enjoy_picks_the_latest_experiment_that_has_a_model(tmp_path, capsys):
+    from sb3_aen.zoo.cli import latest_experiment_with_model
+    from sb3_aen.zoo.cli import main as zoo_main
+
+    root = tmp_path / "logs" / "aen_td3"
+    for k in (1, 2, 3):
+        (root / f"sb3_aen-CooperativeLift-v0_{k}").mkdir(parents=True)
+    (root / "sb3_aen-CooperativeLift-v0_1" / "sb3_aen-CooperativeLift-v0.zip").write_bytes(b"")
+    (root / "sb3_aen-CooperativeLift-v0_2" / "best_model.zip").write_bytes(b"")  # 3: an -optimize leftover
+    assert latest_experiment_with_model(tmp_path / "logs", "aen_td3", "sb3_aen/CooperativeLift-v0") == 1
+    assert latest_experiment_with_model(tmp_path / "logs", "aen_td3", "sb3_aen/CooperativeLift-v0", best=True) == 2
+    with pytest.raises(SystemExit, match="no trained model under"):
+        zoo_main(["enjoy", "--algo", "td3", "--env", "sb3_aen/CooperativeLift-v0", "-f", str(tmp_path / "logs")])

@@ -92,12 +92,35 @@ def _train(argv: list[str]) -> None:
     rl_zoo3.train.train()
 
 
+def latest_experiment_with_model(folder: Path, algo: str, env_id: str, best: bool = False) -> int | None:
+    """The highest experiment id under ``folder/algo/`` whose folder holds a trained model.
+
+    rl-zoo3's ``enjoy`` takes the highest id whatever it holds, and ``-optimize`` leaves model-less experiment
+    folders behind, so `train`, `-optimize`, `enjoy` in that order failed with a raw ``ValueError``."""
+    name = env_id.replace("/", "-")
+    model = "best_model.zip" if best else f"{name}.zip"
+    ids = []
+    for path in (folder / algo).glob(f"{name}_*"):
+        suffix = path.name[len(name) + 1:]
+        if suffix.isdigit() and (path / model).is_file():
+            ids.append(int(suffix))
+    return max(ids, default=None)
+
+
 def _enjoy(argv: list[str]) -> None:
     from rl_zoo3.enjoy import enjoy
 
     env_id = _option(argv, "--env") or ""
     if env_id.startswith("sb3_aen/") and not _has(argv, "--no-render"):
         argv = [*argv, "--no-render"]
+    if (_option(argv, "--exp-id") or "0") == "0" and not _has(argv, "--load-checkpoint", "--load-last-checkpoint"):
+        folder = Path(_option(argv, "-f", "--folder") or "rl-trained-agents")
+        algo = _option(argv, "--algo") or "ppo"
+        found = latest_experiment_with_model(folder, algo, env_id or "CartPole-v1", best=_has(argv, "--load-best"))
+        if found is None:
+            raise SystemExit(f"python -m sb3_aen.zoo enjoy: error: no trained model under {folder / algo} for {env_id} "
+                             "(folders left by -optimize hold none): train one first, or pass --exp-id")
+        argv = [*argv, "--exp-id", str(found)]
     sys.argv = ["python -m sb3_aen.zoo enjoy", *argv]
     enjoy()
 
