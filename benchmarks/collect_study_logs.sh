@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Copy a study's logs (no checkpoints, buffers, TensorBoard or snapshots) into the repository:
-#   bash benchmarks/collect_study_logs.sh /work/sb3_aen_study4 docs/results/study_fast
+#   bash benchmarks/collect_study_logs.sh ../sb3_aen_study4 docs/results/study_fast
 set -euo pipefail
 src=${1:?study folder}; dst=${2:?destination}
 cd "$src"
