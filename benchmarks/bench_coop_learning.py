@@ -1,6 +1,7 @@
 """Learning on the cooperative lift: AEN-TD3 against independent TD3 and centralized TD3, over several seeds.
 
 * ``AEN-TD3``: a team of AENTD3 learners (each critic sees its partners' actions as estimated by its AEN).
+* ``AEN-SAC``: a team of AENSAC learners (``--methods AEN-SAC``): the AEN's estimate in SAC's twin critics.
 * ``ITD3``: the same team with ``independent=True`` (no AEN; critics on the agent's own action only).
 * ``central TD3``: one SB3 TD3 on the centralized view (joint observation, joint action), the paper's
   upper-bound baseline that needs communication.
@@ -62,15 +63,19 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
             ret, succ = evaluate_central(model, eval_env, args.eval_episodes, seed=1000)
             checkpoints.append(ret)
         return checkpoints, ret, succ
-    team = make_team(
-        parallel_env(n_agents=args.agents),
-        "AENTD3",
-        seed=seed,
-        independent=(method == "ITD3"),
-        action_noise=NormalActionNoise(np.zeros(1), 0.2 * np.ones(1)),
-        device="cpu",
-        **HYPERPARAMS,
-    )
+    if method == "AEN-SAC":
+        # SAC explores through its own entropy-tuned Gaussian policy: no action noise; otherwise the same settings
+        team = make_team(parallel_env(n_agents=args.agents), "AENSAC", seed=seed, device="cpu", **HYPERPARAMS)
+    else:
+        team = make_team(
+            parallel_env(n_agents=args.agents),
+            "AENTD3",
+            seed=seed,
+            independent=(method == "ITD3"),
+            action_noise=NormalActionNoise(np.zeros(1), 0.2 * np.ones(1)),
+            device="cpu",
+            **HYPERPARAMS,
+        )
     eval_env = parallel_env(n_agents=args.agents)
     for k in range(args.steps // args.eval_every):
         team.learn(args.eval_every, reset_num_timesteps=(k == 0))
@@ -86,7 +91,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--eval-every", type=int, default=1000)
     parser.add_argument("--eval-episodes", type=int, default=20)
-    parser.add_argument("--methods", nargs="+", default=["AEN-TD3", "ITD3", "central TD3"])
+    parser.add_argument("--methods", nargs="+", default=["AEN-TD3", "ITD3", "central TD3"],
+                        choices=["AEN-TD3", "AEN-SAC", "ITD3", "central TD3"])
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     th.set_num_threads(args.threads)

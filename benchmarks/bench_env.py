@@ -24,7 +24,7 @@ delta = 1.0 (no safety stop: the arms are free to squeeze the pot) per physics /
 (MuJoCo's divergence warnings fired; the env then ends the episode, so each is one blown-up episode).
 
 **Learning loop** (``--learning``): env steps per second of an AEN-TD3 team (``sb3_aen.workflows.training``'s
-``build_model`` with the committed ``zoo_hyperparams/aen_td3.yml``, ``learning_starts`` overridden to 200, one
+``build_model`` with the committed ``sb3_aen/presets/aen_td3.yml``, ``learning_starts`` overridden to 200, one
 gradient step per env step after it, ``torch.set_num_threads(1)``) trained for ``--learning-steps`` steps per
 physics, one after the other (not interleaved): warm-up (scripted lift + noise, no gradient steps) and learning
 rates separately.
@@ -331,7 +331,7 @@ def stability_table(combos, episodes: int, free_episodes: int) -> None:
 
 def learning_table(combos, learning_starts: int, steps: int) -> None:
     print()
-    print(f"## learning loop: AEN-TD3 team (zoo_hyperparams/aen_td3.yml, learning_starts {learning_starts}), "
+    print(f"## learning loop: AEN-TD3 team (sb3_aen/presets/aen_td3.yml, learning_starts {learning_starts}), "
           f"{steps} env steps of learning (one gradient step per agent each), torch threads 1, run one after another")
     print()
     print("| physics / grip | warm-up steps/s (CPU) | learning steps/s (CPU) | vs reference | learning steps/s (wall) | "

@@ -1,7 +1,7 @@
 """Learning study on the two-arm lift (issue 8): centralized TD3, AEN-TD3 and ITD3 over several seeds.
 
 Built on ``sb3-aen seeds`` (:func:`sb3_aen.workflows.seeds.run_seeds`): every (algorithm, seed) is an ordinary run
-folder ``<out>/<algo>_seed<N>/`` trained with the committed ``zoo_hyperparams/<algo>.yml``. Seeds run in parallel
+folder ``<out>/<algo>_seed<N>/`` trained with the committed ``sb3_aen/presets/<algo>.yml``. Seeds run in parallel
 processes (``--jobs``, one torch thread each), interleaved across algorithms so that a study stopped early has
 comparable seeds of each. A finished seed is never rerun; an interrupted one (Ctrl-C / SIGTERM) continues from its
 checkpoint with ``--resume``, so the study can span several working sessions. It writes one table
@@ -9,6 +9,7 @@ checkpoint with ``--resume``, so the study can span several working sessions. It
 
     python benchmarks/bench_learning.py --algos aen_td3 td3 itd3 --seeds 0-2 --jobs 2 --out runs/study --resume
     python benchmarks/bench_learning.py --report --out runs/study        # table + figure from what is there
+    python benchmarks/bench_learning.py --seeds 0-9 --ray HEAD:6379 --out /shared/study --resume   # Ray (docs/cluster.md)
     python benchmarks/bench_learning.py ... --set aen_objective=q+observed --tag observed   # a variant, own folders
     python benchmarks/bench_learning.py --finetune BASE_RUN FINETUNED_RUN   # violation rates before / after
     python benchmarks/bench_learning.py --compare paper=RUN_A observed=RUN_B --figure variants.png
@@ -37,6 +38,16 @@ def _study_dirs(out: Path, algo: str, tag: str) -> Path:
 
 
 def run_study(args: argparse.Namespace) -> None:
+    if args.ray is not None:
+        from sb3_aen.workflows.cluster import ray_session
+
+        with ray_session(None if args.ray is True else args.ray):  # one driver connection for the whole study
+            _run_study(args)
+    else:
+        _run_study(args)
+
+
+def _run_study(args: argparse.Namespace) -> None:
     out = Path(args.out)
     seeds = parse_seeds(args.seeds)
     tasks = [(algo, s) for s in seeds for algo in args.algos]  # interleaved: seed 0 of each first
@@ -54,13 +65,23 @@ def run_study(args: argparse.Namespace) -> None:
             eval_freq=args.eval_freq,
             snapshot_freq=args.snapshot_freq,
             verbose=1,
+            ray=args.ray,
+            ray_cpus=args.ray_cpus,
         )
 
-    # Threads only wait: each run_seeds call trains in its own (spawned) process.
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        for result in pool.map(one, tasks):
-            row = result["runs"][0]
-            print(f"{result['algo']} seed {row['seed']}: {row['status']} success={row.get('success')}", flush=True)
+    # Threads only wait: each run_seeds call trains in its own (spawned) process, or a Ray task; with Ray all are
+    # submitted at once (in the interleaved order) and the cluster's CPUs decide how many run.
+    with ThreadPoolExecutor(max_workers=len(tasks) if args.ray is not None else args.jobs) as pool:
+        try:
+            for result in pool.map(one, tasks):
+                row = result["runs"][0]
+                print(f"{result['algo']} seed {row['seed']}: {row['status']} success={row.get('success')}", flush=True)
+        except KeyboardInterrupt:
+            if args.ray is not None:  # remote seeds get no SIGINT from this terminal: stop them (checkpoints)
+                from sb3_aen.workflows.cluster import cancel_all
+
+                cancel_all()
+            raise
 
 
 def _eval_rows(run_dir: Path) -> list[dict[str, Any]]:
@@ -348,7 +369,10 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["aen_td3", "td3", "itd3"], choices=sorted(LABELS))
     parser.add_argument("--seeds", default="0-2", help="e.g. 0-2 or 0,3,5-9")
-    parser.add_argument("--jobs", type=int, default=2, help="parallel training processes (one per core)")
+    parser.add_argument("--jobs", type=int, default=2, help="parallel training processes (one per core; not with --ray)")
+    parser.add_argument("--ray", nargs="?", const=True, default=None, metavar="ADDRESS",
+                        help="each (algorithm, seed) a task on a Ray cluster (as sb3-aen seeds --ray; docs/cluster.md)")
+    parser.add_argument("--ray-cpus", type=float, default=1.0, metavar="N", help="CPUs Ray reserves per seed (default 1)")
     parser.add_argument("--timesteps", type=int, default=150_000)
     parser.add_argument("--eval-freq", type=int, default=5000)
     parser.add_argument("--judge-physics", choices=("reference", "fast"), default=None,

@@ -65,7 +65,7 @@ def run_policy_steps(run_dir: str) -> list[tuple[float, float]]:
     out = []
     if run.kind == "team":
         obs, _ = env.reset(seed=0)
-        shared_on = getattr(policy, "_shared_on", False)
+        shared_on = getattr(policy, "uses_shared_features", False)
         while env.agents:
             shared = np.asarray(env.shared_observation(), dtype=np.float32) if shared_on else None
             obs, _, _, _, infos = env.step(policy.predict(obs, deterministic=True, shared_obs=shared))

@@ -96,7 +96,7 @@ def replay(run_dir: str) -> None:
     index, data = lift.backend.index, lift.backend.data
     for step in range(1, lift.config.horizon + 1):
         if team:
-            shared = np.asarray(lift.shared_observation(), dtype=np.float32) if policy._shared_on else None
+            shared = np.asarray(lift.shared_observation(), dtype=np.float32) if policy.uses_shared_features else None
             obs, _, terms, truncs, infos = env.step(policy.predict(obs, deterministic=True, shared_obs=shared))
             info, done = infos["left"], any(terms.values()) or any(truncs.values())
         else:
@@ -204,7 +204,7 @@ def _replay_one(env, lift, policy, team: bool, grip, run_label: str, physics: st
     terminated = False
     for step in range(1, lift.config.horizon + 1):
         if team:
-            shared = np.asarray(lift.shared_observation(), dtype=np.float32) if policy._shared_on else None
+            shared = np.asarray(lift.shared_observation(), dtype=np.float32) if policy.uses_shared_features else None
             actions = policy.predict(obs, deterministic=True, shared_obs=shared)
             obs, _, terms, truncs, infos = env.step(actions)
             info, done = infos["left"], any(terms.values()) or any(truncs.values())

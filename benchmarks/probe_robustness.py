@@ -83,7 +83,7 @@ class PolicyWrapper:
 
     Subclasses override :meth:`observe` (what the policy sees) and/or :meth:`act` (what the env gets), and
     :meth:`reset`, which must be called before every episode (``run_episodes`` does).
-    Other attributes (``models``, ``_shared_on``, ``observation_space``...) are the wrapped policy's.
+    Other attributes (``models``, ``uses_shared_features``, ``observation_space``...) are the wrapped policy's.
     """
 
     def __init__(self, policy: Any, kind: str | None = None) -> None:

@@ -36,7 +36,7 @@ for path in paths:
     if (path / "run.json").is_file():
         rows.append(evaluate_run(path, episodes=1))  # env rebuilt from the run's config
     else:
-        # a bare zip or team folder: the env comes from the preset's env_kwargs (zoo_hyperparams/td3.yml for a zip,
+        # a bare zip or team folder: the env comes from the preset's env_kwargs (sb3_aen/presets/td3.yml for a zip,
         # aen_td3.yml for a team folder), at the task's own 200-step horizon: a shorter one would fail every lift
         rows.append(evaluate_checkpoint(path, episodes=1))
 print(format_table(rows))

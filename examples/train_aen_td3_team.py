@@ -24,7 +24,7 @@ parser.add_argument("--timesteps", type=int, default=600)
 parser.add_argument("--out", default="runs/example_aen_td3")
 args = parser.parse_args()
 
-# 1. The workflow: hyperparameters from zoo_hyperparams/aen_td3.yml, overridden where given.
+# 1. The workflow: hyperparameters from the preset sb3_aen/presets/aen_td3.yml, overridden where given.
 run = train_run(
     "aen_td3",
     seed=0,

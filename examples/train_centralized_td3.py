@@ -1,6 +1,6 @@
 """Train the paper's centralized TD3 baseline on the two-arm lift (joint view ``sb3_aen/TwoArmLift-v0``).
 
-The hyperparameters come from ``zoo_hyperparams/td3.yml`` (rl-zoo3 format); anything passed here overrides
+The hyperparameters come from the preset ``sb3_aen/presets/td3.yml`` (rl-zoo3 format); anything passed here overrides
 them. The budget below is a smoke run (about a minute on 2 cores); the paper-scale run is
 ``timesteps=150_000`` (or ``sb3-aen train --algo td3 --seed 0``).
 

@@ -244,11 +244,16 @@ def _video(args: argparse.Namespace) -> int:
 def _seeds(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.seeds import format_seeds_table, run_seeds
 
+    if args.ray is not None and args.jobs != 1:
+        return _fail("--jobs is for local processes; with --ray the cluster runs as many seeds at once as its CPUs "
+                     "allow (--ray-cpus each)")
     summary = run_seeds(
         args.algo,
         args.seeds,
         args.out,
         jobs=args.jobs,
+        ray=args.ray,
+        ray_cpus=args.ray_cpus,
         timesteps=args.timesteps,
         resume=args.resume,
         backend=args.backend,
@@ -273,7 +278,7 @@ def _share(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from sb3_aen.workflows.demo import run_demo
+    from sb3_aen.demo import run_demo
 
     report = run_demo(args.out, quick=args.quick, overwrite=args.overwrite)
     print(f"demo finished in {report['wall_s']:.0f} s; everything is in {args.out} (start with {args.out}/README.md)")
@@ -340,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train a run and write its folder: the checkpoint (model.zip for td3, team/ for a team), "
         "run.json, the resolved config (config.json, config.yml), episodes.csv, evaluations.csv/json "
         "(periodic noise-free evaluations) and TensorBoard logs (tb/). Hyperparameters come from "
-        "zoo_hyperparams/<algo>.yml (rl-zoo3 format); --set overrides single keys.",
+        "sb3_aen/presets/<algo>.yml (rl-zoo3 format); --set overrides single keys.",
     )
     p.add_argument(
         "--algo",
@@ -359,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-envs", type=_positive_int, default=None, help="parallel envs in subprocesses (td3 only)")
     p.add_argument("--out", help="run folder (default runs/<algo>_seed<N>)")
-    p.add_argument("--hyperparams", metavar="FILE", help="rl-zoo3 hyperparameter file (default zoo_hyperparams/<algo>.yml)")
+    p.add_argument("--hyperparams", metavar="FILE", help="rl-zoo3 hyperparameter file (default sb3_aen/presets/<algo>.yml)")
     p.add_argument(
         "--set",
         nargs="+",
@@ -472,7 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "seeds",
         help="several seeds in parallel processes, one summary (successes out of N)",
-        description="Train --algo for each seed, --jobs processes at a time. Each seed is a run folder "
+        description="Train --algo for each seed, --jobs processes at a time (or as tasks on a Ray cluster with "
+        "--ray, docs/cluster.md). Each seed is a run folder "
         "OUT/<algo>_seed<N>; OUT/seeds_<algo>.json is updated whenever a seed finishes. --resume skips "
         "finished seeds and continues interrupted ones.",
     )
@@ -488,6 +494,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[])
     p.add_argument("--eval-freq", type=int, default=5000)
     p.add_argument("--eval-episodes", type=_positive_int, default=1)
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="ADDRESS",
+        help="run each seed as a task on a Ray cluster (head:6379, auto, local; alone: RAY_ADDRESS or the cluster "
+        "on this machine, else a local one); OUT must be a folder every node sees. Needs pip install -e "
+        "'.[cluster]' (docs/cluster.md)",
+    )
+    p.add_argument("--ray-cpus", type=float, default=1.0, metavar="N", help="CPUs Ray reserves per seed (default 1)")
     p.set_defaults(func=_seeds)
 
     p = sub.add_parser(

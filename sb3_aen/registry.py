@@ -1,11 +1,11 @@
 """The one table of sb3-aen's algorithms, read by the CLI, ``make_team``, the workflows, the zoo and export.
 
 Adding an algorithm is one :class:`AlgorithmSpec` here plus its own files (its class, its preset
-``zoo_hyperparams/<name>.yml``). Classes are named as
+``sb3_aen/presets/<name>.yml``). Classes are named as
 ``"module:attribute"`` strings and imported on demand, so reading the table imports neither torch nor SB3.
 
 Adding AEN-SAC was: the ``aen_sac`` line below, ``sb3_aen/aen_sac/`` (class and policy) and
-``zoo_hyperparams/aen_sac.yml``.
+``sb3_aen/presets/aen_sac.yml``.
 """
 
 from __future__ import annotations
@@ -25,12 +25,13 @@ class AlgorithmSpec:
     :param cls: ``"module:Class"`` of the SB3 algorithm each model is (``sb3_aen.aen_sac:AENSAC``).
     :param kind: ``"team"`` (one model per agent through :func:`~sb3_aen.multiagent.make_team`) or
         ``"single"`` (one model on the centralized joint view).
-    :param preset: the hyperparameter file's name in ``zoo_hyperparams/``.
+    :param preset: the hyperparameter file's name in ``sb3_aen/presets/`` (package data, :mod:`sb3_aen.presets`).
     :param label: how plots and tables name it.
     :param team_name: the name :func:`~sb3_aen.multiagent.make_team` knows it by (team algorithms).
     :param kwargs: constructor arguments the name implies (ITD3 is AENTD3 with ``independent=True``).
-    :param zoo_cls: ``"module:Class"`` registered into rl-zoo3 under ``name`` (default: ``cls`` for a single
-        algorithm, :func:`sb3_aen.zoo.team_facade.team_facade` of ``team_name`` for a team one).
+    :param zoo_cls: ``"module:Class"`` registered into rl-zoo3 (default: ``cls`` for a single algorithm,
+        :func:`sb3_aen.zoo.team_facade.team_facade` of ``team_name`` for a team one; see
+        :func:`sb3_aen.zoo.registration.zoo_class`: the zoo layer reads this table, never the other way round).
     """
 
     name: str
@@ -44,17 +45,6 @@ class AlgorithmSpec:
 
     def load(self) -> type:
         """The algorithm class."""
-        return import_object(self.cls)
-
-    def load_zoo(self) -> type:
-        """The class rl-zoo3 trains under :attr:`name` (a team algorithm without ``zoo_cls``: a generic facade)."""
-        if self.zoo_cls is not None:
-            return import_object(self.zoo_cls)
-        if self.kind == TEAM:
-            # imported here: the zoo layer (rl-zoo3's stack) is optional for the rest of sb3-aen
-            from sb3_aen.zoo.team_facade import team_facade
-
-            return team_facade(self.team_name or self.name.upper())
         return import_object(self.cls)
 
 

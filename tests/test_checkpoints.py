@@ -12,7 +12,8 @@ import pytest
 from sb3_aen.workflows import train_run
 from sb3_aen.workflows import checkpoints as ckpt
 from sb3_aen.workflows.runs import RunError, read_run
-from sb3_aen.workflows.training import _load_for_training, resume_run, save_model
+from sb3_aen.td3 import TD3
+from sb3_aen.workflows.training import resume_run, save_model
 from sb3_aen.workflows.envs import make_single_env
 
 SMALL = {"learning_starts": 20, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
@@ -24,7 +25,7 @@ def interrupted_single_run(tmp_path: Path) -> tuple[Path, object]:
     manifest = json.loads((run / "run.json").read_text())
     manifest.update(status="interrupted", timesteps=60, num_timesteps=40)
     (run / "run.json").write_text(json.dumps(manifest))
-    model = _load_for_training(read_run(run), make_single_env("cooperative", "mujoco", {}), "single", replay_buffer=False)
+    model = TD3.load(read_run(run).model_path, env=make_single_env("cooperative", "mujoco", {}), device="cpu")
     return run, model
 
 

@@ -195,7 +195,7 @@ def test_deploy_logs_are_a_fresh_folder_replaced_only_when_it_is_a_deploy_output
 
 def test_demo_never_deletes_a_folder_that_is_not_a_demo(tmp_path):
     from sb3_aen.workflows.config import ConfigError
-    from sb3_aen.workflows.demo import run_demo
+    from sb3_aen.demo import run_demo
 
     (tmp_path / "todo.txt").write_text("keep me")
     with pytest.raises(ConfigError, match="not an earlier demo folder"):

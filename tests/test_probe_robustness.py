@@ -22,7 +22,7 @@ class RecordingTeam:
     """A Coordinator stand-in: records what it is shown, acts with a counter."""
 
     models = {"left": None, "right": None}
-    _shared_on = True
+    uses_shared_features = True
 
     def __init__(self) -> None:
         self.seen: list = []
@@ -58,7 +58,7 @@ def test_joint_noise_perturbs_the_joint_angles_by_sigma_and_is_reproducible(prob
     shared = np.array([0.87, 0.01, 0.1], dtype=np.float32)
     team = RecordingTeam()
     noisy = probe.JointNoise(team, sigma, seed=3)
-    assert noisy.models is team.models and noisy._shared_on  # still looks like a team to rollout_team
+    assert noisy.models is team.models and noisy.uses_shared_features  # still looks like a team to rollout_team
     noisy.reset(0)
     for _ in range(400):
         noisy.predict(obs, shared_obs=shared)

@@ -3,10 +3,16 @@ the zoo and export; AEN-SAC is reachable from all of them through its registry l
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from sb3_aen import AENSAC, AENTD3, registry
+from sb3_aen import AENSAC, AENTD3, presets, registry
 from sb3_aen.envs.cooperative import parallel_env
 from sb3_aen.multiagent import make_team, resolve_algorithm
 from sb3_aen.workflows import config as cfgmod
@@ -19,6 +25,7 @@ def test_every_consumer_reads_the_registry():
         assert cfgmod.ALGOS[spec.name]["kind"] == spec.kind and cfgmod.ALGOS[spec.name]["label"] == spec.label
         assert cfgmod.model_class(spec.name) is spec.load()
         assert (cfgmod.hyperparams_dir() / spec.preset).is_file(), spec.preset
+        assert cfgmod.load_hyperparams(spec.name).source == str(presets.path(spec.preset))
     assert cfgmod.model_class("aen_sac") is AENSAC and cfgmod.model_class("itd3") is AENTD3
     assert resolve_algorithm("AENSAC") == (AENSAC, {})
     assert resolve_algorithm("itd3") == (AENTD3, {"independent": True})
@@ -41,11 +48,13 @@ def test_make_team_builds_aen_sac_learners_that_train():
 
 
 def test_zoo_registers_aen_sac_as_a_team_facade():
-    from sb3_aen.zoo.registration import ZOO_ALGOS, zoo_algorithms
+    from sb3_aen.zoo.registration import ZOO_ALGOS, spec_of, zoo_algorithms
     from sb3_aen.zoo.team_facade import AENTeam, team_facade
 
     algos = zoo_algorithms()
-    assert ZOO_ALGOS == tuple(spec.name for spec in registry.REGISTRY)
+    # every registry entry under its own name, but td3 (rl-zoo3's own name): ours is centralized_td3
+    assert ZOO_ALGOS == ("aen_td3", "itd3", "aen_sac", "centralized_td3") == tuple(algos)
+    assert [spec_of(name) for name in ZOO_ALGOS] == list(registry.REGISTRY) and spec_of("td3") is None
     assert issubclass(algos["aen_sac"], AENTeam) and algos["aen_sac"].algorithm == "AENSAC"
     assert algos["aen_sac"] is team_facade("AENSAC") and algos["aen_td3"] is AENTeam
 
@@ -62,3 +71,48 @@ def test_export_knows_an_aen_sac_zip(tmp_path):
     assert (out / f"{agent}.onnx").is_file()
     obs = np.zeros((1, model.observation_space.shape[0]), dtype=np.float32)
     assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= model.action_space.high)
+
+
+# -- the presets are package data ----------------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_preset_is_a_resource_of_the_package():
+    from importlib import resources
+
+    shipped = {entry.name for entry in resources.files("sb3_aen.presets").iterdir()}
+    assert {spec.preset for spec in registry.REGISTRY} <= shipped
+    assert presets.names() == sorted(name for name in shipped if name.endswith(".yml"))
+    assert presets.path("aen_td3") == presets.path("aen_td3.yml") == presets.directory() / "aen_td3.yml"
+    with pytest.raises(FileNotFoundError, match=r"no preset nope\.yml .*aen_td3\.yml"):
+        presets.path("nope")
+
+
+def test_the_checkout_keeps_zoo_hyperparams_as_a_link_to_the_presets():
+    """Older command lines (``-conf zoo_hyperparams/aen_td3.yml``) and run folders name the old location."""
+    old = ROOT / "zoo_hyperparams"
+    if not old.is_dir():
+        pytest.skip("not a source checkout with symbolic links")
+    for name in presets.names():
+        assert (old / name).samefile(presets.path(name)), name
+
+
+def test_a_built_wheel_ships_every_preset(tmp_path):
+    """``pip wheel`` of a copy of the project (the checkout stays clean), without build isolation (offline)."""
+    setuptools = pytest.importorskip("setuptools")
+    if tuple(int(x) for x in setuptools.__version__.split(".")[:2]) < (70, 1):
+        pytest.importorskip("wheel")  # bdist_wheel is part of setuptools from 70.1
+    src = tmp_path / "src"
+    shutil.copytree(ROOT / "sb3_aen", src / "sb3_aen", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for name in ("setup.cfg", "pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    out = tmp_path / "dist"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(src)],
+        check=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    (wheel,) = out.glob("sb3_aen-*.whl")
+    files = set(zipfile.ZipFile(wheel).namelist())
+    for spec in registry.REGISTRY:
+        assert f"sb3_aen/presets/{spec.preset}" in files, spec.preset
+    assert {f"sb3_aen/presets/{name}" for name in presets.names()} <= files

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_aen.workflows import config as cfgmod
 from sb3_aen.workflows.config import ConfigError, load_hyperparams, parse_overrides
@@ -303,26 +305,41 @@ def test_seeds_run_in_parallel_and_resume_skips_finished_seeds(tmp_path):
     assert (tmp_path / "aen_td3_seed1" / "team" / "agent_0.zip").is_file()
 
 
-def test_resume_an_interrupted_run(tmp_path, monkeypatch):
+class _SignalAt(BaseCallback):
+    """Sends this process a real signal at step ``at``: the one interrupt path, as a scheduler's SIGTERM takes it."""
+
+    def __init__(self, at: int, signum: int = signal.SIGTERM) -> None:
+        super().__init__()
+        self.at, self.signum, self.sent = at, signum, False
+
+    def _on_step(self) -> bool:
+        if not self.sent and self.num_timesteps >= self.at:
+            self.sent = True
+            os.kill(os.getpid(), self.signum)
+        return True
+
+
+@pytest.mark.parametrize("algo,signum", [("td3", signal.SIGTERM), ("aen_td3", signal.SIGINT)])
+def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
+    """A real SIGTERM / Ctrl-C stops either kind of learner at a step boundary with a resumable checkpoint."""
+    from sb3_aen.common.interrupts import TrainingInterrupted
     from sb3_aen.workflows import training
     from sb3_aen.workflows.training import TrainingStopped, resume_run
 
-    calls = {"n": 0}
-    real = training._learn
+    real = training._callbacks
 
-    def interrupted_once(model, kind, timesteps, callbacks, run_dir, progress_bar, reset):
-        if calls["n"] == 0:
-            calls["n"] += 1
-            real(model, kind, timesteps // 2, callbacks, run_dir, progress_bar, reset)
-            training.save_model(model, kind, run_dir, replay_buffer=True)
-            raise TrainingStopped(run_dir)
-        return real(model, kind, timesteps, callbacks, run_dir, progress_bar, reset)
+    def with_signal(*args, **kwargs):
+        cbs, evaluator = real(*args, **kwargs)
+        return [*cbs, _SignalAt(40, signum)], evaluator
 
-    monkeypatch.setattr(training, "_learn", interrupted_once)
-    with pytest.raises(TrainingStopped):
-        train_run("td3", 0, 80, tmp_path / "r", eval_freq=0, **COOP)
+    monkeypatch.setattr(training, "_callbacks", with_signal)
+    with pytest.raises(TrainingStopped) as stopped:
+        train_run(algo, 0, 80, tmp_path / "r", eval_freq=0, **COOP)
+    assert isinstance(stopped.value, TrainingInterrupted) and stopped.value.signum == signum
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
     run = read_run(tmp_path / "r")
     assert run.status == "interrupted" and run.num_timesteps == 40
+    monkeypatch.setattr(training, "_callbacks", real)
     resume_run(tmp_path / "r", eval_freq=0)
     run = read_run(tmp_path / "r")
     assert run.status == "complete" and run.num_timesteps == 80
@@ -354,7 +371,7 @@ def test_share_run_drops_buffers_and_machine_paths_and_still_evaluates(runs, tmp
             if f.is_file() and f.suffix in (".json", ".yml", ".csv"):
                 assert str(runs["root"]) not in f.read_text(), f
         config = json.loads((out / "config.json").read_text())
-        assert config["hyperparams_file"] == f"zoo_hyperparams/{read_run(src).algo}.yml"
+        assert config["hyperparams_file"] == f"sb3_aen/presets/{read_run(src).algo}.yml"
         recorded = json.dumps(config)
         assert str(tmp_path) not in recorded and str(runs["root"]) not in recorded
         for z in out.rglob("*.zip"):

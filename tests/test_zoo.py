@@ -75,11 +75,41 @@ def test_register_puts_algorithms_samplers_converters_and_env_ids_into_rl_zoo3()
     sb3_aen.zoo.register()  # idempotent
     assert utils.ALGOS["aen_td3"] is AENTeam
     assert utils.ALGOS["itd3"] is ITD3Team
-    assert utils.ALGOS["td3"] is sb3_aen.TD3
-    for algo in ("aen_td3", "itd3", "td3"):
+    assert utils.ALGOS["centralized_td3"] is sb3_aen.TD3
+    for algo in ("aen_td3", "itd3", "aen_sac", "centralized_td3"):
         assert hyperparams_opt.HYPERPARAMS_SAMPLER[algo] is sample_aen_td3_params
         assert hyperparams_opt.HYPERPARAMS_CONVERTER[algo] is convert_aen_td3_params
     assert COOPERATIVE_LIFT_ID in gym.registry and "sb3_aen/TwoArmLift-v0" in gym.registry
+
+
+def test_register_only_adds_to_rl_zoo3s_tables(monkeypatch):
+    """rl-zoo3's own entries (its td3 included) are the same objects after register(); ours only add keys."""
+    from rl_zoo3 import hyperparams_opt, utils
+    from stable_baselines3 import TD3 as SB3TD3
+
+    tables = (utils.ALGOS, hyperparams_opt.HYPERPARAMS_SAMPLER, hyperparams_opt.HYPERPARAMS_CONVERTER)
+    ours = set(sb3_aen.zoo.ZOO_ALGOS)
+    for table in tables:  # rl-zoo3's tables as they are without sb3-aen
+        for name in ours & set(table):
+            monkeypatch.delitem(table, name)
+    before = [dict(table) for table in tables]
+    sb3_aen.zoo.register()
+    sb3_aen.zoo.register()
+    for table, original in zip(tables, before):
+        assert set(table) == set(original) | ours
+        assert all(table[name] is obj for name, obj in original.items())
+    assert utils.ALGOS["td3"] is SB3TD3 and hyperparams_opt.HYPERPARAMS_SAMPLER["td3"] is hyperparams_opt.sample_td3_params
+
+
+def test_register_refuses_to_replace_an_entry_of_another_object(monkeypatch):
+    from rl_zoo3 import hyperparams_opt, utils
+
+    sb3_aen.zoo.register()
+    monkeypatch.setitem(hyperparams_opt.HYPERPARAMS_CONVERTER, "itd3", lambda params: params)
+    monkeypatch.delitem(utils.ALGOS, "aen_td3")
+    with pytest.raises(RuntimeError, match=r"HYPERPARAMS_CONVERTER already has itd3 .*never replaces"):
+        sb3_aen.zoo.register()
+    assert "aen_td3" not in utils.ALGOS  # nothing was changed: every table is checked first
 
 
 def test_sampler_and_converter_give_the_same_hyperparameters():
@@ -259,9 +289,9 @@ def test_zoo_trains_the_centralized_td3_baseline(tmp_path: Path, conf_file: Path
     from stable_baselines3 import TD3 as SB3TD3
 
     logs = tmp_path / "logs"
-    zoo_main(["train", "--algo", "td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file), "-f", str(logs),
-              "-n", "100", "--eval-freq", "-1", "--seed", "0", "--num-threads", "1"])  # fmt: skip
-    final = _run_dir(logs, "td3") / "sb3_aen-CooperativeLift-v0.zip"
+    zoo_main(["train", "--algo", "centralized_td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file),
+              "-f", str(logs), "-n", "100", "--eval-freq", "-1", "--seed", "0", "--num-threads", "1"])  # fmt: skip
+    final = _run_dir(logs, "centralized_td3") / "sb3_aen-CooperativeLift-v0.zip"
     model = sb3_aen.TD3.load(final)
     assert model.warmup_action_std == 0.3 and model.observation_space.shape == (6,)
     assert isinstance(SB3TD3.load(final), SB3TD3)  # an ordinary TD3 zip
@@ -318,6 +348,30 @@ def test_zoo_train_defaults_to_one_torch_thread(monkeypatch):
     first, second = seen
     assert first[first.index("--num-threads") + 1] == "1"  # not torch's one-per-core default (oversubscribes)
     assert second.count("--num-threads") == 1 and second[second.index("--num-threads") + 1] == "2"
+
+
+def test_zoo_train_reads_our_presets_for_our_algorithms_only(monkeypatch):
+    import rl_zoo3
+    import rl_zoo3.train
+
+    from sb3_aen import presets
+
+    seen = []
+    monkeypatch.setattr(rl_zoo3.train, "train", lambda: seen.append(list(sys.argv)))
+
+    def conf(algo: str, env_id: str) -> str | None:
+        zoo_main(["train", "--algo", algo, "--env", env_id])
+        argv = seen.pop()
+        return argv[argv.index("--conf-file") + 1] if "--conf-file" in argv else None
+
+    assert conf("aen_td3", COOPERATIVE_LIFT_ID) == str(presets.path("aen_td3.yml"))
+    assert conf("aen_sac", "sb3_aen/TwoArmLift-v0") == str(presets.path("aen_sac.yml"))
+    assert conf("centralized_td3", "sb3_aen/TwoArmLift-v0") == str(presets.path("td3.yml"))
+    # our TD3 on an env our preset does not list: rl-zoo3's own td3 hyperparameters (SB3's TD3 arguments fit it)
+    assert conf("centralized_td3", "Pendulum-v1") == str(Path(rl_zoo3.__file__).resolve().parent / "hyperparams" / "td3.yml")
+    assert conf("td3", "Pendulum-v1") is None  # rl-zoo3's td3: rl-zoo3's own file, as `python -m rl_zoo3.train`
+    with pytest.raises(SystemExit, match="--algo centralized_td3"):  # rl-zoo3's td3 knows none of our envs
+        zoo_main(["train", "--algo", "td3", "--env", "sb3_aen/TwoArmLift-v0"])
 
 
 def test_enjoy_picks_the_latest_experiment_that_has_a_model(tmp_path, capsys):

@@ -1,7 +1,7 @@
 """Distributed tuning: two ``python -m sb3_aen.zoo train -optimize`` worker processes share one Optuna study.
 
 Each worker runs one tiny trial of ``aen_td3`` on the fast cooperative lift, with the default hyperparameter
-file (``zoo_hyperparams/aen_td3.yml``, no ``--conf-file``); both write to the same storage: a journal file
+file (the preset ``sb3_aen/presets/aen_td3.yml``, no ``--conf-file``); both write to the same storage: a journal file
 (``*.log``, rl-zoo3 opens it as ``optuna.storages.JournalStorage``) or an RDB URL (sqlite here; PostgreSQL
 works the same across machines, see docs/zoo.md).
 """

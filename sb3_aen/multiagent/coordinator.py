@@ -8,22 +8,16 @@ coordinator runs that same loop body itself, calling each model's own hooks in S
 ``train_freq`` / ``gradient_steps`` / ``learning_starts``). Each model therefore keeps its own
 ``num_timesteps``, replay buffer, logger, callbacks and zip, and an AENTD3 model's ``_store_transition``
 stores its a^o exactly as it does under ``model.learn()``.
+
+This module is the loop only. Team checkpoints (the on-disk format) are :mod:`sb3_aen.multiagent.checkpoint`;
+the AEN's error against the partners' true actions, which only the team can measure, is a per-agent callback
+(:mod:`sb3_aen.multiagent.diagnostics`) that the loop adds to every model with an AEN.
 """
 
 from __future__ import annotations
 
-import importlib
-import json
 import os
-import platform
-import shutil
-import signal
-import sys
-import tempfile
-import threading
 import time
-import uuid
-from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -37,33 +31,11 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
 from sb3_aen.aen_td3.layout import ObservationLayout
-from sb3_aen.common.files import as_created
+from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
+from sb3_aen.multiagent import checkpoint
+from sb3_aen.multiagent.checkpoint import import_qualname as _import_qualname  # noqa: F401 - sb3_aen.workflows.evaluation imports it
+from sb3_aen.multiagent.diagnostics import AENErrorCallback, has_aen
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
-
-MANIFEST = "manifest.json"
-MANIFEST_FORMAT = "sb3_aen.team"
-MANIFEST_VERSION = 1
-# Steps of (observation, true partner action) kept per agent for the aen/mse_vs_true diagnostic; it is
-# evaluated in one batch when the agent dumps its logs, so the per-step cost is two list appends.
-_AEN_DIAG_WINDOW = 2048
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Raised by :meth:`Coordinator.learn` after a Ctrl-C or SIGTERM, once the team stopped at a step boundary.
-
-    It is a ``KeyboardInterrupt``, so scripts that already handle Ctrl-C keep working.
-
-    :param signum: the signal that stopped training.
-    :param checkpoint_dir: where the resumable team checkpoint was written (``None`` if no
-        ``checkpoint_dir`` was given to ``learn``).
-    """
-
-    def __init__(self, signum: int, checkpoint_dir: str | None) -> None:
-        name = signal.Signals(signum).name
-        where = f"; resumable checkpoint in {checkpoint_dir}" if checkpoint_dir else " (no checkpoint_dir was given)"
-        super().__init__(f"training stopped by {name}{where}")
-        self.signum = signum
-        self.checkpoint_dir = checkpoint_dir
 
 
 class _TeamLogger(Logger):
@@ -117,54 +89,21 @@ class _JointStep(NamedTuple):
 class _AgentState:
     """Per-agent bookkeeping of one ``learn`` call: what SB3 keeps in ``collect_rollouts``' local variables."""
 
-    __slots__ = (
-        "callback", "diag_obs", "diag_true", "ep_len", "ep_return", "episodes", "rollout_open", "steps", "track_aen",
-    )
+    __slots__ = ("callback", "ep_len", "ep_return", "episodes", "rollout_open", "steps")
 
-    def __init__(self, callback: BaseCallback, track_aen: bool) -> None:
+    def __init__(self, callback: BaseCallback) -> None:
         self.callback = callback
-        self.track_aen = track_aen
         self.rollout_open = False
         self.steps = 0
         self.episodes = 0
         self.ep_return = 0.0
         self.ep_len = 0
-        self.diag_obs: deque[np.ndarray] = deque(maxlen=_AEN_DIAG_WINDOW)
-        self.diag_true: deque[np.ndarray] = deque(maxlen=_AEN_DIAG_WINDOW)
 
 
 def _note(exc: BaseException, text: str) -> None:
     # Keep the original exception (type, message, traceback) and only add where it happened.
     if hasattr(exc, "add_note"):
         exc.add_note(text)
-
-
-def _qualname(obj: type) -> str:
-    return f"{obj.__module__}:{obj.__qualname__}"
-
-
-def _import_qualname(path: str) -> Any:
-    module, _, name = path.partition(":")
-    obj: Any = importlib.import_module(module)
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for name in ("sb3_aen", "stable_baselines3", "torch", "gymnasium", "pettingzoo", "numpy"):
-        try:
-            mod = importlib.import_module(name)
-            out[name] = str(getattr(mod, "__version__", "unknown"))
-        except ImportError:  # pragma: no cover - all are dependencies
-            pass
-    return out
-
-
-def _safe_filename(agent: str) -> str:
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in agent)
-    return safe or "agent"
 
 
 class Coordinator:
@@ -200,7 +139,7 @@ class Coordinator:
         self.specs: dict[str, AgentViewSpec] = make_view_specs(env, include_shared=include_shared)
         self.agents: list[str] = list(self.specs)
         self.models: dict[str, BaseAlgorithm] = self._check_models(models)
-        self._shared_on = bool(self.specs[self.agents[0]].layout.shared)
+        self._uses_shared = bool(self.specs[self.agents[0]].layout.shared)
         for agent, model in self.models.items():
             spec = self.specs[agent]
             model.env = AgentVecEnv(spec, self, model.observation_space, model.action_space)
@@ -213,7 +152,7 @@ class Coordinator:
         self._last_joint_obs: dict[str, np.ndarray] | None = None
         self._last_shared: np.ndarray | None = None
         self._seed_pending = seed is not None
-        self._interrupt_signum: int | None = None
+        self._stop = StopRequest()  # Ctrl-C / SIGTERM requests, while learn() runs
         self._stage: tuple[str, str | None] = ("start", None)
         self._t_start = time.time()
         self._logger = _TeamLogger(self)
@@ -276,6 +215,15 @@ class Coordinator:
                 f"actions {list(spec.partners)} in the env {spec.partner_action_space}"
             )
 
+    @property
+    def uses_shared_features(self) -> bool:
+        """Whether the agents' views include the env's shared features (the env has some and ``include_shared``).
+
+        Then every observation a model sees ends with ``env.shared_observation()``: an evaluation loop on its
+        own env passes that as ``predict(..., shared_obs=...)``.
+        """
+        return self._uses_shared
+
     # -- the SB3 "model" face that team-level callbacks see --------------------------------------------
     @property
     def logger(self) -> Logger:
@@ -288,7 +236,7 @@ class Coordinator:
 
     # -- views ----------------------------------------------------------------------------------------
     def _shared_now(self, env: Any = None) -> np.ndarray | None:
-        if not self._shared_on:
+        if not self._uses_shared:
             return None
         return np.asarray((env if env is not None else self.env).shared_observation(), dtype=np.float32)
 
@@ -349,7 +297,8 @@ class Coordinator:
         :param progress_bar: show one progress bar of joint steps (tqdm/rich, like SB3's).
         :param agent_callbacks: ``{agent: callback(s)}``: ordinary SB3 callbacks of each agent's model
             (``CheckpointCallback``, ``StopTrainingOnMaxEpisodes``, ...). If any of them stops its model,
-            the whole team stops.
+            the whole team stops. Their ``locals`` are SB3's plus ``joint_actions`` (every agent's executed
+            action); a model with an AEN also gets an :class:`~sb3_aen.multiagent.AENErrorCallback`.
         :param checkpoint_dir: on Ctrl-C / SIGTERM the team finishes the current joint step, saves itself
             here with replay buffers (see :meth:`save`) and raises :class:`TrainingInterrupted`.
         :return: this coordinator.
@@ -379,21 +328,20 @@ class Coordinator:
         )
         team_cb.on_rollout_start()
 
-        self._interrupt_signum = None
-        restore = self._install_signal_handlers()
-        try:
-            self._run(states, team_cb, log_interval)
-        except BaseException:
-            # Stop cleanly: the env is mid-episode and partial rollouts are open, so the next learn() starts
-            # a fresh episode; the progress bar is closed; the original error propagates unchanged.
-            self._last_joint_obs = None
-            self._close_progress_bars(team_cb)
-            raise
-        finally:
-            restore()
-        self._finish(states, team_cb)
-        if self._interrupt_signum is not None:
-            self._raise_interrupted(checkpoint_dir)
+        # Ctrl-C / SIGTERM: the team finishes the joint step (no model is left half-updated), then saves
+        # (sb3_aen.common.interrupts: the one interrupt path of every learner).
+        with StopRequest() as self._stop:
+            try:
+                self._run(states, team_cb, log_interval)
+            except BaseException:
+                # Stop cleanly: the env is mid-episode and partial rollouts are open, so the next learn() starts
+                # a fresh episode; the progress bar is closed; the original error propagates unchanged.
+                self._last_joint_obs = None
+                self._close_progress_bars(team_cb)
+                raise
+            self._finish(states, team_cb)
+            if self._stop.requested:
+                self._raise_interrupted(checkpoint_dir)
         return self
 
     def _setup_agents(
@@ -402,15 +350,26 @@ class Coordinator:
         """Each model's own ``_setup_learn`` (counters, logger, its callbacks), then its ``on_training_start``."""
         states: dict[str, _AgentState] = {}
         for agent, model in self.models.items():
-            total_i, cb = model._setup_learn(
-                total_timesteps, agent_callbacks.get(agent), reset_num_timesteps, f"{tb_log_name}_{agent}", False
-            )
-            # Models with an AEN get the aen/mse_vs_true diagnostic (the ITD3 ablation has none).
-            track = hasattr(model, "estimate_partner_actions") and getattr(model, "has_aen", True)
-            states[agent] = _AgentState(cb, track)
+            callback = self._with_diagnostics(agent, agent_callbacks.get(agent))
+            total_i, cb = model._setup_learn(total_timesteps, callback, reset_num_timesteps, f"{tb_log_name}_{agent}", False)
+            states[agent] = _AgentState(cb)
             cb.on_training_start({"self": model, "total_timesteps": total_i, "callback": cb, "log_interval": log_interval},
                                  globals())
         return states
+
+    def _with_diagnostics(self, agent: str, callback: Any) -> Any:
+        """The agent's own callbacks plus the team's diagnostics of it (``aen/mse_vs_true`` for a model with an AEN)."""
+        if not has_aen(self.models[agent]):
+            return callback
+        if callback is None:
+            callbacks = []
+        elif isinstance(callback, list):
+            callbacks = list(callback)
+        elif isinstance(callback, BaseCallback):
+            callbacks = [callback]
+        else:  # a function of (locals, globals), as SB3 accepts
+            callbacks = [ConvertCallback(callback)]
+        return [*callbacks, AENErrorCallback(self.specs[agent])]
 
     @staticmethod
     def _finish(states: dict[str, _AgentState], team_cb: BaseCallback) -> None:
@@ -424,14 +383,15 @@ class Coordinator:
         team_cb.on_training_end()
 
     def _raise_interrupted(self, checkpoint_dir: str | os.PathLike | None) -> None:
-        signum, self._interrupt_signum = self._interrupt_signum, None
-        assert signum is not None
-        path = None
-        if checkpoint_dir is not None:
-            path = str(self.save(checkpoint_dir, include_replay_buffers=True))
+        def save() -> Path | None:
+            if checkpoint_dir is None:
+                return None
+            path = self.save(checkpoint_dir, include_replay_buffers=True)
             if self.verbose:
-                print(f"Coordinator: interrupted by {signal.Signals(signum).name}; checkpoint saved to {path}")
-        raise TrainingInterrupted(signum, path)
+                print(f"Coordinator: interrupted; checkpoint saved to {path}")
+            return path
+
+        raise interrupted(self._stop, save)
 
     def _init_team_callback(self, callback: Any, progress_bar: bool) -> BaseCallback:
         from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
@@ -461,34 +421,6 @@ class Coordinator:
             todo.extend(getattr(cb, "callbacks", []))
             if getattr(cb, "callback", None) is not None:
                 todo.append(cb.callback)
-
-    def _install_signal_handlers(self):
-        """Turn the first SIGINT/SIGTERM into a request to stop at the next step boundary.
-
-        Stopping mid-step could leave a model half-updated (inside an optimizer step); waiting for the end of
-        the joint step keeps every model consistent. A second signal raises ``KeyboardInterrupt`` at once, so
-        a hung step can still be escaped.
-        """
-        if threading.current_thread() is not threading.main_thread():
-            return lambda: None
-        previous = {}
-
-        def handler(signum, frame):
-            if self._interrupt_signum is not None:
-                raise KeyboardInterrupt
-            self._interrupt_signum = signum
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                previous[sig] = signal.signal(sig, handler)
-            except (ValueError, OSError):  # pragma: no cover - e.g. not allowed in this interpreter
-                pass
-
-        def restore():
-            for sig, old in previous.items():
-                signal.signal(sig, old)
-
-        return restore
 
     _STAGES = {
         "act": "agent {agent!r} ({algo}) was choosing its action",
@@ -526,7 +458,7 @@ class Coordinator:
                     return
                 for agent in self.agents:
                     self._maybe_train(agent, states[agent])
-                if self._interrupt_signum is not None:
+                if self._stop.requested:
                     return
         except Exception as exc:
             _note(exc, self._describe_stage())
@@ -595,9 +527,6 @@ class Coordinator:
             st.ep_return, st.ep_len = 0.0, 0
         dones = np.array([step.done])
         rewards = np.array([reward], dtype=np.float32)
-        if st.track_aen:
-            st.diag_obs.append(model._last_obs[0])  # type: ignore[index]
-            st.diag_true.append(spec.partner_actions(joint_actions))
 
         model.num_timesteps += 1
         st.steps += 1
@@ -606,6 +535,7 @@ class Coordinator:
                 "self": model,
                 "env": model.env,
                 "actions": joint_actions[agent][None],
+                "joint_actions": joint_actions,  # every agent's executed action: what only the team knows
                 "buffer_actions": buffer_action,
                 "new_obs": new_obs,
                 "rewards": rewards,
@@ -629,7 +559,6 @@ class Coordinator:
             if model.action_noise is not None:
                 model.action_noise.reset()
             if log_interval is not None and model._episode_num % log_interval == 0:
-                self._record_aen_error(model, st)
                 model.dump_logs()
         return True
 
@@ -645,16 +574,6 @@ class Coordinator:
             if gradient_steps > 0:
                 self._stage = ("train", agent)
                 model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
-
-    def _record_aen_error(self, model: BaseAlgorithm, st: _AgentState) -> None:
-        """Log ``aen/mse_vs_true``: the AEN's error against the partners' true actions, which only the team knows."""
-        if not st.diag_obs:
-            return
-        estimate = model.estimate_partner_actions(np.stack(st.diag_obs))  # type: ignore[attr-defined]
-        true = np.stack(st.diag_true)
-        model.logger.record("aen/mse_vs_true", float(np.mean((np.asarray(estimate).reshape(true.shape) - true) ** 2)))
-        st.diag_obs.clear()
-        st.diag_true.clear()
 
     # -- inference --------------------------------------------------------------------------------------
     def predict(
@@ -675,7 +594,7 @@ class Coordinator:
         extra = [a for a in joint_obs if a not in self.specs]
         if missing or extra:
             raise ValueError(f"predict(): joint_obs is missing agents {missing} / has unknown agents {extra}")
-        if self._shared_on and shared_obs is None:
+        if self._uses_shared and shared_obs is None:
             shared_obs = self._shared_now()
         actions = {}
         for agent in self.agents:
@@ -683,22 +602,7 @@ class Coordinator:
             actions[agent], _ = self.models[agent].predict(x, deterministic=deterministic)
         return actions
 
-    # -- persistence --------------------------------------------------------------------------------------
-    def _env_record(self) -> dict[str, Any]:
-        env = self.env
-        base = getattr(env, "unwrapped", env)
-        cls = type(base)
-        record: dict[str, Any] = {
-            "class": _qualname(cls),
-            "name": (getattr(base, "metadata", None) or {}).get("name"),
-            "kwargs": getattr(base, "init_kwargs", None),
-            "factory": None,
-        }
-        module = sys.modules.get(cls.__module__)
-        if module is not None and callable(getattr(module, "parallel_env", None)):
-            record["factory"] = f"{cls.__module__}:parallel_env"
-        return record
-
+    # -- persistence: the format is sb3_aen.multiagent.checkpoint's ----------------------------------------
     def save(self, path: str | os.PathLike, include_replay_buffers: bool = False) -> Path:
         """Save the team: one ordinary SB3 zip per agent plus ``manifest.json`` (and replay buffers if asked).
 
@@ -709,72 +613,23 @@ class Coordinator:
         :param include_replay_buffers: also save each model's replay buffer (needed for an exact resume).
         :return: the checkpoint folder.
         """
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = as_created(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent), folder=True)
-        try:
-            files: dict[str, dict[str, str]] = {}
-            stems: set[str] = set()
-            for agent, model in self.models.items():
-                stem = base = _safe_filename(agent)
-                k = 1
-                while stem in stems:  # two agent names that sanitize alike ("a/b", "a_b")
-                    stem, k = f"{base}_{k}", k + 1
-                stems.add(stem)
-                entry = {"model": f"{stem}.zip"}
-                model.save(tmp / entry["model"])
-                if include_replay_buffers:
-                    entry["replay_buffer"] = f"{stem}_replay_buffer.pkl"
-                    model.save_replay_buffer(tmp / entry["replay_buffer"])
-                files[agent] = entry
-            manifest = {
-                "format": MANIFEST_FORMAT,
-                "format_version": MANIFEST_VERSION,
-                "agents": self.agents,
-                "files": files,
-                "algorithms": {a: _qualname(type(m)) for a, m in self.models.items()},
-                "algorithm_names": {a: type(m).__name__ for a, m in self.models.items()},
-                "partners": {a: list(s.partners) for a, s in self.specs.items()},
-                "layouts": {a: s.layout.to_dict() for a, s in self.specs.items()},
-                "include_shared": self.include_shared,
-                "num_timesteps": self.num_timesteps,
-                "agent_num_timesteps": {a: int(m.num_timesteps) for a, m in self.models.items()},
-                "episodes": self._episode_num,
-                "seed": self.seed,
-                "env": self._env_record(),
-                "versions": _versions(),
-                "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            }
-            with open(tmp / MANIFEST, "w") as f:
-                json.dump(manifest, f, indent=2, default=str)
-                f.flush()
-                os.fsync(f.fileno())
-            old = None
-            if path.exists():
-                old = path.with_name(f".{path.name}.old-{uuid.uuid4().hex[:8]}")
-                os.rename(path, old)
-            os.rename(tmp, path)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return path
+        return checkpoint.save_team(
+            path,
+            self.models,
+            partners={a: list(s.partners) for a, s in self.specs.items()},
+            layouts={a: s.layout.to_dict() for a, s in self.specs.items()},
+            include_shared=self.include_shared,
+            num_timesteps=self.num_timesteps,
+            episodes=self._episode_num,
+            seed=self.seed,
+            env=self.env,
+            include_replay_buffers=include_replay_buffers,
+        )
 
     @staticmethod
     def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
         """Read and check a team checkpoint's ``manifest.json``."""
-        file = Path(path) / MANIFEST
-        if not file.is_file():
-            raise FileNotFoundError(f"{path} is not a team checkpoint: {MANIFEST} is missing")
-        manifest = json.loads(file.read_text())
-        if manifest.get("format") != MANIFEST_FORMAT:
-            raise ValueError(f"{file}: not a {MANIFEST_FORMAT} manifest (format={manifest.get('format')!r})")
-        if manifest.get("format_version", 0) > MANIFEST_VERSION:
-            raise ValueError(
-                f"{file}: format_version {manifest['format_version']} is newer than this sb3_aen reads ({MANIFEST_VERSION})"
-            )
-        return manifest
+        return checkpoint.read_manifest(path)
 
     @classmethod
     def load(
@@ -796,30 +651,7 @@ class Coordinator:
         :param verbose: coordinator verbosity.
         :return: the restored coordinator.
         """
-        manifest = cls.read_manifest(path)
-        if env is None:
-            rec = manifest.get("env") or {}
-            if not rec.get("factory") or rec.get("kwargs") is None:
-                raise ValueError(
-                    f"{path}: the manifest does not say how to rebuild the env (factory={rec.get('factory')!r}); pass env="
-                )
-            env = _import_qualname(rec["factory"])(**rec["kwargs"])
-        env_agents = list(getattr(env, "possible_agents", []) or [])
-        if sorted(env_agents) != sorted(manifest["agents"]):
-            missing = [a for a in manifest["agents"] if a not in env_agents]
-            extra = [a for a in env_agents if a not in manifest["agents"]]
-            raise ValueError(
-                f"the env's agents {env_agents} do not match the checkpoint's {manifest['agents']}: "
-                f"missing from env {missing}, not in checkpoint {extra}"
-            )
-        models = {}
-        for agent in manifest["agents"]:
-            algo = _import_qualname(manifest["algorithms"][agent])
-            entry = manifest["files"][agent]
-            model = algo.load(Path(path) / entry["model"], env=None, device=device, custom_objects=custom_objects)
-            if load_replay_buffers and entry.get("replay_buffer"):
-                model.load_replay_buffer(Path(path) / entry["replay_buffer"])
-            models[agent] = model
+        manifest, env, models = checkpoint.load_team(path, env, device, load_replay_buffers, custom_objects)
         team = cls(
             env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose
         )

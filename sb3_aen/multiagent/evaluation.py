@@ -54,7 +54,7 @@ def evaluate_team(
     returns: list[float] = []
     lengths: list[int] = []
     successes: list[bool] = []
-    shared_on = getattr(coordinator, "_shared_on", False)
+    shared_on = getattr(coordinator, "uses_shared_features", False)
     for k in range(n_episodes):
         obs, _ = env.reset(seed=seed if k == 0 else None)
         total, length, done = 0.0, 0, False

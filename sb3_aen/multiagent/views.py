@@ -3,7 +3,8 @@
 Agent i's view observes ``x = (s^i, s^{p_1}, s^{p_2}, ..., [shared])``: its own observation, then every other
 agent's observation in ``env.possible_agents`` order, then the env's shared features if it has any, and acts
 with its own action space. The AEN observation layout of the view follows from that order, so it is derived
-here instead of being written by hand.
+here instead of being written by hand. The join itself is :class:`~sb3_aen.common.joint_view.JointView`'s, the
+one every joint observation in sb3-aen uses: an agent's view is the team's joint view seen by that agent.
 
 A view is a real ``gymnasium.Env`` so that any SB3 algorithm (and tools that inspect envs) can be
 constructed on it, but it cannot be stepped on its own: the joint env only moves when every agent has
@@ -21,35 +22,11 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.common.joint_view import JointView, concat_boxes, join_observation, join_parts, shared_space_of
 
-
-def _flat_box(space: Any, what: str) -> spaces.Box:
-    if not isinstance(space, spaces.Box):
-        raise TypeError(
-            f"{what} is {space!r}; the coordinator supports only gymnasium Box spaces "
-            "(flatten Dict/Tuple observations and use continuous actions)"
-        )
-    if len(space.shape) != 1:
-        raise TypeError(f"{what} is a Box of shape {space.shape}; only flat (1-D) Box spaces are supported")
-    return space
-
-
-def shared_space_of(env: Any) -> spaces.Box | None:
-    """The env's shared-feature space (``env.shared_observation_space``), or ``None`` if it has none."""
-    space = getattr(env, "shared_observation_space", None)
-    if space is None:
-        return None
-    if not callable(getattr(env, "shared_observation", None)):
-        raise TypeError(
-            f"{type(env).__name__} has a shared_observation_space but no shared_observation() method to read it"
-        )
-    return _flat_box(space, f"{type(env).__name__}.shared_observation_space")
-
-
-def _concat_boxes(boxes: list[spaces.Box]) -> spaces.Box:
-    low = np.concatenate([b.low.astype(np.float32) for b in boxes])
-    high = np.concatenate([b.high.astype(np.float32) for b in boxes])
-    return spaces.Box(low=low, high=high, dtype=np.float32)
+__all__ = [
+    "AgentVecEnv", "AgentView", "AgentViewSpec", "CentralizedEnv", "make_view_specs", "make_views", "shared_space_of",
+]
 
 
 @dataclass(frozen=True)
@@ -74,17 +51,15 @@ class AgentViewSpec:
 
     def observation(self, joint_obs: dict[str, Any], shared: np.ndarray | None = None) -> np.ndarray:
         """Build x for this agent from the joint observation (one step, or a batch along axis 0)."""
-        parts = [np.asarray(joint_obs[self.agent], dtype=np.float32)]
-        parts += [np.asarray(joint_obs[p], dtype=np.float32) for p in self.partners]
-        if self.layout.shared:
-            if shared is None:
-                raise ValueError(f"agent {self.agent!r}'s view includes shared features, but none were given")
-            parts.append(np.asarray(shared, dtype=np.float32))
-        return np.concatenate(parts, axis=-1)
+        if not self.layout.shared:
+            shared = None
+        elif shared is None:
+            raise ValueError(f"agent {self.agent!r}'s view includes shared features, but none were given")
+        return join_observation(joint_obs, (self.agent, *self.partners), shared)
 
     def partner_actions(self, joint_action: dict[str, Any]) -> np.ndarray:
-        """The partners' actions concatenated in ``partners`` order (the target of an AEN)."""
-        return np.concatenate([np.asarray(joint_action[p], dtype=np.float32).reshape(-1) for p in self.partners])
+        """The partners' actions concatenated in ``partners`` order (the target of an AEN), for one step."""
+        return join_parts(np.reshape(joint_action[p], -1) for p in self.partners)
 
 
 def make_view_specs(env: Any, include_shared: bool = True) -> dict[str, AgentViewSpec]:
@@ -94,31 +69,23 @@ def make_view_specs(env: Any, include_shared: bool = True) -> dict[str, AgentVie
     :param include_shared: append the env's shared features (``shared_observation_space``), if it has any.
     :return: one :class:`AgentViewSpec` per agent, in ``env.possible_agents`` order.
     """
-    agents = list(getattr(env, "possible_agents", []) or [])
-    if not agents:
-        raise TypeError(f"{type(env).__name__} has no possible_agents: expected a PettingZoo ParallelEnv")
-    if len(set(agents)) != len(agents):
-        raise ValueError(f"duplicate agent names in possible_agents: {agents}")
-    obs_spaces = {a: _flat_box(env.observation_space(a), f"observation space of agent {a!r}") for a in agents}
-    act_spaces = {a: _flat_box(env.action_space(a), f"action space of agent {a!r}") for a in agents}
-    shared = shared_space_of(env) if include_shared else None
+    team = JointView.from_parallel_env(env, include_shared=include_shared)
+    shared_dim = team.shared_space.shape[0] if team.shared_space is not None else 0
     specs = {}
-    for agent in agents:
-        partners = tuple(a for a in agents if a != agent)
-        boxes = [obs_spaces[agent]] + [obs_spaces[p] for p in partners] + ([shared] if shared is not None else [])
+    for agent in team.agents:
+        view = team.seen_by(agent)
+        partners = view.agents[1:]
+        obs_space = view.joint_observation_space()
         layout = ObservationLayout.consecutive(
-            obs_spaces[agent].shape[0],
-            [obs_spaces[p].shape[0] for p in partners],
-            shared.shape[0] if shared is not None else 0,
+            team.observation_spaces[agent].shape[0], [team.observation_spaces[p].shape[0] for p in partners], shared_dim
         )
-        obs_space = _concat_boxes(boxes)
         layout.validate(obs_space)
         specs[agent] = AgentViewSpec(
             agent=agent,
             partners=partners,
             observation_space=obs_space,
-            action_space=act_spaces[agent],
-            partner_action_space=_concat_boxes([act_spaces[p] for p in partners]),
+            action_space=team.action_spaces[agent],
+            partner_action_space=concat_boxes([team.action_spaces[p] for p in partners]),
             layout=layout,
         )
     return specs
@@ -238,19 +205,14 @@ class CentralizedEnv(gym.Env):
     def __init__(self, env: Any, include_shared: bool = True) -> None:
         super().__init__()
         self.env = env
-        self.agents = list(env.possible_agents)
-        obs = [_flat_box(env.observation_space(a), f"observation space of agent {a!r}") for a in self.agents]
-        acts = [_flat_box(env.action_space(a), f"action space of agent {a!r}") for a in self.agents]
-        self._shared = shared_space_of(env) if include_shared else None
-        self.observation_space = _concat_boxes(obs + ([self._shared] if self._shared is not None else []))
-        self.action_space = _concat_boxes(acts)
-        self._splits = np.cumsum([a.shape[0] for a in acts])[:-1]
+        self.joint_view = JointView.from_parallel_env(env, include_shared=include_shared)
+        self.agents = list(self.joint_view.agents)
+        self.observation_space = self.joint_view.joint_observation_space()
+        self.action_space = self.joint_view.joint_action_space()
 
     def _joint(self, obs: dict[str, Any]) -> np.ndarray:
-        parts = [np.asarray(obs[a], dtype=np.float32) for a in self.agents]
-        if self._shared is not None:
-            parts.append(np.asarray(self.env.shared_observation(), dtype=np.float32))
-        return np.concatenate(parts)
+        shared = self.env.shared_observation() if self.joint_view.shared_space is not None else None
+        return self.joint_view.join_observation(obs, shared)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):  # type: ignore[override]
         super().reset(seed=seed)
@@ -258,8 +220,7 @@ class CentralizedEnv(gym.Env):
         return self._joint(obs), infos[self.agents[0]] if infos else {}
 
     def step(self, action):  # type: ignore[override]
-        parts = np.split(np.asarray(action, dtype=np.float32), self._splits)
-        obs, rewards, terms, truncs, infos = self.env.step(dict(zip(self.agents, parts)))
+        obs, rewards, terms, truncs, infos = self.env.step(self.joint_view.split_action(action))
         reward = float(np.mean([rewards[a] for a in self.agents]))
         terminated = any(terms.values())
         truncated = (not terminated) and any(truncs.values())

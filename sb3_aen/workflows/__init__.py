@@ -1,4 +1,5 @@
-"""What ``sb3-aen`` runs, as functions: train, fine-tune, evaluate, plot, record, several seeds, the demo.
+"""What ``sb3-aen`` runs, as functions: train, fine-tune, evaluate, plot, record, several seeds (the demo, which
+drives the command line itself, is :mod:`sb3_aen.demo`).
 
 The command line (:mod:`sb3_aen.cli`) is a thin layer over these; examples and benchmarks call them directly::
 
@@ -45,7 +46,6 @@ _LAZY = {
     "parse_seeds": "seeds",
     "run_seeds": "seeds",
     "record_run_video": "video",
-    "run_demo": "demo",
 }
 
 __all__ = sorted(_LAZY)

@@ -71,8 +71,10 @@ class ConfigError(ValueError):
 
 
 def hyperparams_dir() -> Path:
-    """The ``zoo_hyperparams/`` folder of this checkout (next to the ``sb3_aen`` package)."""
-    return Path(__file__).resolve().parents[2] / "zoo_hyperparams"
+    """The folder of the shipped presets, ``sb3_aen/presets/`` (package data; ``zoo_hyperparams/`` in a checkout)."""
+    from sb3_aen import presets
+
+    return presets.directory()
 
 
 def check_algo(algo: str) -> str:
@@ -336,11 +338,11 @@ def load_hyperparams(
     path: str | Path | None = None,
     overrides: Mapping[str, Any] | Iterable[str] | None = None,
 ) -> ResolvedConfig:
-    """Read ``zoo_hyperparams/<algo>.yml`` (or ``path``), pick the entry of ``env``, apply ``overrides``, interpret.
+    """Read the preset ``<algo>.yml`` (or ``path``), pick the entry of ``env``, apply ``overrides``, interpret.
 
     :param algo: a name of :mod:`sb3_aen.registry` (``aen_td3``, ``itd3``, ``aen_sac``, ``td3``).
     :param env: ``two_arm_lift`` / ``cooperative`` or the env id.
-    :param path: a hyperparameter file in rl-zoo3's format (default: this checkout's ``zoo_hyperparams/<algo>.yml``).
+    :param path: a hyperparameter file in rl-zoo3's format (default: the shipped preset ``sb3_aen/presets/<algo>.yml``).
     :param overrides: ``{key: value}`` or ``["key=value", ...]`` (``--set``).
     """
     algo = check_algo(algo)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_aen.callbacks import task_height
+from sb3_aen.workflows.callbacks import task_height
 from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
 from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
 from sb3_aen.workflows.io import atomic_write_json, read_json
@@ -93,7 +93,7 @@ def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | No
     rewards: list[float] = []
     info = next(iter(infos.values()), {}) if infos else {}
     _measure(info, heights, tilts, devs)
-    shared_on = getattr(team, "_shared_on", False)
+    shared_on = getattr(team, "uses_shared_features", False)
     terminated = False
     while env.agents:
         if hasattr(team, "models"):

@@ -3,6 +3,10 @@
 Each seed is an ordinary run folder ``<out_root>/<algo>_seed<N>/`` written by :func:`train_run`; the summary
 ``<out_root>/seeds_<algo>.json`` is rewritten (atomically) every time a seed finishes. With ``resume=True``
 complete seeds are never rerun, interrupted ones continue from their checkpoint, and broken ones restart.
+
+Where the seeds run is the only choice made here: local processes (``jobs``), or Ray tasks on a cluster
+(``ray=``, :mod:`sb3_aen.workflows.cluster`). Both run :func:`_worker` on the same arguments, so a seed's run
+folder is the same wherever it was trained.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import re
 import statistics
 import sys
 import traceback
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
@@ -137,7 +141,7 @@ def summarize_seeds(rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, A
     }
 
 
-def run_seeds(  # noqa: C901 - plan, run, summarize
+def run_seeds(
     algo: str,
     seeds: Sequence[int] | str,
     out_root: str | os.PathLike,
@@ -155,14 +159,22 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
     eval_episodes: int = 1,
     verbose: int = 1,
     snapshot_freq: int = 0,
+    ray: bool | str | None = None,
+    ray_cpus: float = 1.0,
 ) -> dict[str, Any]:
-    """Train ``algo`` for every seed, ``jobs`` processes at a time; returns (and writes) the summary.
+    """Train ``algo`` for every seed, ``jobs`` processes at a time (or as Ray tasks); returns (and writes) the summary.
 
     :param seeds: seeds, or a string such as ``"0-9"``.
     :param out_root: parent folder of the seed runs (``<algo>_seed<N>``) and of ``seeds_<algo>.json``.
-    :param jobs: parallel processes (each uses one torch thread).
+    :param jobs: parallel processes (each uses one torch thread); not used with ``ray``.
     :param resume: skip complete seeds, continue interrupted ones, restart broken ones. Without it an
         existing seed folder is an error (nothing is overwritten).
+    :param ray: run each seed as a task on a Ray cluster instead of a local process: ``True`` for Ray's own
+        choice of cluster (``RAY_ADDRESS``, else the one ``ray start`` runs on this machine, else a new local one),
+        or its address (``"head:6379"``, ``"auto"``, ``"local"``); an already connected driver
+        (``ray.init()`` called before) is used as it is. ``out_root`` must be a folder every node sees at the
+        same path. Needs the ``cluster`` extra; see :mod:`sb3_aen.workflows.cluster`.
+    :param ray_cpus: CPUs Ray reserves for each seed's task (each still trains with one torch thread).
     :return: ``{"n", "successes", "success_rate", "median_first_success_timesteps", "runs": [...]}``.
     Other parameters as in :func:`~sb3_aen.workflows.train_run`.
     """
@@ -170,11 +182,17 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
     seeds = parse_seeds(seeds)
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    use_ray = ray is not None and ray is not False
+    if use_ray:
+        from sb3_aen.workflows import cluster
+
+        cluster.check_ray_cpus(ray_cpus)
+        cluster.import_ray()  # a missing extra fails here, before anything is written
     out_root = Path(out_root)
     # Validate the config once, here, so that bad input fails before any process starts.
     from sb3_aen.workflows.training import resolve_run_config
 
-    resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
+    cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
     plan: dict[int, str] = {}
     for seed in seeds:
         state = _run_state(seed_dir(out_root, algo, seed))
@@ -188,8 +206,43 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
             continue
         else:
             plan[seed] = "resume" if state == "interrupted" else "restart"
+    common = dict(  # train_run's arguments shared by every seed
+        timesteps=timesteps,
+        backend=backend,
+        env_kwargs=dict(env_kwargs or {}),
+        model_kwargs=dict(model_kwargs or {}),
+        env=env,
+        hyperparams=str(hyperparams) if hyperparams else None,
+        overrides=dict(overrides) if isinstance(overrides, Mapping) else list(overrides or []),
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        snapshot_freq=snapshot_freq,
+    )
+    run = dict(jobs=jobs, use_ray=use_ray, ray_cpus=ray_cpus, total_timesteps=timesteps or cfg.timesteps, verbose=verbose)
+    if not (use_ray and plan):
+        return _run_plan(algo, seeds, plan, out_root, common, **run)
+    # connect before anything is written: a wrong address is bad input like any other
+    with cluster.ray_session(None if ray is True else str(ray)):
+        return _run_plan(algo, seeds, plan, out_root, common, **run)
+
+
+def _run_plan(  # noqa: C901 - run, report each seed, summarize
+    algo: str,
+    seeds: Sequence[int],
+    plan: Mapping[int, str],
+    out_root: Path,
+    common: Mapping[str, Any],
+    *,
+    jobs: int,
+    use_ray: bool,
+    ray_cpus: float,
+    total_timesteps: int | None,
+    verbose: int,
+) -> dict[str, Any]:
+    """Run the planned seeds (``{seed: "train" | "resume" | "restart"}``) and keep ``seeds_<algo>.json`` current."""
     out_root.mkdir(parents=True, exist_ok=True)
     summary_file = out_root / f"seeds_{algo}.json"
+    errors: dict[int, str] = {}
 
     def write_summary() -> dict[str, Any]:
         rows = [seed_result(seed_dir(out_root, algo, s), s) for s in seeds]
@@ -200,54 +253,54 @@ def run_seeds(  # noqa: C901 - plan, run, summarize
         atomic_write_json(summary_file, summary)
         return summary
 
-    errors: dict[int, str] = {}
+    def finished(seed: int, result: Mapping[str, Any]) -> None:
+        if not result["ok"]:
+            errors[seed] = result["error"]
+            if verbose:
+                print(f"seed {seed}: failed: {result['error']}", file=sys.stderr)
+        summary = write_summary()
+        if verbose:
+            row = next(r for r in summary["runs"] if r["seed"] == seed)
+            first = row.get("first_success_timesteps")
+            print(
+                f"seed {seed}: {row['status']}, final checkpoint "
+                f"{'-' if row.get('success') is None else ('lifts' if row['success'] else 'does not lift')}, "
+                + (f"first noise-free success at {first} steps" if first else "no noise-free success")
+            )
+
     if verbose and len(plan) < len(seeds):
         print(f"seeds: {len(seeds) - len(plan)} already complete, running {sorted(plan)}")
-    tasks = {
-        seed: dict(
-            algo=algo,
-            seed=seed,
-            timesteps=timesteps,
-            out_dir=str(seed_dir(out_root, algo, seed)),
-            backend=backend,
-            env_kwargs=dict(env_kwargs or {}),
-            model_kwargs=dict(model_kwargs or {}),
-            env=env,
-            hyperparams=str(hyperparams) if hyperparams else None,
-            overrides=dict(overrides) if isinstance(overrides, Mapping) else list(overrides or []),
-            eval_freq=eval_freq,
-            eval_episodes=eval_episodes,
-            snapshot_freq=snapshot_freq,
+    tasks = {seed: dict(algo=algo, seed=seed, out_dir=str(seed_dir(out_root, algo, seed)), **common) for seed in plan}
+    if tasks and use_ray:
+        from sb3_aen.workflows import cluster
+
+        cluster.run_seed_tasks(
+            algo, tasks, plan, finished, write_summary, num_cpus=ray_cpus, total_timesteps=total_timesteps, verbose=verbose
         )
-        for seed in plan
-    }
-    if tasks:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=get_context("spawn")) as pool:
-            pending = {pool.submit(_worker, tasks[s], plan[s]): s for s in tasks}
-            try:
-                while pending:
-                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        seed = pending.pop(fut)
-                        result = fut.result()
-                        if not result["ok"]:
-                            errors[seed] = result["error"]
-                            if verbose:
-                                print(f"seed {seed}: failed: {result['error']}", file=sys.stderr)
-                        summary = write_summary()
-                        if verbose:
-                            row = next(r for r in summary["runs"] if r["seed"] == seed)
-                            first = row.get("first_success_timesteps")
-                            print(
-                                f"seed {seed}: {row['status']}, final checkpoint "
-                                f"{'-' if row.get('success') is None else ('lifts' if row['success'] else 'does not lift')}, "
-                                + (f"first noise-free success at {first} steps" if first else "no noise-free success")
-                            )
-            except KeyboardInterrupt:
-                pool.shutdown(wait=True, cancel_futures=True)
-                write_summary()
-                raise
+    elif tasks:
+        _run_local(tasks, plan, jobs, finished, write_summary)
     return write_summary()
+
+
+def _run_local(
+    tasks: Mapping[int, dict[str, Any]],
+    plan: Mapping[int, str],
+    jobs: int,
+    finished: Callable[[int, Mapping[str, Any]], None],
+    write_summary: Callable[[], Any],
+) -> None:
+    """Each seed in its own (spawned) process, ``jobs`` at a time; ``finished(seed, result)`` as each one ends."""
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=get_context("spawn")) as pool:
+        pending = {pool.submit(_worker, tasks[s], plan[s]): s for s in tasks}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    finished(pending.pop(fut), fut.result())
+        except KeyboardInterrupt:
+            pool.shutdown(wait=True, cancel_futures=True)
+            write_summary()
+            raise
 
 
 def format_seeds_table(summary: Mapping[str, Any]) -> str:

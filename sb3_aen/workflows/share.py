@@ -5,7 +5,7 @@ and the absolute paths of the machine that trained it (the hyperparameter file, 
 line, SB3's recorded ``tensorboard_log`` inside each zip). The shared copy keeps the models, the config and the
 training logs (``episodes.csv``, ``evaluations.*``, ``tb/``), drops the buffers, and rewrites those paths:
 
-- a path inside this checkout becomes relative to it (``zoo_hyperparams/aen_td3.yml``);
+- a path inside this checkout becomes relative to it (``sb3_aen/presets/aen_td3.yml``);
 - any other absolute path in the recorded command line becomes ``runs/<its last folder>``;
 - the zips' ``tensorboard_log`` is cleared (a loaded model logs where its new owner says).
 
@@ -109,7 +109,7 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
             raise FileExistsError(f"{dst} already exists and is not empty (pass overwrite=True / --overwrite)")
         # only an earlier copy by share, and never a folder that holds the source (e.g. --out runs)
         check_replaceable(dst, "share", protect=[src])
-    checkout = hyperparams_dir().parent.resolve()
+    checkout = hyperparams_dir().parents[1].resolve()  # the presets are <checkout>/sb3_aen/presets/
     dst.parent.mkdir(parents=True, exist_ok=True)
     tmp = as_created(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent), folder=True)  # not mkdtemp's 0700
     try:

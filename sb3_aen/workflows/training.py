@@ -1,9 +1,10 @@
 """Training workflows: one run (:func:`train_run`), the tightened-delta stage (:func:`finetune_run`), resuming an
 interrupted run (:func:`resume_run`). ``sb3-aen train`` / ``finetune`` are thin wrappers of these.
 
-``td3`` trains our :class:`sb3_aen.TD3` on the centralized gymnasium env ``sb3_aen/TwoArmLift-v0`` (in
-``Monitor``, ``DummyVecEnv`` or ``SubprocVecEnv`` for ``n_envs > 1``); ``aen_td3`` / ``itd3`` train one model
-per arm through :func:`~sb3_aen.multiagent.make_team` on ``parallel_env(...)``.
+All three are the same skeleton: check the input, get a :class:`~sb3_aen.workflows.learners.Learner` (built, or
+loaded from a run folder), write the run's config and manifest, run one or more :class:`_Stage` (one ``learn``
+each) through :func:`_run_stages` (the one place an interrupt is turned into a resumable run), save, finish.
+Which learner an algorithm gets (a team of models, or one centralized model) is the registry's ``kind``.
 """
 
 from __future__ import annotations
@@ -13,18 +14,19 @@ import os
 import shutil
 import signal
 import sys
-import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_aen.callbacks import DeltaScheduleCallback, PeriodicEvalCallback, TaskMetricsCallback
+from sb3_aen.workflows.callbacks import DeltaScheduleCallback, PeriodicEvalCallback, TaskMetricsCallback
+from sb3_aen.common.interrupts import TrainingInterrupted
 from sb3_aen.version import __version__
+from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
 from sb3_aen.workflows.config import (
-    ALGOS,
     ENVS,
     ConfigError,
     ResolvedConfig,
@@ -37,41 +39,43 @@ from sb3_aen.workflows.config import (
     parse_overrides,
     resolve_hyperparams,
 )
-from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
-from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, summarize
+from sb3_aen.workflows.evaluation import evaluate_policy, summarize
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
-from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume, save_single_checkpoint
+from sb3_aen.workflows.learners import LEARNERS, Learner, learner_class
 from sb3_aen.workflows.runs import (
     BEST_DIR,
-    SNAPSHOTS_DIR,
     CONFIG_JSON,
     CONFIG_YAML,
     EPISODES_CSV,
     EVALUATIONS_CSV,
     EVALUATIONS_JSON,
     RUN_MANIFEST,
+    SNAPSHOTS_DIR,
     TB_DIR,
-    TEAM_DIR,
     RunError,
     RunInfo,
+    check_replaceable,
     commit_run_dir,
     new_manifest,
     prepare_run_dir,
-    check_replaceable,
     read_run,
     write_manifest,
 )
 
 
+class TrainingStopped(TrainingInterrupted):
+    """Ctrl-C / SIGTERM stopped a workflow; ``run_dir`` holds a resumable checkpoint (``sb3-aen train --resume``).
 
-class TrainingStopped(KeyboardInterrupt):
-    """Ctrl-C / SIGTERM stopped training; ``run_dir`` holds a resumable checkpoint (``sb3-aen train --resume``)."""
+    The workflows' form of :class:`~sb3_aen.common.interrupts.TrainingInterrupted` (what every learner raises),
+    naming the run folder and the command that continues it.
+    """
 
-    def __init__(self, run_dir: Path, replaces: Path | None = None) -> None:
+    def __init__(self, run_dir: Path, replaces: Path | None = None, signum: int = signal.SIGINT) -> None:
+        super().__init__(signum, str(run_dir))
         text = f"training interrupted; resumable checkpoint in {run_dir} (continue: sb3-aen train --resume {run_dir})"
         if replaces is not None:
             text += f"; the run it is to replace, {replaces}, is untouched until the resumed run completes"
-        super().__init__(text)
+        self.args = (text,)
         self.run_dir = run_dir
         self.replaces = replaces
 
@@ -110,107 +114,19 @@ def build_model(
     model_kwargs: Mapping[str, Any] | None = None,
     device: str = "cpu",
 ) -> tuple[Any, Any]:
-    """``(model, train_env)``: an ``sb3_aen.TD3`` on a VecEnv, or a team :class:`~sb3_aen.Coordinator` on a
-    ``ParallelEnv``. ``model_kwargs`` override the hyperparameter file's constructor arguments."""
+    """``(model, train_env)``: a team :class:`~sb3_aen.Coordinator` on a ``ParallelEnv``, or one SB3 model (our
+    ``sb3_aen.TD3``) on a VecEnv, as the registry says. ``model_kwargs`` override the file's constructor arguments."""
+    learner = _build_learner(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, model_kwargs, device)
+    return learner.model, learner.train_env
+
+
+def _build_learner(
+    cfg: ResolvedConfig, env: str, backend: str, seed: int | None, n_envs: int, tensorboard_log: str | None,
+    verbose: int, model_kwargs: Mapping[str, Any] | None, device: str,
+) -> Learner:
     kwargs = {**cfg.model_kwargs, **dict(model_kwargs or {})}
     kwargs.setdefault("device", device)
-    if ALGOS[cfg.algo]["kind"] == "team":
-        return _build_team(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
-    return _build_single(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
-
-
-def _build_team(
-    cfg: ResolvedConfig, env: str, backend: str, seed: int | None, n_envs: int,
-    tensorboard_log: str | None, verbose: int, kwargs: dict[str, Any],
-) -> tuple[Any, Any]:
-    from sb3_aen.multiagent import make_team
-
-    if n_envs != 1:
-        raise ConfigError(
-            f"--n-envs {n_envs}: {cfg.algo} trains a team on one shared env (the Coordinator steps it in lock-step); "
-            "only --algo td3 supports several envs"
-        )
-    penv = make_parallel_env(env, backend, cfg.env_kwargs)
-    noise = {}
-    if "action_noise" not in kwargs:
-        for agent in penv.possible_agents:
-            n = int(penv.action_space(agent).shape[0])
-            noise[agent] = {"action_noise": cfg.make_action_noise(n)}
-    try:
-        team = make_team(
-            penv,
-            ALGOS[cfg.algo]["team_algo"],
-            policy=cfg.policy,
-            seed=seed,
-            agent_kwargs=noise,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            **kwargs,
-        )
-    except (TypeError, ValueError) as exc:
-        penv.close()
-        raise ConfigError(f"cannot build the {cfg.algo} team: {exc}") from None
-    try:
-        _attach_warmup_policy(cfg, env, team.models, lambda: _team_scene_and_start(penv))
-    except ConfigError:
-        penv.close()
-        raise
-    return team, penv
-
-
-def _build_single(
-    cfg: ResolvedConfig, env: str, backend: str, seed: int | None, n_envs: int,
-    tensorboard_log: str | None, verbose: int, kwargs: dict[str, Any],
-) -> tuple[Any, Any]:
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from sb3_aen.td3 import TD3
-
-    if n_envs < 1:
-        raise ConfigError(f"--n-envs must be >= 1, got {n_envs}")
-    factory = env_factory(env, backend, cfg.env_kwargs)
-    factory().close()  # build once here: bad env kwargs fail in this process with a clear message
-    vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
-    venv = make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
-    if "action_noise" not in kwargs:
-        kwargs["action_noise"] = cfg.make_action_noise(int(venv.action_space.shape[0]))
-    try:
-        model = TD3(cfg.policy, venv, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs)
-    except (TypeError, ValueError) as exc:
-        venv.close()
-        raise ConfigError(f"cannot build the td3 model: {exc}") from None
-    try:
-        _attach_warmup_policy(cfg, env, {None: model}, lambda: _single_scene_and_start(venv))
-    except ConfigError:
-        venv.close()
-        raise
-    return model, venv
-
-
-def _team_scene_and_start(penv: Any) -> tuple[Any, dict[str, Any]]:
-    obs, _ = penv.reset()
-    return penv.model, {agent: obs[agent][:6] for agent in penv.possible_agents}
-
-
-def _single_scene_and_start(venv: Any) -> tuple[Any, dict[str, Any]]:
-    obs = venv.reset()  # the centralized view starts [left 6, right 6, ...]
-    return venv.get_attr("model", indices=[0])[0], {"left": obs[0, :6], "right": obs[0, 6:12]}
-
-
-def _attach_warmup_policy(cfg: ResolvedConfig, env: str, models: Mapping[Any, Any], scene_and_start: Any) -> None:
-    """``warmup_policy: scripted``: each learner warms up with the scripted lift on its own observation
-    (``{agent: model}`` for a team, ``{None: model}`` for the centralized learner). ``scene_and_start()``
-    resets the env and gives its MuJoCo model and ``{agent: start joint angles}`` (the lift's reference)."""
-    if not cfg.warmup_policy:
-        return
-    if env != "two_arm_lift":
-        raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env!r}")
-    from sb3_aen.envs.two_arm_lift.scripted import scripted_warmup_policy
-
-    scene, start = scene_and_start()
-    for agent, model in models.items():
-        model.warmup_policy = scripted_warmup_policy(scene, agent, start=start)
+    return learner_class(cfg.algo).build(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
 
 
 def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None = 0) -> Any:
@@ -273,52 +189,49 @@ def _callbacks(
     return cbs, evaluator
 
 
-def _learn(
-    model: Any, kind: str, timesteps: int, callbacks: list[BaseCallback], run_dir: Path, progress_bar: bool, reset: bool
-) -> None:
-    """``learn`` with a resumable checkpoint on Ctrl-C / SIGTERM (raises :class:`TrainingStopped`)."""
-    if kind == "team":
-        from sb3_aen.multiagent import TrainingInterrupted
-
-        try:
-            model.learn(
-                timesteps,
-                callback=callbacks,
-                progress_bar=progress_bar,
-                tb_log_name="train",
-                reset_num_timesteps=reset,
-                checkpoint_dir=run_dir / TEAM_DIR,
-            )
-        except TrainingInterrupted:
-            raise TrainingStopped(run_dir) from None
-        return
-    # SB3's own learn handles neither signal; SIGTERM (what a job scheduler or `kill` sends) is turned into the
-    # same KeyboardInterrupt as Ctrl-C, so that both leave a resumable checkpoint.
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    try:
-        model.learn(timesteps, callback=callbacks, progress_bar=progress_bar, tb_log_name="train", reset_num_timesteps=reset)
-    except KeyboardInterrupt:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the save short
-        save_model(model, kind, run_dir, replay_buffer=True)
-        raise TrainingStopped(run_dir) from None
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def save_model(model: Any, kind: str, run_dir: Path, replay_buffer: bool = False) -> Path:
     """Save the run's checkpoint atomically: ``team/`` (Coordinator.save) or ``model.zip`` (temp then rename)."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if kind == "team":
-        return model.save(run_dir / TEAM_DIR, include_replay_buffers=replay_buffer)
-    return save_single_checkpoint(model, run_dir, replay_buffer)
+    return LEARNERS[kind](model, None).save(run_dir, replay_buffer=replay_buffer)
+
+
+def _load_learner(learner_cls: type[Learner], run: RunInfo, train_env: Any, eval_env: Any, replay_buffer: bool) -> Learner:
+    try:
+        return learner_cls.load(run, train_env, replay_buffer=replay_buffer)
+    except BaseException:
+        train_env.close()
+        eval_env.close()
+        raise
+
+
+@dataclass
+class _Stage:
+    """One ``learn`` of a workflow: ``timesteps`` more steps with ``callbacks``, then ``after()``."""
+
+    timesteps: int
+    callbacks: list[BaseCallback]
+    reset: bool = False
+    after: Callable[[], None] | None = None
+
+
+def _run_stages(
+    learner: Learner, run_dir: Path, manifest: dict[str, Any], stages: Sequence[_Stage], eval_env: Any,
+    progress_bar: bool, replaces: Path | None = None,
+) -> None:
+    """The loop train, finetune and resume share: run each stage; on Ctrl-C / SIGTERM the learner has saved a
+    resumable checkpoint into ``run_dir``, the manifest says ``interrupted`` and :class:`TrainingStopped` is raised.
+    The evaluation env is closed either way (the caller saves the final checkpoint and closes the learner)."""
+    try:
+        for stage in stages:
+            if stage.timesteps > 0:
+                learner.learn(stage.timesteps, stage.callbacks, run_dir, progress_bar, stage.reset)
+            if stage.after is not None:
+                stage.after()
+    except TrainingInterrupted as stop:
+        manifest.update(status="interrupted", num_timesteps=learner.num_timesteps)
+        write_manifest(run_dir, manifest)
+        raise TrainingStopped(run_dir, replaces=replaces, signum=stop.signum) from None
+    finally:
+        eval_env.close()
 
 
 def _config_record(cfg: ResolvedConfig, **extra: Any) -> dict[str, Any]:
@@ -341,8 +254,9 @@ def _write_config(run_dir: Path, cfg: ResolvedConfig, **extra: Any) -> None:
     atomic_write_yaml(run_dir / CONFIG_YAML, {cfg.env_id: cfg.hyperparams})
 
 
-def _finish(run_dir: Path, manifest: dict[str, Any], model: Any, evaluator: PeriodicEvalCallback, t0: float) -> None:
-    manifest["num_timesteps"] = int(model.num_timesteps)
+def _finish(run_dir: Path, manifest: dict[str, Any], learner: Learner, evaluator: PeriodicEvalCallback, t0: float) -> None:
+    """The run is complete (its final checkpoint saved): the manifest's results, the training env closed."""
+    manifest["num_timesteps"] = learner.num_timesteps
     manifest["wall_s"] = round(time.time() - t0, 2)
     manifest["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     manifest["first_success_timesteps"] = evaluator.first_success_timesteps
@@ -352,6 +266,7 @@ def _finish(run_dir: Path, manifest: dict[str, Any], model: Any, evaluator: Peri
         manifest["best_evaluation"] = evaluator.best
     manifest["status"] = "complete"
     write_manifest(run_dir, manifest)
+    learner.close()
 
 
 def _stage_marks(final: Path, work: Path, snapshot_freq: int) -> dict[str, Any]:
@@ -397,7 +312,7 @@ def train_run(
     :param model_kwargs: model constructor arguments on top of the file (``learning_starts``, ``policy_kwargs``...).
     :param env: ``"two_arm_lift"`` or ``"cooperative"`` (the fast bar-lift).
     :param n_envs: parallel envs (``td3`` only; ``SubprocVecEnv`` when > 1); ``None``: the file's ``n_envs`` or 1.
-    :param hyperparams: an rl-zoo3 hyperparameter file (default ``zoo_hyperparams/<algo>.yml``) or the entry as a dict.
+    :param hyperparams: an rl-zoo3 hyperparameter file (default ``sb3_aen/presets/<algo>.yml``) or the entry as a dict.
     :param overrides: ``--set`` overrides (``{"learning_rate": 3e-4}`` or ``["learning_rate=3e-4"]``).
     :param eval_freq: noise-free evaluation every this many steps (and at the end), into ``evaluations.csv/json``.
     :param snapshot_freq: keep the checkpoint of every evaluation at a multiple of this many steps as a run folder
@@ -435,32 +350,20 @@ def train_run(
     # Refuse an existing run before building anything.
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
-    kind = ALGOS[algo]["kind"]
-    model, train_env = build_model(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
-    eval_env = (
-        make_parallel_env(env, backend, cfg.env_kwargs) if kind == "team" else make_single_env(env, backend, cfg.env_kwargs)
-    )
+    learner = _build_learner(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
+    eval_env = learner.make_env(env, backend, cfg.env_kwargs)
     final, work = prepare_run_dir(out, overwrite)
-    _set_tensorboard(model, kind, work / TB_DIR)
+    learner.set_tensorboard(work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
     manifest.update(_stage_marks(final, work, snapshot_freq))
     _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
-    callbacks, evaluator = _callbacks(work, kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
-    try:
-        _learn(model, kind, timesteps, callbacks, work, progress_bar, reset=True)
-    except TrainingStopped as stop:
-        manifest.update(status="interrupted", num_timesteps=int(model.num_timesteps))
-        write_manifest(work, manifest)
-        if work != final:
-            raise TrainingStopped(work, replaces=final) from stop
-        raise
-    finally:
-        eval_env.close()
-    save_model(model, kind, work)
-    _finish(work, manifest, model, evaluator, t0)
-    train_env.close()
+    callbacks, evaluator = _callbacks(work, learner.kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
+    stages = [_Stage(timesteps, callbacks, reset=True)]
+    _run_stages(learner, work, manifest, stages, eval_env, progress_bar, replaces=final if work != final else None)
+    learner.save(work)
+    _finish(work, manifest, learner, evaluator, t0)
     return commit_run_dir(final, work)
 
 
@@ -472,37 +375,6 @@ def _is_plain(value: Any) -> bool:
     if isinstance(value, Mapping):
         return all(isinstance(k, str) and _is_plain(v) for k, v in value.items())
     return False
-
-
-def _set_tensorboard(model: Any, kind: str, folder: Path) -> None:
-    # Set after building so that a failed build never creates folders.
-    models = model.models.values() if kind == "team" else [model]
-    for m in models:
-        m.tensorboard_log = str(folder)
-
-
-def _load_for_training(run: RunInfo, env: Any, kind: str, replay_buffer: bool) -> Any:
-    if kind == "team":
-        from sb3_aen.multiagent import Coordinator
-
-        team = load_run_policy(run, env)
-        if replay_buffer:
-            for agent, entry in Coordinator.read_manifest(run.model_path)["files"].items():
-                if entry.get("replay_buffer"):
-                    team.models[agent].load_replay_buffer(run.model_path / entry["replay_buffer"])
-        return team
-    from sb3_aen.td3 import TD3
-
-    try:
-        model = TD3.load(run.model_path, env=env, device="cpu")
-    except ValueError as exc:
-        from sb3_aen.workflows.evaluation import SpaceMismatchError
-
-        raise SpaceMismatchError(f"{run.model_path}: {str(exc).splitlines()[0]}") from None
-    rb = run.path / REPLAY_BUFFER
-    if replay_buffer and rb.is_file():
-        model.load_replay_buffer(rb)
-    return model
 
 
 class _PauseTraining(BaseCallback):
@@ -543,7 +415,7 @@ class _PauseTraining(BaseCallback):
         self._restore()
 
 
-def finetune_run(  # noqa: C901 - checks, then one learn() per stage
+def finetune_run(
     run_dir: str | os.PathLike,
     deltas: Sequence[float] = (0.015, 0.01),
     timesteps: int = 200_000,
@@ -583,26 +455,20 @@ def finetune_run(  # noqa: C901 - checks, then one learn() per stage
         raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
-    kind = run.kind
     raw = copy.deepcopy(run.config.get("hyperparams") or {})
     raw.setdefault("env_kwargs", {})
     # The run's config holds the final (tightest) limit, which evaluate/export/deploy then use; each stage
     # sets its own delta on the live envs when it starts.
     raw["env_kwargs"] = {**raw["env_kwargs"], "delta": deltas[-1]}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
-    if kind == "team":
-        train_env: Any = make_parallel_env(run.env, run.backend, cfg.env_kwargs)
-        eval_env: Any = make_parallel_env(run.env, run.backend, cfg.env_kwargs)
-    else:
-        from stable_baselines3.common.env_util import make_vec_env
-
-        train_env = make_vec_env(env_factory(run.env, run.backend, cfg.env_kwargs), n_envs=1, seed=run.seed)
-        eval_env = make_single_env(run.env, run.backend, cfg.env_kwargs)
-    model = _load_for_training(run, train_env, kind, replay_buffer=False)
+    learner_cls = LEARNERS[run.kind]
+    train_env = learner_cls.train_env_of(run, cfg, n_envs=1)  # a fine-tune runs one env (its manifest says so)
+    eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=False)
     if refill_steps is None:
         refill_steps = int(cfg.model_kwargs.get("learning_starts", 0))
     final, work = prepare_run_dir(out, overwrite, protect=[run.path])
-    _set_tensorboard(model, kind, work / TB_DIR)
+    learner.set_tensorboard(work / TB_DIR)
     t0 = time.time()
     total = timesteps * len(deltas)
     manifest = new_manifest(
@@ -631,41 +497,42 @@ def finetune_run(  # noqa: C901 - checks, then one learn() per stage
     write_manifest(work, manifest)
     metrics = TaskMetricsCallback(work / EPISODES_CSV)
     evaluator = PeriodicEvalCallback(
-        make_eval_fn(kind, eval_env, eval_episodes),
+        make_eval_fn(learner.kind, eval_env, eval_episodes),
         eval_freq=eval_freq,
         csv_path=work / EVALUATIONS_CSV,
         json_path=work / EVALUATIONS_JSON,
         at_end=True,
     )
-    try:
-        for k, delta in enumerate(deltas):
-            # One learn() per stage, so that each stage ends with its own checkpoint and evaluation; the
-            # delta changes on the live envs (training and evaluation) when the stage starts.
-            callbacks: list[BaseCallback] = [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose)]
-            if k == 0:
-                callbacks.append(_PauseTraining(refill_steps))
-            callbacks += [metrics, evaluator]
-            _learn(model, kind, timesteps, callbacks, work, progress_bar, reset=False)
+
+    def end_of_stage(delta: float) -> Callable[[], None]:
+        def save_stage() -> None:
             stage_dir = work / "stages" / f"delta_{delta:g}"
-            stage_dir.mkdir(parents=True, exist_ok=True)
-            save_model(model, kind, stage_dir)
+            learner.save(stage_dir)
             manifest["stages"].append(
                 {
                     "delta": delta,
-                    "num_timesteps": int(model.num_timesteps),
+                    "num_timesteps": learner.num_timesteps,
                     "evaluation": evaluator.evaluations[-1] if evaluator.evaluations else None,
                 }
             )
             write_manifest(work, manifest)
-    except TrainingStopped:
-        manifest.update(status="interrupted", num_timesteps=int(model.num_timesteps))
-        write_manifest(work, manifest)
-        raise
-    finally:
-        eval_env.close()
-    save_model(model, kind, work)
-    _finish(work, manifest, model, evaluator, t0)
-    train_env.close()
+
+        return save_stage
+
+    # One learn() per stage, so that each stage ends with its own checkpoint and evaluation; the delta changes on
+    # the live envs (training and evaluation) when the stage starts.
+    stages = [
+        _Stage(
+            timesteps,
+            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose),
+             *([_PauseTraining(refill_steps)] if k == 0 else []), metrics, evaluator],
+            after=end_of_stage(delta),
+        )
+        for k, delta in enumerate(deltas)
+    ]
+    _run_stages(learner, work, manifest, stages, eval_env, progress_bar)
+    learner.save(work)
+    _finish(work, manifest, learner, evaluator, t0)
     return commit_run_dir(final, work)
 
 
@@ -678,57 +545,32 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
         raise RunError(
             f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}"
         )
-    kind = run.kind
-    repairs = prepare_resume(run.path, kind)
+    repairs = prepare_resume(run.path, run.kind)
     raw = run.config.get("hyperparams") or {}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
-    if kind == "team":
-        train_env: Any = make_parallel_env(run.env, run.backend, cfg.env_kwargs)
-        eval_env: Any = make_parallel_env(run.env, run.backend, cfg.env_kwargs)
-    else:
-        from stable_baselines3.common.env_util import make_vec_env
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-        n_envs = int(run.manifest.get("n_envs", 1))
-        train_env = make_vec_env(
-            env_factory(run.env, run.backend, cfg.env_kwargs),
-            n_envs=n_envs,
-            seed=run.seed,
-            vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
-        )
-        eval_env = make_single_env(run.env, run.backend, cfg.env_kwargs)
-    model = _load_for_training(run, train_env, kind, replay_buffer=True)
-    learners = model.models if kind == "team" else {None: model}
-    if any(m.num_timesteps < m.learning_starts for m in learners.values()):
+    learner_cls = LEARNERS[run.kind]
+    train_env = learner_cls.train_env_of(run, cfg)
+    eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=True)
+    if learner.in_warmup():
         # interrupted during the warm-up: the rest of it uses the same behaviour policy (it is never saved)
-        scene_and_start = (lambda: _team_scene_and_start(train_env)) if kind == "team" else (
-            lambda: _single_scene_and_start(train_env))
-        _attach_warmup_policy(cfg, run.env, learners, scene_and_start)
-    remaining = int(run.manifest["timesteps"]) - int(model.num_timesteps)
+        learner.attach_warmup_policy(cfg, run.env)
+    remaining = int(run.manifest["timesteps"]) - learner.num_timesteps
     manifest = dict(run.manifest)
-    manifest.update(status="running", resumed_from=int(model.num_timesteps))
+    manifest.update(status="running", resumed_from=learner.num_timesteps)
     if repairs:
         manifest["repairs"] = [*manifest.get("repairs", []), *repairs]
     write_manifest(run.path, manifest)
-    _set_tensorboard(model, kind, run.path / TB_DIR)
+    learner.set_tensorboard(run.path / TB_DIR)
     t0 = time.time() - float(run.manifest.get("wall_s", 0.0))
-    callbacks, evaluator = _callbacks(run.path, kind, eval_env, eval_freq, eval_episodes,
+    callbacks, evaluator = _callbacks(run.path, learner.kind, eval_env, eval_freq, eval_episodes,
                                       snapshot_freq=int(run.manifest.get("snapshot_freq", 0)))
-    try:
-        if remaining > 0:
-            _learn(model, kind, remaining, callbacks, run.path, progress_bar, reset=False)
-    except TrainingStopped:
-        manifest.update(status="interrupted", num_timesteps=int(model.num_timesteps))
-        write_manifest(run.path, manifest)
-        raise
-    finally:
-        eval_env.close()
-    save_model(model, kind, run.path)
+    _run_stages(learner, run.path, manifest, [_Stage(remaining, callbacks)], eval_env, progress_bar)
+    learner.save(run.path)
     for done in (REPLAY_BUFFER, CHECKPOINT_JSON):  # complete: no longer a resumable checkpoint
         (run.path / done).unlink(missing_ok=True)
     replaces = manifest.pop("replaces", None)
-    _finish(run.path, manifest, model, evaluator, t0)
-    train_env.close()
+    _finish(run.path, manifest, learner, evaluator, t0)
     return _take_replaced_place(run.path, replaces) if replaces else run.path
 
 

@@ -36,7 +36,7 @@ class _TeamPolicy:
         self.team, self.env = team, env
 
     def __call__(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        shared = np.asarray(self.env.shared_observation(), dtype=np.float32) if self.team._shared_on else None
+        shared = np.asarray(self.env.shared_observation(), dtype=np.float32) if self.team.uses_shared_features else None
         return self.team.predict(obs, deterministic=True, shared_obs=shared)
 
 

@@ -5,9 +5,11 @@ Commands: ``train`` (rl-zoo3's ``train``: training, ``-optimize``, ``--trial-id`
 
 Differences from ``python -m rl_zoo3.cli``, all additive:
 
-- ``--algo aen_td3`` / ``itd3`` / ``td3`` are ours (see :mod:`sb3_aen.zoo.registration`);
-- without ``--conf-file``, ``train`` reads our ``zoo_hyperparams/<algo>.yml`` (for ``td3`` only when it has
-  an entry for ``--env``; otherwise rl-zoo3's own file);
+- ``--algo aen_td3`` / ``itd3`` / ``aen_sac`` / ``centralized_td3`` are ours (see :mod:`sb3_aen.zoo.registration`);
+  every rl-zoo3 algorithm, ``td3`` included, is rl-zoo3's own;
+- without ``--conf-file``, ``train`` of one of ours reads our preset ``sb3_aen/presets/<algo>.yml`` (for
+  ``centralized_td3`` only when it has an entry for ``--env``; otherwise rl-zoo3's own ``td3.yml``, whose
+  hyperparameters fit our TD3, which is SB3's TD3 without its extra arguments);
 - ``--trial-id 0`` loads trial 0 (rl-zoo3 2.9 ignores it, see :mod:`sb3_aen.zoo.experiment`);
 - ``enjoy`` on our envs (which have no human renderer) implies ``--no-render``.
 """
@@ -20,28 +22,25 @@ from pathlib import Path
 
 import yaml
 
-from sb3_aen.zoo.registration import register
+from sb3_aen import registry
+from sb3_aen.zoo.registration import ZOO_NAMES, register, spec_of, zoo_name
 
 USAGE = """usage: python -m sb3_aen.zoo {train,enjoy,plot_train,plot_from_file,all_plots} [rl-zoo3 options]
 
   train   rl-zoo3's train (also -optimize, --storage, --study-name, --trial-id) with the algorithms
-          aen_td3 (AEN-TD3 team), itd3 (independent-TD3 team) and td3 (centralized TD3 baseline) registered
+          aen_td3 (AEN-TD3 team), itd3 (independent-TD3 team), aen_sac (AEN-SAC team) and
+          centralized_td3 (sb3-aen's centralized TD3 baseline) added to rl-zoo3's own
   enjoy   rl-zoo3's enjoy: load a trained zip from the log folder and run it, printing episode returns
 
 Run `python -m sb3_aen.zoo train --help` for the options. See docs/zoo.md.
 """
 
-_TEAM_ALGOS = ("aen_td3", "itd3")
 
+def hyperparams_dir() -> Path:
+    """Our presets' folder (``sb3_aen/presets/``, package data: a wheel install has it too)."""
+    from sb3_aen import presets
 
-def hyperparams_dir() -> Path | None:
-    """Our ``zoo_hyperparams/`` folder: next to the package (a source checkout), else in the current folder."""
-    import sb3_aen
-
-    for candidate in (Path(sb3_aen.__file__).resolve().parent.parent / "zoo_hyperparams", Path.cwd() / "zoo_hyperparams"):
-        if candidate.is_dir():
-            return candidate
-    return None
+    return presets.directory()
 
 
 def _option(argv: Sequence[str], *names: str) -> str | None:
@@ -59,17 +58,32 @@ def _has(argv: Sequence[str], *names: str) -> bool:
 
 
 def default_conf_file(algo: str, env_id: str) -> Path | None:
-    """Our hyperparameter file for ``algo`` when ``train`` was given no ``--conf-file``."""
-    folder = hyperparams_dir()
-    if folder is None:
+    """The hyperparameter file for rl-zoo3's ``--algo algo`` when ``train`` was given no ``--conf-file``.
+
+    One of ours: its preset; ``centralized_td3`` on an env the preset does not list: rl-zoo3's own ``td3.yml``
+    (our TD3 is SB3's TD3 without its extra arguments). An rl-zoo3 algorithm: ``None`` (rl-zoo3's own file)."""
+    spec = spec_of(algo)
+    if spec is None:
         return None
-    file = folder / f"{algo}.yml"
-    if not file.is_file():
-        return None
-    if algo in _TEAM_ALGOS:
+    file = hyperparams_dir() / spec.preset
+    if spec.kind == registry.TEAM or not file.is_file():
         return file
-    entries = yaml.safe_load(file.read_text()) or {}
-    return file if env_id in entries else None
+    if env_id in (yaml.safe_load(file.read_text()) or {}):
+        return file
+    import rl_zoo3
+
+    zoo_file = Path(rl_zoo3.__file__).resolve().parent / "hyperparams" / f"{spec.name}.yml"
+    return zoo_file if zoo_file.is_file() else file
+
+
+def _check_renamed(algo: str, env_id: str) -> None:
+    """A clear error for ``--algo td3`` on our envs without ``--conf-file``: rl-zoo3's own TD3 has no entry for
+    them, ours is ``centralized_td3`` (rl-zoo3 alone would fail with 'Hyperparameters not found')."""
+    if algo in ZOO_NAMES and env_id.startswith("sb3_aen/"):
+        raise SystemExit(
+            f"python -m sb3_aen.zoo train: error: --algo {algo} is rl-zoo3's own {algo}, which has no hyperparameters "
+            f"for {env_id}; sb3-aen's centralized baseline is --algo {zoo_name(algo)} (or pass --conf-file)"
+        )
 
 
 def _train(argv: list[str]) -> None:
@@ -78,8 +92,9 @@ def _train(argv: list[str]) -> None:
     from sb3_aen.zoo.experiment import ZooExperimentManager
 
     if not _has(argv, "-conf", "--conf-file"):
-        algo = _option(argv, "--algo") or "ppo"
-        conf = default_conf_file(algo, _option(argv, "--env") or "CartPole-v1")
+        algo, env_id = _option(argv, "--algo") or "ppo", _option(argv, "--env") or "CartPole-v1"
+        _check_renamed(algo, env_id)
+        conf = default_conf_file(algo, env_id)
         if conf is not None:
             argv = [*argv, "--conf-file", str(conf)]
     if not _has(argv, "--num-threads"):

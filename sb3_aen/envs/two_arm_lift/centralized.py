@@ -13,8 +13,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
+from sb3_aen.common.joint_view import JointView
 from sb3_aen.envs.two_arm_lift.env import TwoArmLiftParallelEnv
 from sb3_aen.envs.two_arm_lift.task import AGENTS
 
@@ -31,19 +31,9 @@ class CentralizedTwoArmLift(gym.Env):
         self.parallel = TwoArmLiftParallelEnv(**kwargs)
         self.metadata = {**type(self).metadata, "render_fps": self.parallel.metadata["render_fps"]}
         self.render_mode = self.parallel.render_mode
-        obs_spaces = [self.parallel.observation_space(a) for a in AGENTS]
-        act_spaces = [self.parallel.action_space(a) for a in AGENTS]
-        low = [s.low for s in obs_spaces]
-        high = [s.high for s in obs_spaces]
-        shared = self.parallel.shared_observation_space
-        if shared is not None:
-            low.append(shared.low)
-            high.append(shared.high)
-        self.observation_space = spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
-        self.action_space = spaces.Box(
-            np.concatenate([s.low for s in act_spaces]), np.concatenate([s.high for s in act_spaces]), dtype=np.float32
-        )
-        self._split = act_spaces[0].shape[0]
+        self.joint_view = JointView.from_parallel_env(self.parallel)  # AGENTS order, then the shared features
+        self.observation_space = self.joint_view.joint_observation_space()
+        self.action_space = self.joint_view.joint_action_space()
 
     @property
     def delta(self) -> float:
@@ -63,10 +53,8 @@ class CentralizedTwoArmLift(gym.Env):
         return self.parallel.model
 
     def _joint_obs(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        parts = [obs[a] for a in AGENTS]
-        if self.parallel.shared_observation_space is not None:
-            parts.append(self.parallel.shared_observation())
-        return np.concatenate(parts).astype(np.float32)
+        shared = self.parallel.shared_observation() if self.joint_view.shared_space is not None else None
+        return self.joint_view.join_observation(obs, shared)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -82,7 +70,7 @@ class CentralizedTwoArmLift(gym.Env):
         action = raw.astype(np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}; expected {self.action_space.shape} ([left 3, right 3])")
-        actions = {AGENTS[0]: action[: self._split], AGENTS[1]: action[self._split :]}
+        actions = self.joint_view.split_action(action, dtype=np.float64)
         obs, rewards, terms, truncs, infos = self.parallel.step(actions)
         info = dict(infos[AGENTS[0]])
         info["action_clipped"] = any(infos[a]["action_clipped"] for a in AGENTS)

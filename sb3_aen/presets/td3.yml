@@ -1,4 +1,4 @@
-# Centralized TD3 baseline (sb3_aen.TD3 on the joint view; sb3-aen train --algo td3)
+# Centralized TD3 baseline (sb3_aen.TD3 on the joint view; sb3-aen train --algo td3; the zoo: --algo centralized_td3)
 # rl-zoo3 format, keyed by env id. Read by sb3_aen.workflows.config.load_hyperparams; --set key=value overrides.
 # noise_std is in SB3's rescaled [-1, 1] action units (0.1 = 10 % of the +-0.04 rad/s range).
 sb3_aen/TwoArmLift-v0:

@@ -40,7 +40,7 @@ def shipped_checkpoints(roots: Sequence[Path] | None = None) -> dict[str, Path]:
     """``{"td3": path, "aen_td3": path}`` for the shipped run folders under ``checkpoints/`` that exist."""
     from sb3_aen.workflows.runs import RunError, read_run
 
-    roots = list(roots) if roots is not None else [hyperparams_dir().parent / "checkpoints", Path.cwd() / "checkpoints"]
+    roots = list(roots) if roots is not None else [hyperparams_dir().parents[1] / "checkpoints", Path.cwd() / "checkpoints"]
     found: dict[str, Path] = {}
     for root in roots:
         for name in ("td3", "aen_td3"):

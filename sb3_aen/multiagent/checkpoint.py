@@ -1,0 +1,224 @@
+"""Team checkpoints on disk: one ordinary SB3 zip per agent, optional replay buffers, and ``manifest.json``.
+
+The format outlives any one version of the training loop: ``sb3-aen evaluate`` / ``export``, the rl-zoo3 team
+zips and every team checkpoint already on disk read it. So it is written and read here, apart from
+:class:`~sb3_aen.multiagent.Coordinator` (which keeps ``save`` / ``load`` / ``read_manifest`` as its public
+methods and supplies the team's state). Layout of a checkpoint folder::
+
+    agent_0.zip  agent_1.zip                     ordinary SB3 zips (TD3.load / AENTD3.load open them)
+    agent_0_replay_buffer.pkl ...                with include_replay_buffers=True
+    manifest.json                                agents, files, algorithm classes, partner order, layouts,
+                                                 team/agent num_timesteps, seed, env class/name/factory/kwargs, versions
+
+A checkpoint is written into a temporary sibling folder and renamed into place, so the folder is never
+half-written: it is either the previous complete checkpoint or the new one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_aen.common.files import as_created
+
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "sb3_aen.team"
+MANIFEST_VERSION = 1
+
+
+def qualname(obj: type) -> str:
+    """``"module:QualName"`` of a class, as the manifest records algorithm and env classes."""
+    return f"{obj.__module__}:{obj.__qualname__}"
+
+
+def import_qualname(path: str) -> Any:
+    """The object a ``"module:QualName"`` string names (see :func:`qualname`)."""
+    module, _, name = path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the packages a checkpoint depends on."""
+    out = {"python": platform.python_version()}
+    for name in ("sb3_aen", "stable_baselines3", "torch", "gymnasium", "pettingzoo", "numpy"):
+        try:
+            mod = importlib.import_module(name)
+            out[name] = str(getattr(mod, "__version__", "unknown"))
+        except ImportError:  # pragma: no cover - all are dependencies
+            pass
+    return out
+
+
+def safe_filename(agent: str) -> str:
+    """An agent name made safe as a file stem (characters other than letters, digits, ``-_.`` become ``_``)."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in agent)
+    return safe or "agent"
+
+
+def env_record(env: Any) -> dict[str, Any]:
+    """How to rebuild ``env``: its class, name, ``init_kwargs`` and module-level ``parallel_env`` factory (if any)."""
+    base = getattr(env, "unwrapped", env)
+    cls = type(base)
+    record: dict[str, Any] = {
+        "class": qualname(cls),
+        "name": (getattr(base, "metadata", None) or {}).get("name"),
+        "kwargs": getattr(base, "init_kwargs", None),
+        "factory": None,
+    }
+    module = sys.modules.get(cls.__module__)
+    if module is not None and callable(getattr(module, "parallel_env", None)):
+        record["factory"] = f"{cls.__module__}:parallel_env"
+    return record
+
+
+def save_team(
+    path: str | os.PathLike,
+    models: Mapping[str, BaseAlgorithm],
+    *,
+    partners: Mapping[str, list[str]],
+    layouts: Mapping[str, dict[str, Any]],
+    include_shared: bool,
+    num_timesteps: int,
+    episodes: int,
+    seed: int | None,
+    env: Any,
+    include_replay_buffers: bool = False,
+) -> Path:
+    """Write a team checkpoint folder (replaced if it exists) atomically; see the module docstring.
+
+    :param path: the checkpoint folder.
+    :param models: ``{agent: model}`` in the team's agent order.
+    :param partners: each agent's partners, in the order of its view.
+    :param layouts: each agent's observation layout (``ObservationLayout.to_dict()``).
+    :param include_shared: whether the views include the env's shared features.
+    :param num_timesteps: the team's joint steps so far.
+    :param episodes: the team's episodes so far.
+    :param seed: the team's seed.
+    :param env: the joint env (recorded so that :func:`load_team` can rebuild it).
+    :param include_replay_buffers: also save each model's replay buffer (needed for an exact resume).
+    :return: the checkpoint folder.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = as_created(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent), folder=True)
+    try:
+        files: dict[str, dict[str, str]] = {}
+        stems: set[str] = set()
+        for agent, model in models.items():
+            stem = base = safe_filename(agent)
+            k = 1
+            while stem in stems:  # two agent names that sanitize alike ("a/b", "a_b")
+                stem, k = f"{base}_{k}", k + 1
+            stems.add(stem)
+            entry = {"model": f"{stem}.zip"}
+            model.save(tmp / entry["model"])
+            if include_replay_buffers:
+                entry["replay_buffer"] = f"{stem}_replay_buffer.pkl"
+                model.save_replay_buffer(tmp / entry["replay_buffer"])
+            files[agent] = entry
+        manifest = {
+            "format": MANIFEST_FORMAT,
+            "format_version": MANIFEST_VERSION,
+            "agents": list(models),
+            "files": files,
+            "algorithms": {a: qualname(type(m)) for a, m in models.items()},
+            "algorithm_names": {a: type(m).__name__ for a, m in models.items()},
+            "partners": dict(partners),
+            "layouts": dict(layouts),
+            "include_shared": include_shared,
+            "num_timesteps": num_timesteps,
+            "agent_num_timesteps": {a: int(m.num_timesteps) for a, m in models.items()},
+            "episodes": episodes,
+            "seed": seed,
+            "env": env_record(env),
+            "versions": versions(),
+            "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        with open(tmp / MANIFEST, "w") as f:
+            json.dump(manifest, f, indent=2, default=str)
+            f.flush()
+            os.fsync(f.fileno())
+        old = None
+        if path.exists():
+            old = path.with_name(f".{path.name}.old-{uuid.uuid4().hex[:8]}")
+            os.rename(path, old)
+        os.rename(tmp, path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and check a team checkpoint's ``manifest.json``."""
+    file = Path(path) / MANIFEST
+    if not file.is_file():
+        raise FileNotFoundError(f"{path} is not a team checkpoint: {MANIFEST} is missing")
+    manifest = json.loads(file.read_text())
+    if manifest.get("format") != MANIFEST_FORMAT:
+        raise ValueError(f"{file}: not a {MANIFEST_FORMAT} manifest (format={manifest.get('format')!r})")
+    if manifest.get("format_version", 0) > MANIFEST_VERSION:
+        raise ValueError(
+            f"{file}: format_version {manifest['format_version']} is newer than this sb3_aen reads ({MANIFEST_VERSION})"
+        )
+    return manifest
+
+
+def load_team(
+    path: str | os.PathLike,
+    env: Any = None,
+    device: str = "auto",
+    load_replay_buffers: bool = True,
+    custom_objects: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], Any, dict[str, BaseAlgorithm]]:
+    """Read a team checkpoint: its manifest, the env (rebuilt from the manifest if ``env`` is None), the models.
+
+    :param path: the checkpoint folder.
+    :param env: the joint env; ``None`` rebuilds it from the manifest's env factory and kwargs, if known.
+    :param device: torch device of the loaded models.
+    :param load_replay_buffers: load the replay buffers saved with the checkpoint (if any).
+    :param custom_objects: passed to each model's ``load``.
+    :return: ``(manifest, env, {agent: model})``, the models in the manifest's agent order.
+    """
+    manifest = read_manifest(path)
+    if env is None:
+        rec = manifest.get("env") or {}
+        if not rec.get("factory") or rec.get("kwargs") is None:
+            raise ValueError(
+                f"{path}: the manifest does not say how to rebuild the env (factory={rec.get('factory')!r}); pass env="
+            )
+        env = import_qualname(rec["factory"])(**rec["kwargs"])
+    env_agents = list(getattr(env, "possible_agents", []) or [])
+    if sorted(env_agents) != sorted(manifest["agents"]):
+        missing = [a for a in manifest["agents"] if a not in env_agents]
+        extra = [a for a in env_agents if a not in manifest["agents"]]
+        raise ValueError(
+            f"the env's agents {env_agents} do not match the checkpoint's {manifest['agents']}: "
+            f"missing from env {missing}, not in checkpoint {extra}"
+        )
+    models = {}
+    for agent in manifest["agents"]:
+        algo = import_qualname(manifest["algorithms"][agent])
+        entry = manifest["files"][agent]
+        model = algo.load(Path(path) / entry["model"], env=None, device=device, custom_objects=custom_objects)
+        if load_replay_buffers and entry.get("replay_buffer"):
+            model.load_replay_buffer(Path(path) / entry["replay_buffer"])
+        models[agent] = model
+    return manifest, env, models

@@ -1,0 +1,110 @@
+"""The layers of sb3-aen and the direction of its imports (docs/architecture.md): a lower layer never imports a higher one.
+
+Read from the source (``ast``), module-level and in-function imports alike, so a lazy import cannot hide an
+upward dependency. A new top-level module must be given a layer here (the test fails until it is).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "sb3_aen"
+
+# lowest first; a module may import modules of its own layer (number) or of lower ones
+LAYERS: dict[str, int] = {
+    "version": 0,
+    "presets": 0,  # the hyperparameter files (package data)
+    "common": 0,  # shared pieces: observation layout, exploration, atomic files, interrupts, the AEN mixin
+    "envs": 1,  # the lift and the cooperative bar-lift (PettingZoo / gymnasium)
+    "registry": 2,  # the table of algorithms: names classes as strings, imports nothing eagerly
+    "td3": 2,
+    "aen_td3": 2,
+    "aen_sac": 2,
+    "multiagent": 3,  # the Coordinator, per-agent views, make_team
+    "deploy": 4,  # the standalone 20 Hz controller (numpy + onnxruntime at run time)
+    "export": 5,  # checkpoint -> ONNX + deployment manifest
+    "workflows": 6,  # train / finetune / resume / evaluate / seeds / plots on run folders
+    "callbacks": 6,  # the public name of workflows.callbacks
+    "zoo": 7,  # the rl-zoo3 plugin
+    "cli": 8,  # command lines: sb3-aen, its demo, sb3-aen deploy
+    "demo": 8,
+    "deploy.cli": 8,
+}
+FACADE = "sb3_aen"  # the package's __init__ re-exports the public API; only it may import from every layer
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def layer_of(module: str) -> str:
+    """``sb3_aen.deploy.cli`` -> ``deploy.cli``; ``sb3_aen.workflows.training`` -> ``workflows``."""
+    parts = module.split(".")[1:]
+    if not parts:
+        return FACADE
+    return "deploy.cli" if parts[:2] == ["deploy", "cli"] else parts[0]
+
+
+def imported_modules(tree: ast.AST) -> list[tuple[str, int]]:
+    """Every ``sb3_aen`` module imported anywhere in ``tree`` (``from sb3_aen import registry`` -> registry)."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(a.name, node.lineno) for a in node.names if a.name.split(".")[0] == "sb3_aen"]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.split(".")[0] == "sb3_aen":
+            if node.module == "sb3_aen":
+                found += [(f"sb3_aen.{a.name}", node.lineno) for a in node.names]
+            else:
+                found.append((node.module, node.lineno))
+    return found
+
+
+def _sources() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_module_has_a_layer():
+    unknown = {layer_of(module_name(p)) for p in _sources()} - set(LAYERS) - {FACADE}
+    assert not unknown, f"give these modules a layer in tests/test_architecture.py and docs/architecture.md: {unknown}"
+
+
+def upward_imports() -> list[str]:
+    bad = []
+    for path in _sources():
+        here = layer_of(module_name(path))
+        if here == FACADE:
+            continue
+        for target, line in imported_modules(ast.parse(path.read_text())):
+            there = layer_of(target)
+            if there == here or there not in LAYERS:  # the facade's own submodules are checked as themselves
+                continue
+            if there == FACADE or LAYERS[there] > LAYERS[here]:
+                bad.append(f"{module_name(path)}:{line} ({here}) imports {target} ({there})")
+    return bad
+
+
+def test_imports_point_down_the_layers():
+    assert upward_imports() == []
+
+
+def test_the_checker_sees_an_upward_import(tmp_path):
+    tree = ast.parse("def f():\n    from sb3_aen.workflows.training import train_run\nfrom sb3_aen import registry\n")
+    found = dict(imported_modules(tree))
+    assert found == {"sb3_aen.workflows.training": 2, "sb3_aen.registry": 3}
+    assert LAYERS[layer_of("sb3_aen.workflows.training")] > LAYERS[layer_of("sb3_aen.envs.cooperative")]
+    assert layer_of("sb3_aen.deploy.cli") == "deploy.cli" and layer_of("sb3_aen.deploy.safety") == "deploy"
+
+
+@pytest.mark.parametrize("module", ["sb3_aen.registry", "sb3_aen.workflows", "sb3_aen.deploy"])
+def test_light_modules_import_no_torch(module):
+    """The registry table, ``import sb3_aen.workflows`` and the robot-side controller stay cheap to import."""
+    import subprocess
+    import sys
+
+    code = f"import sys, {module}; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "False"

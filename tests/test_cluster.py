@@ -1,0 +1,247 @@
+"""``sb3-aen seeds --ray`` (issue 17): seeds as tasks on a Ray head this module starts on this machine.
+
+Two seeds of the cooperative env at tiny budgets: the same study locally and on Ray gives the same seeds; a seed
+stopped midway (SIGTERM to its Ray worker) is reported, the other goes on, and ``--resume`` on Ray continues it to
+the result a local resume of the same checkpoint gives.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import zipfile
+from pathlib import Path
+
+# Ray advertises this machine's network address unless told that the cluster is this machine alone (Ray's switch
+# for single-machine clusters, read when ray is imported): the test cluster stays on the loopback interface.
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
+import pytest
+import torch as th
+
+from sb3_aen.cli import main as cli_main
+from sb3_aen.workflows import cluster
+from sb3_aen.workflows.runs import read_run
+from sb3_aen.workflows.seeds import run_seeds
+
+th.set_num_threads(1)
+
+# 40-step episodes of the bar-lift, 16-unit nets, a few gradient steps: the machinery, not the learning
+TINY = ["learning_starts=50", "batch_size=16", "buffer_size=1000", "policy_kwargs=dict(net_arch=[16])"]
+COOP = dict(env="cooperative", overrides=TINY)
+
+# one Ray head per test process: under `pytest -n 2 --dist loadgroup` these tests share one worker
+pytestmark = pytest.mark.xdist_group("ray")
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    """A Ray head with 2 CPUs started here (``address="local"``: never a cluster found on the machine), its
+    address, stopped at the end of the module; every test of the module shares it (starting one takes seconds)."""
+    import ray
+
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
+
+
+def _episodes(run: Path) -> list[dict[str, str]]:
+    rows = list(csv.DictReader((run / "episodes.csv").open()))
+    for row in rows:
+        row.pop("time_s")  # wall clock
+    return rows
+
+
+def _weights(run: Path) -> dict[str, th.Tensor]:
+    """Every parameter of the run's checkpoint (``model.zip`` or the team's zips)."""
+    out = {}
+    for z in sorted([run / "model.zip"] if (run / "model.zip").is_file() else (run / "team").glob("*.zip")):
+        params = th.load(io.BytesIO(zipfile.ZipFile(z).read("policy.pth")), map_location="cpu")
+        out.update({f"{z.name}/{k}": v for k, v in params.items()})
+    return out
+
+
+def assert_same_seed(a: Path, b: Path) -> None:
+    """Two trainings of one seed gave the same run: evaluations, training episodes, weights, config."""
+    ra, rb = read_run(a), read_run(b)
+    assert ra.status == rb.status == "complete" and ra.num_timesteps == rb.num_timesteps
+    assert ra.manifest["final_evaluation"] == rb.manifest["final_evaluation"]
+    assert json.loads((a / "evaluations.json").read_text()) == json.loads((b / "evaluations.json").read_text())
+    assert _episodes(a) == _episodes(b)
+    wa, wb = _weights(a), _weights(b)
+    assert wa.keys() == wb.keys() and wa
+    for key in wa:
+        assert th.equal(wa[key], wb[key]), key
+    # the same recorded command line and settings (a Ray worker is told the driver's, as a spawned process is)
+    assert json.loads((a / "config.json").read_text()) == json.loads((b / "config.json").read_text())
+
+
+def _per_seed(summary_file: Path) -> list[dict]:
+    rows = json.loads(summary_file.read_text())["runs"]
+    return [{k: v for k, v in r.items() if k not in ("run", "wall_s")} for r in rows]
+
+
+def test_the_same_study_gives_the_same_seeds_locally_and_on_ray(ray_head, tmp_path, capsys):
+    study = ["seeds", "--algo", "aen_td3", "--seeds", "0-1", "--env", "cooperative", "--timesteps", "100",
+             "--eval-freq", "50", "--set", *TINY]
+    assert cli_main([*study, "--jobs", "2", "--out", str(tmp_path / "local")]) == 0
+    assert cli_main([*study, "--ray", ray_head, "--out", str(tmp_path / "ray")]) == 0
+    out = capsys.readouterr().out
+    assert "ray: 2 aen_td3 seeds [0, 1] submitted, 1 CPU each, to a cluster of 2 CPUs" in out
+    assert _per_seed(tmp_path / "local" / "seeds_aen_td3.json") == _per_seed(tmp_path / "ray" / "seeds_aen_td3.json")
+    for seed in (0, 1):
+        assert_same_seed(tmp_path / "local" / f"aen_td3_seed{seed}", tmp_path / "ray" / f"aen_td3_seed{seed}")
+    # the run folders hold the same files
+    local = sorted(p.relative_to(tmp_path / "local") for p in (tmp_path / "local").rglob("*") if p.is_file())
+    remote = sorted(p.relative_to(tmp_path / "ray") for p in (tmp_path / "ray").rglob("*") if p.is_file())
+    assert [p for p in local if "events.out" not in p.name] == [p for p in remote if "events.out" not in p.name]
+
+
+def _pid_writing_into(folder: Path) -> int | None:
+    """The process that holds a file of ``folder`` open (a training run keeps its TensorBoard log open)."""
+    prefix = str(folder.resolve()) + os.sep
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            if any(os.readlink(fd).startswith(prefix) for fd in (proc / "fd").iterdir()):
+                return int(proc.name)
+        except OSError:  # gone, or not ours to read
+            continue
+    return None
+
+
+def _stop_midway(run: Path, timeout: float = 60.0) -> dict:
+    """Once ``run`` has trained one episode, SIGTERM the Ray worker training it (what a job scheduler sends)."""
+    what: dict = {}
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if (run / "episodes.csv").is_file() and len((run / "episodes.csv").read_text().splitlines()) > 1:
+            pid = _pid_writing_into(run)
+            if pid is not None:
+                os.kill(pid, signal.SIGTERM)
+                what["pid"] = pid
+                return what
+        time.sleep(0.02)
+    return what
+
+
+def test_a_seed_stopped_midway_is_reported_and_resumes_on_ray_as_it_does_locally(ray_head, tmp_path, capsys):
+    # td3: a resumed single model restarts its env from the run's seed, so a resume is reproducible
+    # (a resumed team's first episode starts from an unseeded reset; see docs/cluster.md)
+    root = tmp_path / "ray"
+    kwargs = dict(timesteps=400, eval_freq=100, verbose=1, **COOP)
+    killed: dict = {}
+    killer = threading.Thread(target=lambda: killed.update(_stop_midway(root / "td3_seed1")), daemon=True)
+    killer.start()
+    summary = run_seeds("td3", "0-1", root, ray=ray_head, **kwargs)
+    killer.join()
+    assert killed.get("pid"), "seed 1 finished before it could be stopped"
+    rows = {r["seed"]: r for r in summary["runs"]}
+    assert rows[0]["status"] == "complete" and rows[0]["num_timesteps"] == 400  # the other seed went on
+    assert rows[1]["status"] == "interrupted" and rows[1]["error"] == "interrupted"
+    assert 0 < rows[1]["num_timesteps"] < 400
+    assert "seed 1: failed: interrupted" in capsys.readouterr().err
+    assert json.loads((root / "seeds_td3.json").read_text())["complete"] == 1
+
+    # the same checkpoint, resumed locally and on Ray
+    shutil.copytree(root / "td3_seed1", tmp_path / "local" / "td3_seed1")
+    stamp = (root / "td3_seed0" / "run.json").stat().st_mtime_ns
+    local = run_seeds("td3", "1", tmp_path / "local", resume=True, **kwargs)
+    again = run_seeds("td3", "0-1", root, resume=True, ray=ray_head, **kwargs)
+    assert local["complete"] == 1 and again["complete"] == 2
+    assert (root / "td3_seed0" / "run.json").stat().st_mtime_ns == stamp  # a finished seed is never rerun
+    assert read_run(root / "td3_seed1").manifest["resumed_from"] == rows[1]["num_timesteps"]
+    assert_same_seed(tmp_path / "local" / "td3_seed1", root / "td3_seed1")
+
+
+def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_path, monkeypatch, capsys):
+    real_wait = cluster._wait
+
+    def ctrl_c_once_both_train(ray, pending, dirs, *args, **kwargs):
+        if kwargs.get("deadline") is None:  # the first wait: Ctrl-C once both seeds have trained an episode
+            end = time.monotonic() + 60
+            while time.monotonic() < end and not all(cluster.steps_done(d) for d in dirs.values()):
+                time.sleep(0.02)
+            raise KeyboardInterrupt
+        return real_wait(ray, pending, dirs, *args, **kwargs)
+
+    monkeypatch.setattr(cluster, "_wait", ctrl_c_once_both_train)
+    with pytest.raises(KeyboardInterrupt):
+        run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, ray=ray_head, **COOP)
+    assert "asking 2 aen_td3 seeds to save resumable checkpoints" in capsys.readouterr().err
+    summary = json.loads((tmp_path / "seeds_aen_td3.json").read_text())
+    assert [r["status"] for r in summary["runs"]] == ["interrupted", "interrupted"]
+    monkeypatch.undo()
+    again = run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, resume=True, ray=ray_head, **COOP)
+    assert [(r["status"], r["num_timesteps"]) for r in again["runs"]] == [("complete", 200)] * 2
+
+
+def test_a_failing_seed_is_reported_with_its_traceback_and_the_others_go_on(ray_head, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(cluster, "PROGRESS_EVERY_S", 0.2)
+    (tmp_path / "aen_td3_seed1").write_text("not a run folder")  # broken: restarted, and its training fails
+    summary = run_seeds("aen_td3", "0-1", tmp_path, timesteps=60, eval_freq=0, resume=True, ray=ray_head, **COOP)
+    rows = {r["seed"]: r for r in summary["runs"]}
+    assert rows[0]["status"] == "complete"
+    assert rows[1]["status"] == "broken" and "is not a folder" in rows[1]["error"]
+    captured = capsys.readouterr()
+    assert "seed 1: failed: RunError:" in captured.err and "Traceback (most recent call last)" in captured.err
+    assert "ray: aen_td3: seed 0 " in captured.out  # the progress of the seeds still running
+    assert json.loads((tmp_path / "seeds_aen_td3.json").read_text())["runs"][1]["error"] == rows[1]["error"]
+
+
+def test_bench_learning_hands_each_seed_to_ray_and_stops_them_on_ctrl_c(ray_head, tmp_path, monkeypatch):
+    import ray
+
+    from tests.benchmark_modules import load_benchmark
+
+    bench = load_benchmark("bench_learning")
+    calls, cancelled, ctrl_c = [], [], threading.Event()
+
+    def fake_run_seeds(algo, seeds, out_root, **kwargs):  # run_seeds on Ray is the other tests' subject
+        assert ray.is_initialized()  # one driver connection for the whole study, opened by the benchmark
+        calls.append((algo, seeds[0], kwargs["ray"], kwargs["ray_cpus"]))
+        if ctrl_c.is_set():
+            raise KeyboardInterrupt
+        return {"algo": algo, "runs": [{"seed": seeds[0], "status": "complete"}]}
+
+    monkeypatch.setattr(bench, "run_seeds", fake_run_seeds)
+    monkeypatch.setattr(bench, "report", lambda args: None)
+    monkeypatch.setattr(cluster, "cancel_all", lambda: cancelled.append(True) or [])
+    study = ["--algos", "aen_td3", "td3", "--seeds", "0-1", "--out", str(tmp_path), "--ray", ray_head, "--ray-cpus", "2"]
+    bench.main(study)
+    assert sorted(calls) == sorted((a, s, ray_head, 2.0) for a in ("aen_td3", "td3") for s in (0, 1))
+    assert not cancelled
+
+    ctrl_c.set()
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(study)
+    assert cancelled  # Ctrl-C: the remote seeds are asked to save their checkpoints
+
+
+def test_without_ray_the_error_says_how_to_install_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the cluster extra were not installed
+    out = tmp_path / "study"
+    assert cli_main(["seeds", "--algo", "td3", "--seeds", "0", "--env", "cooperative", "--ray", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--ray needs Ray" in err and 'pip install -e ".[cluster]"' in err
+    assert not out.exists()
+    assert cli_main(["seeds", "--algo", "td3", "--jobs", "2", "--ray", "--out", str(out)]) == 2  # one or the other
+    assert "--jobs is for local processes" in capsys.readouterr().err
+
+
+def test_the_local_path_does_not_import_ray():
+    code = ("import sys; from sb3_aen.cli import build_parser; build_parser(); import sb3_aen.workflows.seeds; "
+            "print('ray' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
