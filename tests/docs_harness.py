@@ -48,7 +48,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SHELL_LANGS = frozenset({"bash", "sh", "shell", "console"})
 PYTHON_LANGS = frozenset({"python", "py"})
-DEFAULT_TIMEOUT = 300.0
+DEFAULT_TIMEOUT = 600.0
 MARKER = "docs-test:"
 # The scratch checkout: everything at the top level but these (the package is imported from its installed location;
 # writing into a copy of it would shadow it for `python -m`).
@@ -116,34 +116,82 @@ def console_commands(text: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _apply_directive(block: Block, name: str, args: str, where: str) -> None:
-    if name == "illustrative":
-        block.illustrative = True
-    elif name == "slow":
-        block.slow = True
-    elif name == "replace":
-        parts = shlex.split(args)
-        if not parts or len(parts) % 2:
-            raise DocsTestError(f"{where}: replace needs pairs of quoted strings, got {args!r}")
-        for old, new in zip(parts[::2], parts[1::2]):
-            if not old or old not in block.body:
-                raise DocsTestError(f"{where}: replace {old!r}: not in the block at {block.id}")
-            block.replacements.append((old, new))
-    elif name == "env":
-        for item in shlex.split(args):
-            key, sep, value = item.partition("=")
-            if not sep or not key.isidentifier():
-                raise DocsTestError(f"{where}: env needs KEY=VALUE items, got {item!r}")
-            block.env[key] = value
-    elif name == "timeout":
-        try:
-            block.timeout = float(args)
-        except ValueError:
-            raise DocsTestError(f"{where}: timeout needs a number of seconds, got {args!r}") from None
-    elif name in ("before", "after"):
-        setattr(block, name, getattr(block, name) + args)
-    else:
-        raise DocsTestError(f"{where}: unknown docs-test directive {name!r}")
+def _replace(block: Block, args: str, where: str) -> None:
+    parts = shlex.split(args)
+    if not parts or len(parts) % 2:
+        raise DocsTestError(f"{where}: replace needs pairs of quoted strings, got {args!r}")
+    for old, new in zip(parts[::2], parts[1::2]):
+        if not old or old not in block.body:
+            raise DocsTestError(f"{where}: replace {old!r}: not in the block at {block.id}")
+        block.replacements.append((old, new))
+
+
+def _env(block: Block, args: str, where: str) -> None:
+    for item in shlex.split(args):
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise DocsTestError(f"{where}: env needs KEY=VALUE items, got {item!r}")
+        block.env[key] = value
+
+
+def _timeout(block: Block, args: str, where: str) -> None:
+    try:
+        block.timeout = float(args)
+    except ValueError:
+        raise DocsTestError(f"{where}: timeout needs a number of seconds, got {args!r}") from None
+
+
+_DIRECTIVES = {
+    "illustrative": lambda block, args, where: setattr(block, "illustrative", True),  # args: why, for the reader
+    "slow": lambda block, args, where: setattr(block, "slow", True),
+    "replace": _replace,
+    "env": _env,
+    "timeout": _timeout,
+    "before": lambda block, args, where: setattr(block, "before", block.before + args),
+    "after": lambda block, args, where: setattr(block, "after", block.after + args),
+}
+
+
+def _read_directive(lines: list[str], i: int, rel: str) -> tuple[tuple[int, str, str], int]:
+    """The directive starting at ``lines[i]``: ((line, name, args), index of the line after it)."""
+    first, text = i, [_DIRECTIVE_START.match(lines[i]).group("rest")]
+    while "-->" not in text[-1]:
+        i += 1
+        if i >= len(lines):
+            raise DocsTestError(f"{rel}:L{first + 1}: unterminated docs-test directive")
+        text.append(lines[i])
+    last, end = text[-1], text[-1].index("-->")
+    if last[end + 3:].strip():
+        raise DocsTestError(f"{rel}:L{i + 1}: text after the end of a docs-test directive")
+    text[-1] = last[:end]
+    name, _, args = text[0].strip().partition(" ")
+    if len(text) > 1:  # before / after: the hidden lines follow the directive's name
+        if args.strip():
+            raise DocsTestError(f"{rel}:L{first + 1}: put the lines of a multi-line directive below its name")
+        args = "\n".join(text[1:]).rstrip() + "\n"
+    if name not in _DIRECTIVES:
+        raise DocsTestError(f"{rel}:L{first + 1}: unknown docs-test directive {name!r}")
+    i += 1
+    if i >= len(lines) or not (_DIRECTIVE_START.match(lines[i]) or _FENCE.match(lines[i])):
+        raise DocsTestError(f"{rel}:L{first + 1}: a docs-test directive must be directly above a fence "
+                            "(or another directive)")
+    return (first + 1, name, args.strip() if len(text) == 1 else args), i
+
+
+def _read_fence(lines: list[str], i: int, rel: str) -> tuple[Block, int]:
+    """The fenced block opening at ``lines[i]`` (its body de-indented by the fence's indent), and the line after it."""
+    fence = _FENCE.match(lines[i])
+    indent, marker = len(fence.group("indent")), fence.group("fence")
+    info = fence.group("info").strip()
+    body: list[str] = []
+    for j in range(i + 1, len(lines)):
+        text = lines[j]
+        close = text.strip()
+        if close.startswith(marker) and not close.strip(marker[0]):
+            lang = info.split()[0].lower() if info else ""
+            return Block(rel, i + 1, lang, "\n".join(body) + "\n"), j + 1
+        body.append(text[min(indent, len(text) - len(text.lstrip(" "))):])
+    raise DocsTestError(f"{rel}:L{i + 1}: unclosed code fence")
 
 
 def parse_markdown(path: Path, root: Path = ROOT) -> list[Block]:
@@ -154,62 +202,22 @@ def parse_markdown(path: Path, root: Path = ROOT) -> list[Block]:
     pending: list[tuple[int, str, str]] = []  # (line, name, args) of the directives above the next fence
     i = 0
     while i < len(lines):
-        line = lines[i]
-        start = _DIRECTIVE_START.match(line)
-        if start:
-            first = i
-            rest = start.group("rest")
-            text_lines = [rest]
-            while "-->" not in text_lines[-1]:
-                i += 1
-                if i >= len(lines):
-                    raise DocsTestError(f"{rel}:L{first + 1}: unterminated docs-test directive")
-                text_lines.append(lines[i])
-            last = text_lines[-1]
-            text_lines[-1] = last[: last.index("-->")]
-            if last[last.index("-->") + 3:].strip():
-                raise DocsTestError(f"{rel}:L{i + 1}: text after the end of a docs-test directive")
-            head, _, tail = text_lines[0].strip().partition(" ")
-            if len(text_lines) == 1:
-                pending.append((first + 1, head, tail.strip()))
-            else:  # before / after: the hidden lines follow the directive's name
-                if tail.strip():
-                    raise DocsTestError(f"{rel}:L{first + 1}: put the lines of a multi-line directive below its name")
-                pending.append((first + 1, head, "\n".join(text_lines[1:]).rstrip() + "\n"))
-            i += 1
-            if i >= len(lines) or not (_DIRECTIVE_START.match(lines[i]) or _FENCE.match(lines[i])):
-                raise DocsTestError(f"{rel}:L{first + 1}: a docs-test directive must be directly above a fence "
-                                    "(or another directive)")
-            continue
-        fence = _FENCE.match(line)
-        if fence:
-            indent, marker = len(fence.group("indent")), fence.group("fence")
-            info = fence.group("info").strip()
-            lang = info.split()[0].lower() if info else ""
-            body: list[str] = []
-            j = i + 1
-            while j < len(lines):
-                close = lines[j].strip()
-                if close.startswith(marker) and not close.strip(marker[0]):
-                    break
-                text = lines[j]
-                body.append(text[min(indent, len(text) - len(text.lstrip(" "))):])  # the fence's indent, not more
-                j += 1
-            else:
-                raise DocsTestError(f"{rel}:L{i + 1}: unclosed code fence")
-            block = Block(rel, i + 1, lang, "\n".join(body) + "\n")
-            collected = lang in SHELL_LANGS or lang in PYTHON_LANGS
-            for where_line, name, args in pending:
+        if _DIRECTIVE_START.match(lines[i]):
+            directive, i = _read_directive(lines, i, rel)
+            pending.append(directive)
+        elif _FENCE.match(lines[i]):
+            block, i = _read_fence(lines, i, rel)
+            collected = block.lang in SHELL_LANGS or block.lang in PYTHON_LANGS
+            for line, name, args in pending:
                 if not collected and name != "illustrative":
-                    raise DocsTestError(f"{rel}:L{where_line}: docs-test directive above a {lang or 'plain'!r} block, "
+                    raise DocsTestError(f"{rel}:L{line}: docs-test directive above a {block.lang or 'plain'!r} block, "
                                         "which is never run")
-                _apply_directive(block, name, args, f"{rel}:L{where_line}")
+                _DIRECTIVES[name](block, args, f"{rel}:L{line}")
             pending = []
             if collected:
                 blocks.append(block)
-            i = j + 1
-            continue
-        i += 1
+        else:
+            i += 1
     return blocks
 
 
@@ -315,7 +323,12 @@ def _children_cpu() -> float:
 
 def run_blocks(blocks: list[Block], cwd: Path, work: Path) -> list[tuple[str, float, float]]:
     """Run ``blocks`` in order in ``cwd``, stopping at the first failure; (id, wall s, CPU s of its processes) each."""
-    return [(block.id, *run_block(block, cwd, work)) for block in blocks]
+    timings = []
+    for block in blocks:
+        wall, cpu = run_block(block, cwd, work)
+        print(f"{block.id}: {wall:.1f} s, {cpu:.1f} s CPU", flush=True)  # pytest shows it with a failure, or with -s
+        timings.append((block.id, wall, cpu))
+    return timings
 
 
 def check_syntax(block: Block) -> None:

@@ -48,11 +48,13 @@ def ray_head():
     address, stopped at the end of the module; every test of the module shares it (starting one takes seconds)."""
     import ray
 
+    sigterm = signal.getsignal(signal.SIGTERM)  # ray.init replaces it, and shutdown leaves Ray's in place
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         yield ray.get_runtime_context().gcs_address
     finally:
         ray.shutdown()
+        signal.signal(signal.SIGTERM, sigterm)
 
 
 def _episodes(run: Path) -> list[dict[str, str]]:
@@ -185,6 +187,14 @@ def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_
     monkeypatch.undo()
     again = run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, resume=True, ray=ray_head, **COOP)
     assert [(r["status"], r["num_timesteps"]) for r in again["runs"]] == [("complete", 200)] * 2
+
+
+def test_sigterm_on_the_driver_is_taken_as_ctrl_c():
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), cluster._sigterm_as_ctrl_c():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises before this ends
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_a_failing_seed_is_reported_with_its_traceback_and_the_others_go_on(ray_head, tmp_path, capsys, monkeypatch):

@@ -72,8 +72,7 @@ def _run_page(rel: str, tmp_path: Path, include_slow: bool) -> None:
         pytest.fail(PARSE_ERRORS[rel])
     blocks = [b for b in BLOCKS[rel] if not b.illustrative and (include_slow or not b.slow)]
     scratch = make_scratch(tmp_path / "checkout")
-    timings = run_blocks(blocks, scratch, tmp_path / "blocks")
-    print("".join(f"\n{block_id}: {wall:.1f} s, {cpu:.1f} s CPU" for block_id, wall, cpu in timings))
+    run_blocks(blocks, scratch, tmp_path / "blocks")
 
 
 @pytest.mark.parametrize("rel", [p.relative_to(ROOT).as_posix() for p in DOCS])

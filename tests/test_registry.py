@@ -73,6 +73,32 @@ def test_export_knows_an_aen_sac_zip(tmp_path):
     assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= model.action_space.high)
 
 
+def test_aen_sac_trains_on_the_lift_through_the_cli_and_exports(tmp_path):
+    """The Done-when path of AEN-SAC on the real task: ``sb3-aen train --algo aen_sac`` on the two-arm lift, then
+    ``sb3-aen evaluate`` and ``sb3-aen export`` of that run folder, an ONNX actor per arm that onnxruntime runs."""
+    import onnxruntime as ort
+
+    from sb3_aen.cli import main
+    from sb3_aen.workflows.runs import read_run
+
+    run = tmp_path / "aen_sac_lift"
+    rc = main(["train", "--algo", "aen_sac", "--env", "two_arm_lift", "--timesteps", "60", "--seed", "0",
+               "--out", str(run), "--eval-freq", "60", "--set", "learning_starts=20", "batch_size=16",
+               "policy_kwargs=dict(net_arch=[16])", "env_kwargs.physics=fast", "env_kwargs.horizon=30"])
+    assert rc == 0
+    info = read_run(run)
+    assert info.algo == "aen_sac" and info.status == "complete" and info.num_timesteps == 60
+    assert main(["evaluate", str(run), "--json", str(tmp_path / "eval.json")]) == 0
+    assert main(["export", str(run), "--out", str(tmp_path / "exported")]) == 0
+    onnx_files = sorted((tmp_path / "exported").rglob("*.onnx"))
+    assert {f.stem for f in onnx_files} >= {"left", "right"}, onnx_files
+    for f in onnx_files:
+        session = ort.InferenceSession(str(f), providers=["CPUExecutionProvider"])
+        inp = session.get_inputs()[0]
+        action = session.run(None, {inp.name: np.zeros((1, inp.shape[1]), dtype=np.float32)})[0]
+        assert action.shape[0] == 1 and np.all(np.abs(action) <= 1.0 + 1e-6)
+
+
 # -- the presets are package data ----------------------------------------------------------------------------
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -283,6 +283,34 @@ def test_finetune_a_team(runs, tmp_path):
     assert (out / "team" / "manifest.json").is_file()
 
 
+def test_a_team_finetune_is_reproducible(runs, tmp_path):
+    """The same parent and settings give the same fine-tuned weights (a loaded team used to start unseeded)."""
+    from sb3_aen.multiagent import Coordinator
+
+    outs = [finetune_run(runs["team"], deltas=(0.015,), timesteps=12, out_dir=tmp_path / f"ft{k}", refill_steps=4,
+                         eval_freq=0) for k in range(2)]
+    a, b = (Coordinator.load(o / "team", device="cpu", load_replay_buffers=False) for o in outs)
+    for agent in a.models:
+        assert a.models[agent]._n_updates == b.models[agent]._n_updates > 0
+        pa, pb = a.models[agent].policy.state_dict(), b.models[agent].policy.state_dict()
+        assert all(th.equal(pa[k], pb[k]) for k in pa), agent
+
+
+def test_a_finetune_that_cannot_train_says_so(runs, tmp_path):
+    """Issue 19: a fine-tune shorter than its refill trains no gradient step; it warns, and the policy is the parent's."""
+    from sb3_aen.workflows.evaluation import load_run_policy
+    from sb3_aen.workflows.envs import make_single_env
+
+    with pytest.warns(RuntimeWarning, match="at most one gradient step"):
+        # two stages of 5 inside one refill of 11: the second stage used to resume training (issue 19 item 9)
+        out = finetune_run(runs["td3"], deltas=(0.015, 0.01), timesteps=5, out_dir=tmp_path / "short", refill_steps=11,
+                           eval_freq=0)
+    env = make_single_env("two_arm_lift", "mujoco", read_run(out).env_kwargs)
+    parent, child = (load_run_policy(read_run(r), env) for r in (runs["td3"], out))
+    assert child._n_updates == parent._n_updates
+    assert all(th.equal(a, b) for a, b in zip(parent.actor.parameters(), child.actor.parameters()))
+
+
 def test_plot_runs_writes_pngs(runs, tmp_path):
     files = plot_runs([runs["td3"], runs["team"]], tmp_path / "fig", smooth=1, scripted=False)
     names = {p.name for p in files}

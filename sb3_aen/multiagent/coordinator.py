@@ -631,6 +631,21 @@ class Coordinator:
         """Read and check a team checkpoint's ``manifest.json``."""
         return checkpoint.read_manifest(path)
 
+    def set_random_seed(self, seed: int | None) -> None:
+        """Seed the team from now on, as SB3's ``model.set_random_seed`` seeds one model: the global numpy / torch /
+        random generators and agent k's action space (``seed + k``) at once, and the env at the next episode start.
+
+        A loaded team is unseeded (its checkpoint holds no generator state); fine-tuning or resuming it after this
+        gives the same result for the same checkpoint and seed. ``None``: leave everything as it is.
+        """
+        if seed is None:
+            return
+        self.seed = int(seed)
+        set_random_seed(self.seed)
+        for k, model in enumerate(self.models.values()):
+            model.action_space.seed(self.seed + k)
+        self._seed_pending = True
+
     @classmethod
     def load(
         cls,

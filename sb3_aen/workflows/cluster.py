@@ -7,8 +7,9 @@ local run's holds. Tasks write straight into ``out_root``, which every node must
 another shared file system); the driver reads the seed folders from there for the summary and its progress lines.
 
 A seed that fails (an exception, a worker or node that died) is reported with its seed and traceback and the
-others go on; it is not retried (``--resume`` restarts it, or continues it from its checkpoint). Ctrl-C on the
-driver asks every running seed to stop at a step boundary and save a resumable checkpoint, as it does locally.
+others go on; it is not retried (``--resume`` restarts it, or continues it from its checkpoint). Ctrl-C (or
+SIGTERM) on the driver asks every running seed to stop at a step boundary and save a resumable checkpoint, as
+Ctrl-C does locally.
 
 Ray is an optional dependency (``pip install -e ".[cluster]"``), imported only here and only when asked for.
 See docs/cluster.md.
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import socket
 import sys
 import threading
@@ -69,16 +71,47 @@ def ray_session(address: str | None = None) -> Iterator[Any]:
     if ray.is_initialized():
         yield ray
         return
+    with _sigterm_kept():  # ray.init installs a SIGTERM handler of its own and leaves it after shutdown
+        try:
+            ray.init(address=address)
+        except (ConnectionError, TimeoutError, RuntimeError, ValueError) as exc:
+            text = str(exc).strip().splitlines()
+            flag = f"--ray {address}" if address else "--ray"
+            raise ConfigError(f"{flag}: cannot connect to a Ray cluster: {text[0] if text else type(exc).__name__}") from None
+        try:
+            yield ray
+        finally:
+            ray.shutdown()
+
+
+@contextmanager
+def _sigterm_kept() -> Iterator[None]:
+    """Restore this process's SIGTERM handler on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGTERM)
     try:
-        ray.init(address=address)
-    except (ConnectionError, TimeoutError, RuntimeError, ValueError) as exc:
-        text = str(exc).strip().splitlines()
-        flag = f"--ray {address}" if address else "--ray"
-        raise ConfigError(f"{flag}: cannot connect to a Ray cluster: {text[0] if text else type(exc).__name__}") from None
-    try:
-        yield ray
+        yield
     finally:
-        ray.shutdown()
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextmanager
+def _sigterm_as_ctrl_c() -> Iterator[None]:
+    """While inside (main thread), SIGTERM on the driver does what Ctrl-C does: the seeds save their checkpoints."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _seed_task(kwargs: dict[str, Any], mode: str, argv: list[str]) -> dict[str, Any]:
@@ -177,23 +210,25 @@ def run_seed_tasks(
             flush=True,
         )
     dirs = {seed: tasks[seed]["out_dir"] for seed in tasks}
-    try:
-        _wait(ray, pending, dirs, finished, algo, total_timesteps, verbose)
-    except KeyboardInterrupt:
-        if verbose:
-            print(f"ray: interrupted; asking {len(pending)} {algo} seeds to save resumable checkpoints", file=sys.stderr)
-        for ref in pending:
-            ray.cancel(ref)  # a running task gets SIGINT: it stops at a step boundary and saves, as on Ctrl-C
+    with _sigterm_as_ctrl_c():
         try:
-            _wait(ray, pending, dirs, finished, algo, total_timesteps, verbose, deadline=time.monotonic() + INTERRUPT_GRACE_S)
-        except KeyboardInterrupt:  # a second Ctrl-C: stop waiting (--resume restarts seeds that did not save)
-            pass
-        write_summary()
-        raise
-    finally:
-        with _LOCK:
+            _wait(ray, pending, dirs, finished, algo, total_timesteps, verbose)
+        except KeyboardInterrupt:
+            if verbose:
+                print(f"ray: interrupted; asking {len(pending)} {algo} seeds to save resumable checkpoints", file=sys.stderr)
             for ref in pending:
-                _IN_FLIGHT.pop(ref, None)
+                ray.cancel(ref)  # a running task gets SIGINT: it stops at a step boundary and saves, as on Ctrl-C
+            try:
+                grace = time.monotonic() + INTERRUPT_GRACE_S
+                _wait(ray, pending, dirs, finished, algo, total_timesteps, verbose, deadline=grace)
+            except KeyboardInterrupt:  # a second Ctrl-C: stop waiting (--resume restarts seeds that did not save)
+                pass
+            write_summary()
+            raise
+        finally:
+            with _LOCK:
+                for ref in pending:
+                    _IN_FLIGHT.pop(ref, None)
 
 
 def _wait(

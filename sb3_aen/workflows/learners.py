@@ -111,6 +111,11 @@ class Learner:
         for agent, model in self.models.items():
             model.warmup_policy = scripted_warmup_policy(scene, agent, start=start)
 
+    def set_random_seed(self, seed: int | None) -> None:
+        """Seed a loaded learner (``Coordinator.set_random_seed`` / SB3's ``set_random_seed``): a checkpoint holds no
+        generator state, so without this a fine-tune or resume of the same checkpoint differs run to run."""
+        self.model.set_random_seed(seed)
+
     def set_tensorboard(self, folder: Path) -> None:
         # set after building, so that a failed build never creates folders
         for m in self.models.values():

@@ -15,6 +15,7 @@ import shutil
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -383,22 +384,31 @@ class _PauseTraining(BaseCallback):
     A fine-tuned checkpoint comes without its replay buffer; training on the first few transitions alone
     would overfit them. ``gradient_steps = 0`` keeps SB3's own loop collecting with the trained policy (a
     larger ``learning_starts`` would replace it by random warm-up actions instead).
+
+    One instance serves every stage of a fine-tune: the refill counts from the first stage's start, so stages
+    shorter than the refill keep collecting (issue 19: a second stage used to resume training on a buffer of a
+    few hundred transitions and wreck a good team). Each stage's end restores ``gradient_steps``, so no
+    checkpoint is ever saved paused.
     """
 
     def __init__(self, steps: int) -> None:
         super().__init__()
         self.steps = int(steps)
         self._saved: dict[int, int] = {}
-        self._start = 0
+        self._start: int | None = None
 
     def _models(self) -> list[Any]:
         return list(self.model.models.values()) if hasattr(self.model, "models") else [self.model]
 
+    def _refilling(self) -> bool:
+        return self._start is not None and self.num_timesteps - self._start < self.steps
+
     def _on_training_start(self) -> None:
-        self._start = int(self.model.num_timesteps)
-        if self.steps > 0:
+        if self._start is None:
+            self._start = int(self.model.num_timesteps)
+        if self.steps > 0 and int(self.model.num_timesteps) - self._start < self.steps:
             for m in self._models():
-                self._saved[id(m)] = m.gradient_steps
+                self._saved.setdefault(id(m), m.gradient_steps)
                 m.gradient_steps = 0
 
     def _restore(self) -> None:
@@ -407,7 +417,7 @@ class _PauseTraining(BaseCallback):
                 m.gradient_steps = self._saved.pop(id(m))
 
     def _on_step(self) -> bool:
-        if self._saved and self.num_timesteps - self._start >= self.steps:
+        if self._saved and not self._refilling():
             self._restore()
         return True
 
@@ -465,8 +475,19 @@ def finetune_run(
     train_env = learner_cls.train_env_of(run, cfg, n_envs=1)  # a fine-tune runs one env (its manifest says so)
     eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=False)
+    learner.set_random_seed(run.seed)  # the same parent and settings give the same fine-tune
     if refill_steps is None:
         refill_steps = int(cfg.model_kwargs.get("learning_starts", 0))
+    if timesteps * len(deltas) <= refill_steps:
+        # measured (issue 19): such a fine-tune only refills the buffer, so it returns the parent's policy under a
+        # new name; say so rather than let it pass for a fine-tuned team
+        warnings.warn(
+            f"{run.path}: {timesteps * len(deltas)} fine-tuning steps <= refill_steps={refill_steps}: the policy only "
+            f"collects data and trains at most one gradient step (the result acts like its parent); give --timesteps above "
+            f"{refill_steps // len(deltas)} or a smaller --refill-steps",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     final, work = prepare_run_dir(out, overwrite, protect=[run.path])
     learner.set_tensorboard(work / TB_DIR)
     t0 = time.time()
@@ -521,14 +542,14 @@ def finetune_run(
 
     # One learn() per stage, so that each stage ends with its own checkpoint and evaluation; the delta changes on
     # the live envs (training and evaluation) when the stage starts.
+    refill = _PauseTraining(refill_steps)
     stages = [
         _Stage(
             timesteps,
-            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose),
-             *([_PauseTraining(refill_steps)] if k == 0 else []), metrics, evaluator],
+            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose), refill, metrics, evaluator],
             after=end_of_stage(delta),
         )
-        for k, delta in enumerate(deltas)
+        for delta in deltas
     ]
     _run_stages(learner, work, manifest, stages, eval_env, progress_bar)
     learner.save(work)
@@ -552,6 +573,7 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
     train_env = learner_cls.train_env_of(run, cfg)
     eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=True)
+    learner.set_random_seed(run.seed)  # the same interrupted checkpoint resumes to the same result
     if learner.in_warmup():
         # interrupted during the warm-up: the rest of it uses the same behaviour policy (it is never saved)
         learner.attach_warmup_policy(cfg, run.env)
