@@ -139,6 +139,7 @@ def _finetune(args: argparse.Namespace) -> int:
         timesteps=args.timesteps,
         out_dir=args.out,
         refill_steps=args.refill_steps,
+        noise=args.noise,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
         progress_bar=args.progress_bar,
@@ -400,6 +401,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="steps collected with the trained policy before gradient steps resume (default: learning_starts)",
+    )
+    p.add_argument(
+        "--noise",
+        choices=("scaled", "fixed"),
+        default="scaled",
+        help="exploration noise per stage: 'scaled' with delta / the run's delta (default), or 'fixed' (the run's)",
     )
     _training_options(p)
     p.set_defaults(func=_finetune)

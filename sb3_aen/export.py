@@ -24,7 +24,6 @@ import numbers
 import os
 import platform
 import shutil
-import tempfile
 import warnings
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -48,7 +47,8 @@ from sb3_aen.deploy.manifest import (
     sha256_file,
 )
 from sb3_aen import registry
-from sb3_aen.common.files import as_created
+from sb3_aen.common.files import replace_folder, temp_folder
+from sb3_aen.common.imports import import_object
 from sb3_aen.version import __version__
 
 DEFAULT_OPSET = 17
@@ -101,11 +101,9 @@ class _DeterministicActor(nn.Module):
 
 
 def _import(spec: str) -> Any:
-    module, _, name = spec.partition(":")
-    import importlib
-
+    module = spec.partition(":")[0]
     try:
-        return getattr(importlib.import_module(module), name)
+        return import_object(spec)
     except ImportError as exc:
         raise ExportError(f"loading this checkpoint needs {module} ({exc})") from None
 
@@ -306,9 +304,7 @@ def _atomic_folder(out_dir: str | Path, overwrite: bool, sources: Sequence[str |
         # Refuse to delete a folder that is not an earlier export (a team checkpoint, a run...): it may hold anything.
         raise ExportError(f"{out} exists and is not an sb3-aen export folder; --overwrite only replaces an earlier "
                           "export. Choose another destination")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = as_created(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent), folder=True)
-    return out, tmp
+    return out, temp_folder(out)
 
 
 def _commit_folder(tmp: Path, out: Path) -> None:
@@ -319,12 +315,7 @@ def _commit_folder(tmp: Path, out: Path) -> None:
         for entry in out.iterdir():
             if entry.name not in written and not (tmp / entry.name).exists():
                 os.replace(entry, tmp / entry.name)
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+    replace_folder(tmp, out)
 
 
 def _entry(model: Any, zip_path: Path | None, name: str, onnx_file: str, folder: Path,

@@ -10,9 +10,10 @@ Adding AEN-SAC was: the ``aen_sac`` line below, ``sb3_aen/aen_sac/`` (class and 
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from typing import Any
+
+from sb3_aen.common.imports import import_object  # public here too: registry.import_object(spec.cls)
 
 TEAM, SINGLE = "team", "single"
 
@@ -72,9 +73,3 @@ def get(name: str) -> AlgorithmSpec:
 def team_algorithms() -> dict[str, AlgorithmSpec]:
     """``{make_team name: entry}`` of the team algorithms (``AENTD3``, ``ITD3``, ``AENSAC``)."""
     return {spec.team_name: spec for spec in REGISTRY if spec.kind == TEAM and spec.team_name}
-
-
-def import_object(spec: str) -> Any:
-    """``"module:attribute"`` -> the attribute (``ImportError`` names the missing package)."""
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)

@@ -213,3 +213,25 @@ def test_periodic_eval_callback_reports_each_new_best(tmp_path, lift_env):
     import json
 
     assert json.loads((tmp_path / "ev.json").read_text())["best_timesteps"] == 8
+
+
+def test_delta_schedule_scales_the_exploration_noise_with_the_limit(lift_env):
+    """scale_noise: sigma follows delta / delta at the start of learn, stage after stage, for one model and a team."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    venv = DummyVecEnv([lambda: lift_env])
+    lift_env.unwrapped.set_delta(0.02)
+    n = venv.action_space.shape[0]
+    model = TD3("MlpPolicy", venv, seed=0, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)), **NO_LEARNING)
+    model.learn(HORIZON, callback=DeltaScheduleCallback({0: 0.015}, scale_noise=True))
+    np.testing.assert_allclose(model.action_noise._sigma, 0.075)
+    model.learn(HORIZON, reset_num_timesteps=False, callback=DeltaScheduleCallback({0: 0.01}, scale_noise=True))
+    np.testing.assert_allclose(model.action_noise._sigma, 0.05)
+    model.learn(HORIZON, reset_num_timesteps=False, callback=DeltaScheduleCallback({0: 0.02}))  # default: untouched
+    np.testing.assert_allclose(model.action_noise._sigma, 0.05)
+
+    noise = NormalActionNoise(np.zeros(6), 0.1 * np.ones(6))
+    team = make_team(parallel_env(horizon=HORIZON), "AENTD3", seed=0, action_noise=noise, **NO_LEARNING)
+    team.learn(HORIZON, callback=DeltaScheduleCallback({0: 0.01}, scale_noise=True))
+    for m in team.models.values():
+        np.testing.assert_allclose(m.action_noise._sigma, 0.05)

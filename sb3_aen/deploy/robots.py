@@ -228,6 +228,8 @@ class SimBackend(RobotBackend):
 
 
 def _default_factory(module: str, cls: str) -> Callable[[str], Any]:
+    # importlib directly, not sb3_aen.common.imports: the robot-side controller imports nothing from the rest of
+    # sb3_aen (it runs on a host with numpy + onnxruntime + ur_rtde)
     def make(host: str) -> Any:
         try:
             mod = importlib.import_module(module)

@@ -22,16 +22,15 @@ import os
 import platform
 import shutil
 import sys
-import tempfile
 import time
-import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_aen.common.files import as_created
+from sb3_aen.common.files import atomic_write, replace_folder, temp_folder
+from sb3_aen.common.imports import import_object
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sb3_aen.team"
@@ -44,12 +43,8 @@ def qualname(obj: type) -> str:
 
 
 def import_qualname(path: str) -> Any:
-    """The object a ``"module:QualName"`` string names (see :func:`qualname`)."""
-    module, _, name = path.partition(":")
-    obj: Any = importlib.import_module(module)
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
+    """The object a ``"module:QualName"`` string names (see :func:`qualname`; :func:`sb3_aen.common.imports.import_object`)."""
+    return import_object(path)
 
 
 def versions() -> dict[str, str]:
@@ -114,8 +109,7 @@ def save_team(
     :return: the checkpoint folder.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = as_created(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent), folder=True)
+    tmp = temp_folder(path)
     try:
         files: dict[str, dict[str, str]] = {}
         stems: set[str] = set()
@@ -149,17 +143,8 @@ def save_team(
             "versions": versions(),
             "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
-        with open(tmp / MANIFEST, "w") as f:
-            json.dump(manifest, f, indent=2, default=str)
-            f.flush()
-            os.fsync(f.fileno())
-        old = None
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{uuid.uuid4().hex[:8]}")
-            os.rename(path, old)
-        os.rename(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        atomic_write(tmp / MANIFEST, json.dumps(manifest, indent=2, default=str))  # last: it marks the folder complete
+        replace_folder(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -33,7 +33,6 @@ from stable_baselines3.common.utils import set_random_seed, should_collect_more_
 from sb3_aen.aen_td3.layout import ObservationLayout
 from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
 from sb3_aen.multiagent import checkpoint
-from sb3_aen.multiagent.checkpoint import import_qualname as _import_qualname  # noqa: F401 - sb3_aen.workflows.evaluation imports it
 from sb3_aen.multiagent.diagnostics import AENErrorCallback, has_aen
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 

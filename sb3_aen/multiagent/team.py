@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib
 import inspect
 from collections.abc import Mapping
 from typing import Any
@@ -11,6 +10,7 @@ from typing import Any
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_aen import registry
+from sb3_aen.common.imports import import_object
 from sb3_aen.multiagent.coordinator import Coordinator
 from sb3_aen.multiagent.views import make_views
 
@@ -48,9 +48,9 @@ def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorit
         target = ALGORITHMS[key]
     else:
         raise ValueError(f"unknown algorithm {algo!r}; known: {sorted(ALGORITHMS) + sorted(_PRESETS)}, or pass a class")
-    module, _, name = target.partition(":")
+    module = target.partition(":")[0]
     try:
-        cls = getattr(importlib.import_module(module), name)
+        cls = import_object(target)
     except ImportError as exc:
         raise ImportError(f"algorithm {algo!r} needs the package {module!r}: pip install {module.replace('_', '-')}") from exc
     return cls, preset

@@ -116,6 +116,11 @@ class DeltaScheduleCallback(BaseCallback):
     :param relative: count timesteps from the start of this ``learn`` call (the natural choice when fine-tuning
         a checkpoint that already has ``num_timesteps``).
     :param envs: more envs to keep in step (e.g. the evaluation env), any kind :func:`set_env_delta` accepts.
+    :param scale_noise: also scale every model's exploration noise (its ``action_noise`` sigma) with the limit:
+        sigma = sigma_start * delta / delta_start, where ``_start`` is what model and env had when this ``learn``
+        began. Gaussian noise N(0, 0.1) on a joint-velocity command trips a 1 cm limit by itself in some episodes
+        (docs/RESULTS.md, "Tightened-delta fine-tuning"); noise shrunk with the limit keeps exploring at the same
+        share of it. Models without ``action_noise`` (SAC: entropy-driven exploration) are left as they are.
     :param verbose: 1 prints every change.
     """
 
@@ -125,6 +130,7 @@ class DeltaScheduleCallback(BaseCallback):
         relative: bool = True,
         envs: Sequence[Any] = (),
         verbose: int = 0,
+        scale_noise: bool = False,
     ) -> None:
         super().__init__(verbose)
         items = list(schedule.items()) if isinstance(schedule, Mapping) else list(schedule)
@@ -142,15 +148,37 @@ class DeltaScheduleCallback(BaseCallback):
         self.schedule: list[tuple[int, float]] = sorted(parsed)
         self.relative = relative
         self.envs = list(envs)
+        self.scale_noise = bool(scale_noise)
         self.current_delta: float | None = None
         self.history: list[tuple[int, float]] = []
         self._start = 0
         self._next = 0
+        self._noise_start: list[tuple[Any, np.ndarray]] = []  # (noise object, its sigma when learn began)
+        self._delta_start: float | None = None
+
+    def _models(self) -> list[Any]:
+        return list(self.model.models.values()) if _is_team(self.model) else [self.model]
+
+    def _capture_noise(self) -> None:
+        deltas = get_env_delta(self.training_env if not _is_team(self.model) else self.model)
+        self._delta_start = deltas[0] if deltas else None
+        self._noise_start = [(n, np.array(n._sigma, dtype=np.float64, copy=True))
+                             for m in self._models() for n in _gaussian_noises(getattr(m, "action_noise", None))]
+
+    def _rescale_noise(self, delta: float) -> None:
+        if not self._noise_start or not self._delta_start:
+            return
+        factor = delta / self._delta_start
+        for noise, sigma in self._noise_start:
+            noise._sigma = sigma * factor
+        self.logger.record("task/noise_std", float(np.mean(self._noise_start[0][1]) * factor))
 
     def _apply(self, delta: float) -> None:
         set_env_delta(self.training_env if not _is_team(self.model) else self.model, delta)
         for env in self.envs:
             set_env_delta(env, delta)
+        if self.scale_noise:
+            self._rescale_noise(delta)
         self.current_delta = delta
         self.history.append((int(self.num_timesteps), delta))
         self.logger.record("task/delta", delta)
@@ -170,11 +198,23 @@ class DeltaScheduleCallback(BaseCallback):
         self.num_timesteps = int(self.model.num_timesteps)
         self._start = self.num_timesteps if self.relative else 0
         self._next = 0
+        if self.scale_noise:
+            self._capture_noise()
         self._advance()
 
     def _on_step(self) -> bool:
         self._advance()
         return True
+
+
+def _gaussian_noises(noise: Any) -> list[Any]:
+    """The noise objects with a ``_sigma`` inside SB3's action noise (``VectorizedActionNoise`` holds one per env)."""
+    if noise is None:
+        return []
+    inner = getattr(noise, "noises", None)
+    if inner is not None:
+        return [n for sub in inner for n in _gaussian_noises(sub)]
+    return [noise] if hasattr(noise, "_sigma") else []
 
 
 def _is_team(model: Any) -> bool:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -32,6 +33,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.common.files import atomic_write
 from sb3_aen.workflows.io import atomic_write_json, read_json
 from sb3_aen.workflows.runs import EPISODES_CSV, EVALUATIONS_CSV, MODEL_ZIP, TEAM_DIR, RunError
 
@@ -148,10 +150,9 @@ def truncate_logs(run_dir: Path, num_timesteps: int) -> list[str]:
         keep = [rows[0]] + [r for r in rows[1:] if len(r) > col and r[col] and float(r[col]) <= num_timesteps]
         if len(keep) == len(rows):
             continue
-        tmp = path.with_name(f".{name}.tmp-{os.getpid()}")
-        with open(tmp, "w", newline="") as f:
-            csv.writer(f).writerows(keep)
-        os.replace(tmp, path)
+        text = io.StringIO(newline="")
+        csv.writer(text).writerows(keep)
+        atomic_write(path, text.getvalue())
         notes.append(f"dropped {len(rows) - len(keep)} row(s) of {name} past the checkpoint's {num_timesteps} steps")
     evaluations_json = run_dir / "evaluations.json"
     if evaluations_json.is_file():

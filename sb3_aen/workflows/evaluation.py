@@ -182,13 +182,13 @@ def load_team(path: str | os.PathLike, env: Any) -> Any:
 def _team_mismatch(path: str | os.PathLike, env: Any) -> str | None:
     """A one-line account of which agent's spaces do not fit ``env`` (shapes only)."""
     from sb3_aen.multiagent import Coordinator, make_view_specs
-    from sb3_aen.multiagent.coordinator import _import_qualname
+    from sb3_aen.common.imports import import_object
 
     try:
         manifest = Coordinator.read_manifest(path)
         specs = make_view_specs(env, include_shared=manifest.get("include_shared", True))
         for agent in manifest["agents"]:
-            model = _import_qualname(manifest["algorithms"][agent]).load(
+            model = import_object(manifest["algorithms"][agent]).load(
                 Path(path) / manifest["files"][agent]["model"], device="cpu"
             )
             spec = specs.get(agent)

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sb3_aen.common.files import umask
+from sb3_aen.common.files import atomic_write
 
 
 def to_plain(obj: Any) -> Any:
@@ -39,23 +39,8 @@ def to_plain(obj: Any) -> Any:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to a temporary file next to ``path`` and rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        # mkstemp creates 0600; a run file is an ordinary file (shared with colleagues by `sb3-aen share`)
-        os.fchmod(fd, 0o666 & ~umask())
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``text`` to a temporary file next to ``path`` and rename it into place (:func:`.atomic_write`)."""
+    return atomic_write(path, text)
 
 
 def atomic_write_json(path: str | os.PathLike, data: Any) -> Path:
@@ -104,12 +89,11 @@ class CsvLog:
     def _extend_header(self) -> None:
         with open(self.path, newline="") as f:
             rows = list(csv.reader(f))[1:]
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(self.fields)
-            writer.writerows(row + [""] * (len(self.fields) - len(row)) for row in rows)
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        writer = csv.writer(text)
+        writer.writerow(self.fields)
+        writer.writerows(row + [""] * (len(self.fields) - len(row)) for row in rows)
+        atomic_write(self.path, text.getvalue())
 
     def write(self, row: Mapping[str, Any]) -> None:
         self._writer.writerow({k: _csv_value(row.get(k)) for k in self.fields})

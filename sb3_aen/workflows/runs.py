@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.common.files import replace_folder
 from sb3_aen.version import __version__
 from sb3_aen.workflows.config import ALGOS, ENVS, ConfigError
 from sb3_aen.workflows.io import atomic_write_json, read_json
@@ -244,8 +245,4 @@ def commit_run_dir(final: Path, work: Path) -> Path:
     """Move a run written in ``work`` into ``final`` (replacing the old run there)."""
     if work == final:
         return final
-    old = final.with_name(f".{final.name}.old-{os.getpid()}")
-    os.rename(final, old)
-    os.rename(work, final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+    return replace_folder(work, final)

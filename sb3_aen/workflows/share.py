@@ -18,12 +18,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from sb3_aen.common.files import as_created
+from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.workflows.config import hyperparams_dir
 from sb3_aen.workflows.io import read_json
 from sb3_aen.workflows.runs import RUN_MANIFEST, RunError, check_replaceable, read_run, write_manifest
@@ -110,21 +109,14 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
         # only an earlier copy by share, and never a folder that holds the source (e.g. --out runs)
         check_replaceable(dst, "share", protect=[src])
     checkout = hyperparams_dir().parents[1].resolve()  # the presets are <checkout>/sb3_aen/presets/
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = as_created(tempfile.mkdtemp(prefix=f".{dst.name}.", dir=dst.parent), folder=True)  # not mkdtemp's 0700
+    tmp = temp_folder(dst)
     try:
         for path in sorted(src.rglob("*")):
             _copy_one(path, tmp / path.relative_to(src), checkout)
         manifest = read_json(tmp / RUN_MANIFEST)
         manifest["shared_copy"] = True  # the marker share --overwrite checks before replacing a folder
         write_manifest(tmp, manifest)
-        if dst.exists():
-            old = dst.with_name(f".{dst.name}.old-{os.getpid()}")
-            os.replace(dst, old)
-            os.replace(tmp, dst)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(dst)
+        replace_folder(tmp, dst)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

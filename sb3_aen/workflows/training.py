@@ -425,6 +425,33 @@ class _PauseTraining(BaseCallback):
         self._restore()
 
 
+def _check_finetune(
+    run: RunInfo, deltas: Sequence[float], timesteps: int, noise: str, out_dir: str | os.PathLike | None, overwrite: bool
+) -> tuple[list[float], int, Path]:
+    """``finetune_run``'s input checked before anything is built: ``(deltas, timesteps, out folder)``."""
+    if not deltas:
+        raise ConfigError("give at least one --delta")
+    deltas = [check_delta(d) for d in deltas]
+    if run.env != "two_arm_lift":
+        raise ConfigError(f"{run.path}: fine-tuning changes the two-arm lift's delta; this run is on the {run.env} env")
+    if int(timesteps) != timesteps or timesteps < 1:
+        raise ConfigError(f"--timesteps must be a positive integer, got {timesteps!r}")
+    if noise not in FINETUNE_NOISE:
+        raise ConfigError(f"--noise must be one of {', '.join(FINETUNE_NOISE)}, got {noise!r}")
+    out = (
+        Path(out_dir) if out_dir is not None else run.path.with_name(f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}")
+    )
+    if out.resolve() == run.path.resolve():
+        raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
+    return deltas, int(timesteps), out
+
+
+FINETUNE_NOISE = ("scaled", "fixed")
+"""``finetune_run(noise=...)``: exploration noise scaled with the limit, or the run's own in every stage."""
+
+
 def finetune_run(
     run_dir: str | os.PathLike,
     deltas: Sequence[float] = (0.015, 0.01),
@@ -432,6 +459,7 @@ def finetune_run(
     out_dir: str | os.PathLike | None = None,
     *,
     refill_steps: int | None = None,
+    noise: str = "scaled",
     eval_freq: int = 5000,
     eval_episodes: int = 1,
     progress_bar: bool = False,
@@ -447,24 +475,13 @@ def finetune_run(
     ``stages/delta_<d>/``. The first ``refill_steps`` (default: the run's ``learning_starts``) only collect
     data with the trained policy, since the checkpoint has no replay buffer.
 
+    :param noise: ``"scaled"`` (default): each stage's exploration noise is the run's, scaled by delta / the run's
+        delta (:class:`~sb3_aen.callbacks.DeltaScheduleCallback` ``scale_noise``); ``"fixed"``: the run's noise
+        in every stage. Measured in docs/RESULTS.md ("Tightened-delta fine-tuning").
     :return: the new run folder.
     """
     run = read_run(run_dir)
-    if not deltas:
-        raise ConfigError("give at least one --delta")
-    deltas = [check_delta(d) for d in deltas]
-    if run.env != "two_arm_lift":
-        raise ConfigError(f"{run.path}: fine-tuning changes the two-arm lift's delta; this run is on the {run.env} env")
-    if int(timesteps) != timesteps or timesteps < 1:
-        raise ConfigError(f"--timesteps must be a positive integer, got {timesteps!r}")
-    timesteps = int(timesteps)
-    out = (
-        Path(out_dir) if out_dir is not None else run.path.with_name(f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}")
-    )
-    if out.resolve() == run.path.resolve():
-        raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
+    deltas, timesteps, out = _check_finetune(run, deltas, timesteps, noise, out_dir, overwrite)
     raw = copy.deepcopy(run.config.get("hyperparams") or {})
     raw.setdefault("env_kwargs", {})
     # The run's config holds the final (tightest) limit, which evaluate/export/deploy then use; each stage
@@ -513,7 +530,8 @@ def finetune_run(
         backend=run.backend,
         env=run.env,
         n_envs=1,
-        finetune={"parent": str(run.path), "deltas": deltas, "stage_timesteps": timesteps, "refill_steps": refill_steps},
+        finetune={"parent": str(run.path), "deltas": deltas, "stage_timesteps": timesteps, "refill_steps": refill_steps,
+                  "noise": noise},
     )
     write_manifest(work, manifest)
     metrics = TaskMetricsCallback(work / EPISODES_CSV)
@@ -546,7 +564,8 @@ def finetune_run(
     stages = [
         _Stage(
             timesteps,
-            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose), refill, metrics, evaluator],
+            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose, scale_noise=noise == "scaled"),
+             refill, metrics, evaluator],
             after=end_of_stage(delta),
         )
         for delta in deltas

@@ -20,7 +20,6 @@ The centralized env must have one copy (``n_envs: 1``, ``--vec-env dummy``): the
 
 from __future__ import annotations
 
-import importlib
 import io
 import json
 import os
@@ -37,6 +36,8 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_aen.common.files import atomic_path
+from sb3_aen.common.imports import import_object
 from sb3_aen.multiagent import Coordinator, make_team
 from sb3_aen.zoo.adapters import (
     JointEnvAsParallel,
@@ -118,14 +119,6 @@ class _PrefixedLogger(Logger):
 
     def dump(self, step: int = 0) -> None:
         self.inner.dump(step)
-
-
-def _import(path: str) -> Any:
-    module, _, name = path.partition(":")
-    obj: Any = importlib.import_module(module)
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
 
 
 def _zip_path(path: str | os.PathLike | io.BufferedIOBase) -> Path:
@@ -356,13 +349,11 @@ class AENTeam:
         with tempfile.TemporaryDirectory(prefix=f".{target.stem}.", dir=target.parent) as tmp:
             folder = team_folder_of(target) if team_folder else Path(tmp) / TEAM_ZIP_FOLDER
             self.coordinator.save(folder)
-            part = Path(tmp) / "team.zip.part"
-            with zipfile.ZipFile(part, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            with atomic_path(target) as part, zipfile.ZipFile(part, "w", compression=zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(TEAM_ZIP_META, json.dumps(self._metadata(), indent=2))
                 for file in sorted(folder.rglob("*")):
                     if file.is_file():
                         zf.write(file, f"{TEAM_ZIP_FOLDER}/{file.relative_to(folder).as_posix()}")
-            os.replace(part, target)
         return target
 
     @staticmethod
@@ -432,7 +423,7 @@ class AENTeam:
                     kw["seed"] = seed + k
                 if noises is not None:
                     kw["action_noise"] = noises[agent]
-                algo = _import(manifest["algorithms"][agent])
+                algo = import_object(manifest["algorithms"][agent])
                 models[agent] = algo.load(
                     folder / manifest["files"][agent]["model"], env=None, device=device, custom_objects=custom_objects, **kw
                 )

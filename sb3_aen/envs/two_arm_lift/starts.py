@@ -99,9 +99,8 @@ class StartBank:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: np.stack([getattr(s, k) for s in states]) for k in self._FIELDS}
         # written under a unique name and renamed: a concurrent reader never sees half a file
-        tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **arrays, time=np.array([s.time for s in states]))
-        os.replace(tmp, self.path)
+        with atomic_path(self.path) as tmp:
+            np.savez(tmp, **arrays, time=np.array([s.time for s in states]))
 
     # -- construction --------------------------------------------------------------------------------
     def _build(self, backend) -> list[SimState]:
