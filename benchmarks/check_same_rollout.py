@@ -161,8 +161,8 @@ def case_train_runs(tmp: Path) -> dict[str, Any]:
     from sb3_aen.workflows.training import train_run
 
     th.set_num_threads(1)
-    lift = dict(env_kwargs={"horizon": 10},
-                model_kwargs={"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}})
+    small = {"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
+    lift = dict(env_kwargs={"horizon": 10}, model_kwargs=small)
     coop = dict(env="cooperative", model_kwargs={"learning_starts": 50, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}})
     out: dict[str, Any] = {}
     for name, algo, seed, steps, freq, kw in (

@@ -11,6 +11,9 @@ A typical session (see ``docs/cli.md``)::
 
 Every subcommand is a thin layer over :mod:`sb3_aen.workflows`. Bad input prints one ``error:`` line on
 stderr and exits with status 2; Ctrl-C while training saves a resumable checkpoint and exits with 130.
+
+Subcommand imports are lazy (inside the handlers) to keep ``sb3-aen --help`` fast: torch, SB3 and MuJoCo load
+only for the command that needs them.
 """
 
 from __future__ import annotations

@@ -12,6 +12,9 @@
    evaluated, added to the height figure, exported, replayed at 20 Hz, and the best one recorded as a GIF.
 
 Each step prints the ``sb3-aen`` command that does the same thing on its own.
+
+The steps import what they run (torch and SB3, MuJoCo, the exporter and onnx) inside the functions that run them:
+``import sb3_aen.demo`` and ``sb3-aen --help`` stay fast.
 """
 
 from __future__ import annotations
@@ -26,8 +29,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.cli import main
 from sb3_aen.workflows.config import ConfigError, hyperparams_dir
-from sb3_aen.workflows.io import atomic_write_json, atomic_write_text
+from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.io import atomic_write_json, atomic_write_text, read_json
+from sb3_aen.workflows.plotting import plot_height_trajectories, run_label
+from sb3_aen.workflows.runs import RunError, read_run
 
 # Budgets: (cooperative steps per seed, two-arm lift steps, two-arm lift horizon, replay policy steps)
 _FULL = {"coop_steps": 2000, "coop_seeds": "0-1", "lift_steps": 300, "lift_horizon": 200, "replay_steps": 200, "video": True}
@@ -38,8 +45,6 @@ _COOP_SET = ["learning_starts=300", "gamma=0.9", "tau=0.01", "noise_std=0.2", "b
 
 def shipped_checkpoints(roots: Sequence[Path] | None = None) -> dict[str, Path]:
     """``{"td3": path, "aen_td3": path}`` for the shipped run folders under ``checkpoints/`` that exist."""
-    from sb3_aen.workflows.runs import RunError, read_run
-
     roots = list(roots) if roots is not None else [hyperparams_dir().parents[1] / "checkpoints", Path.cwd() / "checkpoints"]
     found: dict[str, Path] = {}
     for root in roots:
@@ -78,8 +83,6 @@ class _Log:
 
 
 def _cli(log: _Log, argv: Sequence[str], quiet: bool = False) -> int:
-    from sb3_aen.cli import main
-
     log.command(argv)
     if not quiet:
         return main([str(a) for a in argv])
@@ -112,8 +115,6 @@ def _is_demo_folder(folder: Path) -> bool:
 def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overwrite: bool = False) -> dict[str, Any]:  # noqa: C901 - a linear script of six steps
     """Run the demo into ``out_dir``; returns the report (also ``out_dir/summary.json`` and ``README.md``)."""
     from sb3_aen.workflows.evaluation import evaluate_run, format_table, rollout_team, summarize
-    from sb3_aen.workflows.plotting import plot_height_trajectories, run_label
-    from sb3_aen.workflows.runs import read_run
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
@@ -197,7 +198,6 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
         result["run"] = str(Path(path).relative_to(out)) if Path(path).is_relative_to(out) else str(path)
         rows.append(result)
     from sb3_aen.envs.two_arm_lift import ScriptedLift
-    from sb3_aen.workflows.envs import make_parallel_env
 
     env = make_parallel_env("two_arm_lift", "mujoco", {"shared_features": True, "horizon": budget["lift_horizon"]})
     scripted = rollout_team(ScriptedLift(env.model), env)
@@ -315,8 +315,6 @@ def replay_export(
 
 
 def _replay_summary(folder: Path) -> dict[str, Any]:
-    from sb3_aen.workflows.io import read_json
-
     file = folder / "summary.json"
     if not file.is_file():
         return {}
@@ -326,7 +324,6 @@ def _replay_summary(folder: Path) -> dict[str, Any]:
 
 def _scripted_video(path: Path) -> None:
     from sb3_aen.envs.two_arm_lift import ScriptedLift
-    from sb3_aen.workflows.envs import make_parallel_env
     from sb3_aen.workflows.video import record_policy_video
 
     env = make_parallel_env("two_arm_lift", "mujoco", {"render_mode": "rgb_array", "render_width": 240, "render_height": 180})

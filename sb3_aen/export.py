@@ -22,6 +22,7 @@ import json
 import math
 import numbers
 import os
+import pickle
 import platform
 import shutil
 import warnings
@@ -33,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from torch import nn
 
 from sb3_aen.deploy.manifest import FORMAT as MANIFEST_FORMAT
@@ -46,6 +48,7 @@ from sb3_aen.deploy.manifest import (
     PolicyEntry,
     sha256_file,
 )
+from sb3_aen.deploy.policy import OnnxPolicy
 from sb3_aen import registry
 from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.common.imports import import_object
@@ -145,8 +148,6 @@ def load_model(source: Any, algo: Any = None) -> tuple[Any, Path | None]:
 
 
 def _check_spaces(policy: Any, where: str) -> tuple[int, int]:
-    from gymnasium import spaces
-
     obs_space, act_space = policy.observation_space, policy.action_space
     if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
         raise ExportError(f"{where}: only flat Box observations can be exported, got {obs_space}")
@@ -205,13 +206,11 @@ def _normalization(vec_normalize: Any, obs_dim: int) -> Normalization | None:
     if vec_normalize is None:
         return None
     if isinstance(vec_normalize, (str, os.PathLike)):
-        from stable_baselines3.common.vec_env import VecNormalize
+        from stable_baselines3.common.vec_env import VecNormalize  # heavy: SB3 (importing sb3_aen.export loads torch only)
 
         path = vec_normalize
         try:
             with open(path, "rb") as f:
-                import pickle
-
                 vec_normalize = pickle.load(f)  # export side only: the controller never unpickles
         except Exception as exc:
             text = " ".join(str(exc).split())[:200]
@@ -240,7 +239,7 @@ def _export_onnx(model: Any, path: Path, obs_dim: int, opset: int) -> None:
             th.onnx.export(module, (dummy,), str(path), input_names=["obs"], output_names=["action"],
                            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
                            opset_version=opset, dynamo=False)
-    import onnx
+    import onnx  # optional: onnx (the export extra)
 
     onnx.checker.check_model(str(path))
 
@@ -252,8 +251,6 @@ def check_parity(model: Any, folder: Path, name: str, n: int = 512, seed: int = 
     Observations are drawn from the observation space where it is bounded and from a wide normal
     where it is not, so saturated and unsaturated tanh regions are both exercised.
     """
-    from sb3_aen.deploy.policy import OnnxPolicy
-
     space = model.policy.observation_space
     rng = np.random.default_rng(seed)
     low = np.where(np.isfinite(space.low), space.low, -10.0)
@@ -270,8 +267,8 @@ def check_parity(model: Any, folder: Path, name: str, n: int = 512, seed: int = 
 
 
 def _versions(opset: int) -> dict[str, Any]:
-    import onnx
-    import stable_baselines3
+    import onnx  # optional: onnx (the export extra)
+    import stable_baselines3  # heavy: SB3 (importing sb3_aen.export loads torch only)
 
     return {"sb3_aen": __version__, "torch": th.__version__, "stable_baselines3": stable_baselines3.__version__,
             "onnx": onnx.__version__, "onnx_opset": opset, "numpy": np.__version__,

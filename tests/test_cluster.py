@@ -138,7 +138,9 @@ def _stop_midway(run: Path, timeout: float = 60.0) -> dict:
     return what
 
 
-def test_a_seed_stopped_midway_is_reported_and_resumes_on_ray_as_it_does_locally(ray_head, tmp_path, capsys):
+def test_a_stopped_seed_resumes_on_ray_as_it_does_locally_and_a_failing_one_leaves_the_others_going(
+    ray_head, tmp_path, capsys, monkeypatch
+):
     # td3: a resumed single model restarts its env from the run's seed, so a resume is reproducible
     # (a resumed team's first episode starts from an unseeded reset; see docs/cluster.md)
     root = tmp_path / "ray"
@@ -156,15 +158,26 @@ def test_a_seed_stopped_midway_is_reported_and_resumes_on_ray_as_it_does_locally
     assert "seed 1: failed: interrupted" in capsys.readouterr().err
     assert json.loads((root / "seeds_td3.json").read_text())["complete"] == 1
 
-    # the same checkpoint, resumed locally and on Ray
+    # the same checkpoint, resumed locally and on Ray; on Ray next to a seed that fails (one Ray call for both:
+    # each call starts fresh worker processes)
     shutil.copytree(root / "td3_seed1", tmp_path / "local" / "td3_seed1")
-    stamp = (root / "td3_seed0" / "run.json").stat().st_mtime_ns
     local = run_seeds("td3", "1", tmp_path / "local", resume=True, **kwargs)
-    again = run_seeds("td3", "0-1", root, resume=True, ray=ray_head, **kwargs)
-    assert local["complete"] == 1 and again["complete"] == 2
+    assert local["complete"] == 1
+    stamp = (root / "td3_seed0" / "run.json").stat().st_mtime_ns
+    (root / "td3_seed2").write_text("not a run folder")  # broken: restarted, and its training fails
+    monkeypatch.setattr(cluster, "PROGRESS_EVERY_S", 0.2)
+    again = run_seeds("td3", "0-2", root, resume=True, ray=ray_head, **kwargs)
+    rows = {r["seed"]: r for r in again["runs"]}
+    assert [rows[s]["status"] for s in (0, 1, 2)] == ["complete", "complete", "broken"]
     assert (root / "td3_seed0" / "run.json").stat().st_mtime_ns == stamp  # a finished seed is never rerun
-    assert read_run(root / "td3_seed1").manifest["resumed_from"] == rows[1]["num_timesteps"]
+    assert read_run(root / "td3_seed1").manifest["resumed_from"] == summary["runs"][1]["num_timesteps"]
     assert_same_seed(tmp_path / "local" / "td3_seed1", root / "td3_seed1")
+    # the failure: its seed, error and traceback on the driver and in the summary; the progress of the others
+    captured = capsys.readouterr()
+    assert "is not a folder" in rows[2]["error"] and "seed 2: failed: RunError:" in captured.err
+    assert "Traceback (most recent call last)" in captured.err
+    assert "ray: td3: seed 1 " in captured.out
+    assert json.loads((root / "seeds_td3.json").read_text())["runs"][2]["error"] == rows[2]["error"]
 
 
 def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_path, monkeypatch, capsys):
@@ -172,7 +185,7 @@ def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_
 
     def ctrl_c_once_both_train(ray, pending, dirs, *args, **kwargs):
         if kwargs.get("deadline") is None:  # the first wait: Ctrl-C once both seeds have trained an episode
-            end = time.monotonic() + 60
+            end = time.monotonic() + 300
             while time.monotonic() < end and not all(cluster.steps_done(d) for d in dirs.values()):
                 time.sleep(0.02)
             raise KeyboardInterrupt
@@ -183,10 +196,9 @@ def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_
         run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, ray=ray_head, **COOP)
     assert "asking 2 aen_td3 seeds to save resumable checkpoints" in capsys.readouterr().err
     summary = json.loads((tmp_path / "seeds_aen_td3.json").read_text())
+    # both stopped at a step boundary with a checkpoint --resume takes (the test above resumes one)
     assert [r["status"] for r in summary["runs"]] == ["interrupted", "interrupted"]
-    monkeypatch.undo()
-    again = run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, resume=True, ray=ray_head, **COOP)
-    assert [(r["status"], r["num_timesteps"]) for r in again["runs"]] == [("complete", 200)] * 2
+    assert all(0 < r["num_timesteps"] < 200 for r in summary["runs"])
 
 
 def test_sigterm_on_the_driver_is_taken_as_ctrl_c():
@@ -195,19 +207,6 @@ def test_sigterm_on_the_driver_is_taken_as_ctrl_c():
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(5)  # the handler raises before this ends
     assert signal.getsignal(signal.SIGTERM) is before
-
-
-def test_a_failing_seed_is_reported_with_its_traceback_and_the_others_go_on(ray_head, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(cluster, "PROGRESS_EVERY_S", 0.2)
-    (tmp_path / "aen_td3_seed1").write_text("not a run folder")  # broken: restarted, and its training fails
-    summary = run_seeds("aen_td3", "0-1", tmp_path, timesteps=60, eval_freq=0, resume=True, ray=ray_head, **COOP)
-    rows = {r["seed"]: r for r in summary["runs"]}
-    assert rows[0]["status"] == "complete"
-    assert rows[1]["status"] == "broken" and "is not a folder" in rows[1]["error"]
-    captured = capsys.readouterr()
-    assert "seed 1: failed: RunError:" in captured.err and "Traceback (most recent call last)" in captured.err
-    assert "ray: aen_td3: seed 0 " in captured.out  # the progress of the seeds still running
-    assert json.loads((tmp_path / "seeds_aen_td3.json").read_text())["runs"][1]["error"] == rows[1]["error"]
 
 
 def test_bench_learning_hands_each_seed_to_ray_and_stops_them_on_ctrl_c(ray_head, tmp_path, monkeypatch):

@@ -1,4 +1,4 @@
-"""rl-zoo3 on the paper's task: a short ``aen_td3`` run on ``sb3_aen/TwoArmLift-v0`` (MuJoCo backend) with the
+"""rl-zoo3 on the paper's task: a short ``aen_td3`` (and ``aen_sac``) run on ``sb3_aen/TwoArmLift-v0`` (MuJoCo backend) with the
 lead's hyperparameter file, evaluated from the zip it wrote. About 40 s on a loaded 2-core machine: slow."""
 
 from __future__ import annotations
@@ -21,18 +21,19 @@ th.set_num_threads(1)
 
 
 @pytest.mark.slow
-def test_zoo_trains_and_evaluates_an_aen_td3_team_on_two_arm_lift(tmp_path: Path):
+@pytest.mark.parametrize("algo", ["aen_td3", "aen_sac"])
+def test_zoo_trains_and_evaluates_a_team_on_two_arm_lift(tmp_path: Path, algo: str):
     logs = tmp_path / "logs"
     # the file's warmup_policy (a controller sb3-aen's workflows build) is dropped with a warning, not an error
     with pytest.warns(UserWarning, match="warmup_policy: scripted"):
         # fmt: off
         zoo_main([
-            "train", "--algo", "aen_td3", "--env", "sb3_aen/TwoArmLift-v0", "-f", str(logs), "-n", "200",
+            "train", "--algo", algo, "--env", "sb3_aen/TwoArmLift-v0", "-f", str(logs), "-n", "200",
             "-params", "learning_starts:100", "buffer_size:5000", "--eval-freq", "200", "--eval-episodes", "1",
             "--seed", "0", "--num-threads", "1",
         ])
         # fmt: on
-    run = logs / "aen_td3" / "sb3_aen-TwoArmLift-v0_1"
+    run = logs / algo / "sb3_aen-TwoArmLift-v0_1"
     assert (run / "best_model.zip").is_file() and (run / "sb3_aen-TwoArmLift-v0_team" / "left.zip").is_file()
     team = AENTeam.load(run / "sb3_aen-TwoArmLift-v0.zip")
     assert list(team.models) == ["left", "right"]

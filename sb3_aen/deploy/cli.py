@@ -11,7 +11,8 @@ Mounting (in ``sb3_aen/cli.py``)::
 
 Each handler returns an exit status: 0 on success, 1 when a replay ran but failed its check (pot not
 above the success height, or a safety stop), 2 for bad input (after printing one ``error:`` line).
-Nothing here imports torch at import time: ``export`` imports :mod:`sb3_aen.export` when it runs.
+Nothing here imports torch at import time: ``export`` imports :mod:`sb3_aen.export` when it runs (the one lazy
+import, to keep ``sb3-aen --help`` and the robot-side ``deploy`` fast and free of torch).
 ``python -m sb3_aen.deploy.cli {export,deploy} ...`` works too.
 """
 
@@ -21,11 +22,18 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.deploy import robots
+from sb3_aen.deploy.controller import build_controller, replay_in_sim, sim_env_kwargs_for
+from sb3_aen.deploy.kinematics import DEFAULT_GAP_DELTA, load_calibration
 from sb3_aen.deploy.manifest import MANIFEST_NAME, ManifestError
 from sb3_aen.deploy.outputs import DeployOutput
+from sb3_aen.deploy.policy import TeamPolicy
+from sb3_aen.deploy.runlog import plot_runs
+from sb3_aen.deploy.safety import SafetyLimits
 
 AGENT_NAMES = ("left", "right")
 
@@ -97,7 +105,7 @@ def run_export(args: argparse.Namespace) -> int:
     """Handler of ``sb3-aen export``."""
     try:
         members = _find_members(Path(args.run), generic=args.fields == "generic")
-        from sb3_aen.export import export_team  # lazy: torch
+        from sb3_aen.export import export_team  # heavy: torch (see the module docstring)
 
         vec_normalize = {}
         for name, path in members.items():
@@ -177,8 +185,6 @@ def _gripper_delta(args: argparse.Namespace) -> float | None:
 
 
 def _limits(args: argparse.Namespace) -> Any:
-    from sb3_aen.deploy.safety import SafetyLimits
-
     return SafetyLimits(max_velocity=args.max_velocity, max_delta=args.max_delta, delta_mode=args.delta_mode,
                         gripper_delta=_gripper_delta(args))
 
@@ -211,11 +217,6 @@ def _check_deploy_args(args: argparse.Namespace) -> None:
 
 
 def _sim_runs(args: argparse.Namespace, policy: Any, limits: Any) -> list[Any]:
-    from dataclasses import replace
-
-    from sb3_aen.deploy.controller import replay_in_sim
-    from sb3_aen.deploy.policy import TeamPolicy
-
     if policy != "scripted":
         policy = TeamPolicy(policy)  # load once; validates the manifest before the simulator starts
     runs = [replay_in_sim(policy, label="20 Hz interpolated" if not args.no_interp else "zero-order hold",
@@ -240,8 +241,6 @@ def _why_failed(run: Any) -> str:
 
 def run_deploy(args: argparse.Namespace) -> int:
     """Handler of ``sb3-aen deploy``."""
-    from sb3_aen.deploy.runlog import plot_runs
-
     try:
         _check_deploy_args(args)
         limits = _limits(args)
@@ -299,9 +298,6 @@ def _parse_hosts(items: list[str]) -> dict[str, str]:
 
 def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, str]) -> dict[str, Any]:
     """What the UR backend needs beyond the hosts: the calibration and the shared features the policy reads."""
-    from sb3_aen.deploy.controller import sim_env_kwargs_for
-    from sb3_aen.deploy.kinematics import DEFAULT_GAP_DELTA, load_calibration
-
     calibration = load_calibration(args.calibration) if args.calibration else None
     names: tuple[str, ...] = ()
     kw = sim_env_kwargs_for(policy)
@@ -328,10 +324,6 @@ def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, s
 
 
 def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, output: DeployOutput) -> int:
-    from sb3_aen.deploy import robots
-    from sb3_aen.deploy.controller import build_controller
-    from sb3_aen.deploy.policy import TeamPolicy
-
     hosts = _parse_hosts(args.ur)
     policy = TeamPolicy(policy)  # validated, and its shared features known, before any arm is connected
     kwargs = _ur_backend_kwargs(args, policy, hosts)

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from sb3_aen.deploy.interpolator import Interpolator
+from sb3_aen.deploy.interpolator import Interpolator, tick_ratio
 from sb3_aen.deploy.loop import ControlLoop, LoopConfig, LoopReport
 from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
 from sb3_aen.deploy.policy import CommandLayout, TeamPolicy
-from sb3_aen.deploy.robots import RobotBackend
+from sb3_aen.deploy.robots import RobotBackend, SimBackend
 from sb3_aen.deploy.runlog import RunLog
 from sb3_aen.deploy.safety import SafetyFilter, SafetyLimits
 
@@ -114,7 +114,7 @@ class ScriptedLiftPolicy:
     """
 
     def __init__(self, model: Any, arms: Sequence[str] = ("left", "right")) -> None:
-        from sb3_aen.envs.two_arm_lift import ScriptedLift  # lazy: needs MuJoCo
+        from sb3_aen.envs.two_arm_lift import ScriptedLift  # heavy: MuJoCo; the deploy side runs without the simulator
 
         self.lift = ScriptedLift(model)
         self.arms = tuple(arms)
@@ -161,8 +161,6 @@ def replay_in_sim(
         :func:`lift_layout` order (then give ``policy_rate_hz``).
     :param realtime: pace the loop on the wall clock (as on hardware) instead of simulated time.
     """
-    from sb3_aen.deploy.robots import SimBackend
-
     scripted = isinstance(policy, str) and policy == "scripted"
     if scripted:
         policy_rate_hz = policy_rate_hz or 4.0
@@ -172,8 +170,6 @@ def replay_in_sim(
     rate = policy.policy_rate_hz if isinstance(policy, TeamPolicy) else policy_rate_hz
     if rate is None:
         raise ValueError("policy_rate_hz is needed for a policy that is not an export folder")
-    from sb3_aen.deploy.interpolator import tick_ratio
-
     ticks = policy_steps * tick_ratio(rate, control_rate_hz)
     if env_kwargs is None and isinstance(policy, TeamPolicy):
         env_kwargs = sim_env_kwargs_for(policy)

@@ -7,6 +7,9 @@ end (also when the run ended in a safe stop: its logs are what explain it). An e
 only if it is an earlier deploy output (it holds :data:`MARKER`): the default ``EXPORT/deploy_runs`` is the
 latest deploy and is replaced like that, an explicit ``--out`` needs ``--overwrite``, and any other folder is
 refused.
+
+The swap is written out here rather than taken from :mod:`sb3_aen.common.files` (which does the same for runs,
+checkpoints and exports): the robot-side controller imports nothing from the rest of sb3_aen.
 """
 
 from __future__ import annotations

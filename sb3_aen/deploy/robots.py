@@ -164,7 +164,7 @@ class SimBackend(RobotBackend):
         env: Any = None,
     ) -> None:
         if env is None:
-            from sb3_aen.envs.two_arm_lift import parallel_env  # lazy: pulls in MuJoCo
+            from sb3_aen.envs.two_arm_lift import parallel_env  # heavy: MuJoCo; the deploy side runs without the simulator
 
             kwargs = {"backend": "mujoco", **dict(env_kwargs or {})}
             env = parallel_env(control_freq=control_freq, horizon=horizon, **kwargs)

@@ -101,10 +101,10 @@ def plot_runs(runs: Mapping[str, RunLog], path: str | Path, title: str = "",
     :param title: figure title.
     :param window: ``(t_start, t_end)`` in seconds to zoom on (the 5-tick ramps are invisible over 50 s).
     """
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, only when a plot is drawn (the controller needs numpy + onnxruntime)
 
     matplotlib.use("Agg")  # headless: the controller host usually has no display
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: see above
 
     any_run = next(iter(runs.values()))
     n = len(any_run.slots)

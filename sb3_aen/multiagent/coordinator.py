@@ -33,6 +33,7 @@ from stable_baselines3.common.utils import set_random_seed, should_collect_more_
 from sb3_aen.aen_td3.layout import ObservationLayout
 from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
 from sb3_aen.multiagent import checkpoint
+from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
 from sb3_aen.multiagent.diagnostics import AENErrorCallback, has_aen
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 
@@ -393,8 +394,6 @@ class Coordinator:
         raise interrupted(self._stop, save)
 
     def _init_team_callback(self, callback: Any, progress_bar: bool) -> BaseCallback:
-        from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
-
         if isinstance(callback, Mapping):
             raise TypeError("callback= takes team-level callbacks; pass per-agent callbacks as agent_callbacks={agent: ...}")
         if isinstance(callback, list):
@@ -410,8 +409,6 @@ class Coordinator:
 
     @staticmethod
     def _close_progress_bars(callback: BaseCallback) -> None:
-        from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
-
         todo = [callback]
         while todo:
             cb = todo.pop()

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.common.rollout import rollout, team_actor
+
 
 @dataclass
 class TeamEvaluation:
@@ -54,20 +56,12 @@ def evaluate_team(
     returns: list[float] = []
     lengths: list[int] = []
     successes: list[bool] = []
-    shared_on = getattr(coordinator, "uses_shared_features", False)
+    act = team_actor(coordinator, env, deterministic)
     for k in range(n_episodes):
-        obs, _ = env.reset(seed=seed if k == 0 else None)
-        total, length, done = 0.0, 0, False
-        while not done:
-            shared = np.asarray(env.shared_observation(), dtype=np.float32) if shared_on else None
-            actions = coordinator.predict(obs, deterministic=deterministic, shared_obs=shared)
-            obs, rewards, terms, truncs, infos = env.step(actions)
-            total += float(np.mean([rewards[a] for a in rewards])) if rewards else 0.0
-            length += 1
-            done = any(terms.values()) or any(truncs.values()) or not obs
-        returns.append(total)
-        lengths.append(length)
-        flags = [bool(i["is_success"]) for i in infos.values() if isinstance(i, dict) and "is_success" in i]
+        episode = rollout(env, act, seed=seed if k == 0 else None)
+        returns.append(episode.episode_return)
+        lengths.append(episode.length)
+        flags = [bool(i["is_success"]) for i in episode.infos.values() if isinstance(i, dict) and "is_success" in i]
         if flags:
             successes.append(all(flags))
     return TeamEvaluation(

@@ -28,8 +28,11 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_aen.common.rollout import first_info, team_reward
 from sb3_aen.envs.two_arm_lift.task import validate_delta
-from sb3_aen.workflows.io import CsvLog, atomic_write_json
+from sb3_aen.multiagent import Coordinator
+from sb3_aen.workflows.io import CsvLog, atomic_write_json, read_csv, read_json
+from sb3_aen.workflows.rollout import EpisodeMetrics, task_height
 
 EPISODE_FIELDS = (
     "episode",
@@ -69,8 +72,6 @@ EVAL_FIELDS = (
 # -- reaching the env's delta -------------------------------------------------------------------------------
 def _unwrap_team(env: Any) -> Any:
     # A Coordinator (the "model" of team callbacks) holds the shared env.
-    from sb3_aen.multiagent import Coordinator
-
     return env.env if isinstance(env, Coordinator) else env
 
 
@@ -218,68 +219,10 @@ def _gaussian_noises(noise: Any) -> list[Any]:
 
 
 def _is_team(model: Any) -> bool:
-    from sb3_aen.multiagent import Coordinator
-
     return isinstance(model, Coordinator)
 
 
 # -- per-episode task metrics ------------------------------------------------------------------------------
-class _Episode:
-    __slots__ = ("force_sum", "forces", "length", "max_dev", "max_force", "max_height", "max_tilt", "ret")
-
-    def __init__(self) -> None:
-        self.ret = 0.0
-        self.length = 0
-        self.max_height = -np.inf
-        self.max_tilt = 0.0
-        self.max_dev = 0.0
-        self.max_force = 0.0
-        self.force_sum = 0.0
-        self.forces = 0  # steps that reported a handle force
-
-    def add(self, reward: float, info: Mapping[str, Any]) -> None:
-        self.ret += float(reward)
-        self.length += 1
-        height = task_height(info)
-        if height is not None:
-            self.max_height = max(self.max_height, height)
-        self.max_tilt = max(self.max_tilt, float(info.get("tilt", 0.0) or 0.0))
-        self.max_dev = max(self.max_dev, float(info.get("gripper_dist_dev", 0.0) or 0.0))
-        force = info.get("handle_force_max")
-        if force is not None:
-            self.max_force = max(self.max_force, float(force))
-            self.force_sum += float(force)
-            self.forces += 1
-
-
-def task_height(info: Mapping[str, Any]) -> float | None:
-    """The lifted object's height in an info dict: the pot's (two-arm lift) or the bar centre's (cooperative)."""
-    for key in ("pot_height", "centre"):
-        if key in info and info[key] is not None:
-            return float(info[key])
-    return None
-
-
-def episode_row(ep: _Episode, info: Mapping[str, Any], terminated: bool) -> dict[str, Any]:
-    """Summary of a finished episode from its accumulator and its last info."""
-    safety = bool(info.get("safety_stop", terminated))
-    success = info.get("is_success")
-    final = task_height(info)
-    return {
-        "return": ep.ret,
-        "length": ep.length,
-        "final_height": final,
-        "max_height": None if not np.isfinite(ep.max_height) else ep.max_height,
-        "max_tilt": ep.max_tilt,
-        "max_gripper_dist_dev": ep.max_dev if "gripper_dist_dev" in info else None,
-        "safety_stop": safety,
-        "success": None if success is None else bool(success),
-        "sim_unstable": bool(info.get("sim_unstable", False)),
-        "peak_handle_force": ep.max_force if ep.forces else None,
-        "mean_handle_force": ep.force_sum / ep.forces if ep.forces else None,
-    }
-
-
 class TaskMetricsCallback(BaseCallback):
     """Per-episode task metrics into SB3's logger (and optionally a CSV row per episode).
 
@@ -301,19 +244,17 @@ class TaskMetricsCallback(BaseCallback):
         self.window = window
         self.episodes: list[dict[str, Any]] = []
         self._recent: deque[dict[str, Any]] = deque(maxlen=window)
-        self._current: list[_Episode] = []
+        self._current: list[EpisodeMetrics] = []
         self._csv: CsvLog | None = None
         self._t0 = time.time()
         self._episode_index = 0
 
     def _on_training_start(self) -> None:
         n = 1 if _is_team(self.model) else int(self.training_env.num_envs)
-        self._current = [_Episode() for _ in range(n)]
+        self._current = [EpisodeMetrics() for _ in range(n)]
         if self.csv_path is not None and self._csv is None:
             self._csv = CsvLog(self.csv_path, EPISODE_FIELDS)
             # continue the episode numbering of an existing file (a resumed run)
-            from sb3_aen.workflows.io import read_csv
-
             self._episode_index = len(read_csv(self.csv_path))
 
     def _on_training_end(self) -> None:
@@ -325,10 +266,8 @@ class TaskMetricsCallback(BaseCallback):
         """(env index, reward, info, done, terminated) of this step."""
         loc = self.locals
         if _is_team(self.model):
-            infos = loc.get("infos") or {}
-            info = next(iter(infos.values()), {}) if infos else {}
-            rewards = loc.get("rewards") or {}
-            reward = float(np.mean(list(rewards.values()))) if rewards else 0.0
+            info = first_info(loc.get("infos") or {})
+            reward = team_reward(loc.get("rewards") or {})
             terms = loc.get("terminations") or {}
             return [(0, reward, info, bool(loc.get("done")), any(terms.values()))]
         infos, rewards, dones = loc["infos"], np.asarray(loc["rewards"]).reshape(-1), np.asarray(loc["dones"]).reshape(-1)
@@ -348,10 +287,10 @@ class TaskMetricsCallback(BaseCallback):
     def _on_step(self) -> bool:
         for i, reward, info, done, terminated in self._steps():
             ep = self._current[i]
-            ep.add(reward, info)
+            ep.step(reward, info, done)
             if not done:
                 continue
-            row = episode_row(ep, info, terminated)
+            row = ep.row(info, terminated)
             self._episode_index += 1
             row.update(
                 episode=self._episode_index,
@@ -363,7 +302,7 @@ class TaskMetricsCallback(BaseCallback):
             self._recent.append(row)
             if self._csv is not None:
                 self._csv.write(row)
-            self._current[i] = _Episode()
+            self._current[i] = EpisodeMetrics()
             self._record()
         return True
 
@@ -447,8 +386,6 @@ class PeriodicEvalCallback(BaseCallback):
     def _on_training_start(self) -> None:
         self.num_timesteps = int(self.model.num_timesteps)
         if self.json_path is not None and self.json_path.is_file() and not self.evaluations:
-            from sb3_aen.workflows.io import read_json
-
             try:  # a resumed run keeps its earlier evaluations
                 self.evaluations = list(read_json(self.json_path).get("evaluations", []))
             except (ValueError, AttributeError):

@@ -47,7 +47,7 @@ _LOCK = threading.Lock()
 def import_ray() -> Any:
     """The ``ray`` module, or a :class:`ConfigError` saying how to install it."""
     try:
-        import ray
+        import ray  # optional: ray (the cluster extra)
     except ImportError as exc:
         raise ConfigError(
             f"--ray needs Ray, which is not installed here ({exc}); install the cluster extra: {INSTALL_HINT}"
@@ -116,7 +116,7 @@ def _sigterm_as_ctrl_c() -> Iterator[None]:
 
 def _seed_task(kwargs: dict[str, Any], mode: str, argv: list[str]) -> dict[str, Any]:
     """One seed on a Ray worker: the local path's worker function (:func:`sb3_aen.workflows.seeds._worker`)."""
-    from sb3_aen.workflows.seeds import _worker
+    from sb3_aen.workflows.seeds import _worker  # cycle: seeds imports this module (for --ray)
 
     # a local worker (spawn) sees the driver's command line, and config.json records it: the same here
     sys.argv = list(argv)
@@ -191,7 +191,10 @@ def run_seed_tasks(
     """
     ray = import_ray()
     cpus = _check_fits(ray, check_ray_cpus(num_cpus))
-    remote = ray.remote(_seed_task)
+    # A fresh worker process per seed (max_calls=1): seconds against hours of training, and nothing carries over
+    # from one seed to the next, not even a module whose import a Ctrl-C (ray.cancel) cut short, which would break
+    # every later seed on that worker.
+    remote = ray.remote(max_calls=1)(_seed_task)
     argv = list(sys.argv)
     pending: dict[Any, int] = {}
     for seed, kwargs in tasks.items():

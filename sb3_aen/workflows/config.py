@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_aen import registry
+from sb3_aen import presets, registry
 
 # Algorithm names of the command line -> how they are trained, read from sb3_aen.registry.
 #   team: one model per arm through make_team (the Coordinator); single: one SB3 model on the joint view.
@@ -72,8 +72,6 @@ class ConfigError(ValueError):
 
 def hyperparams_dir() -> Path:
     """The folder of the shipped presets, ``sb3_aen/presets/`` (package data; ``zoo_hyperparams/`` in a checkout)."""
-    from sb3_aen import presets
-
     return presets.directory()
 
 
@@ -103,7 +101,7 @@ def check_backend(backend: str) -> str:
 
 def check_delta(delta: Any) -> float:
     """A safety limit in metres: a finite number > 0 (the task's own rule, reported as a ConfigError)."""
-    from sb3_aen.envs.two_arm_lift.task import validate_delta
+    from sb3_aen.envs.two_arm_lift.task import validate_delta  # heavy: MuJoCo (the lift package); keeps --help fast
 
     try:
         return validate_delta(delta)
@@ -117,7 +115,7 @@ def parse_overrides(items: Iterable[str] | None) -> dict[str, Any]:
 
     Values are parsed as YAML (numbers, booleans, lists, ``null``); anything else stays a string.
     """
-    import yaml
+    import yaml  # ~0.1 s: kept off `sb3-aen --help`, which imports this module
 
     out: dict[str, Any] = {}
     for item in items or ():
@@ -157,7 +155,7 @@ def apply_overrides(hyperparams: Mapping[str, Any], overrides: Mapping[str, Any]
 def read_hyperparams_file(path: str | Path, env_id: str) -> dict[str, Any]:
     """The raw entry for ``env_id`` of an rl-zoo3 hyperparameter file."""
     try:
-        import yaml
+        import yaml  # ~0.1 s: kept off `sb3-aen --help`, which imports this module
     except ImportError:  # pragma: no cover - PyYAML comes with rl_zoo3 and matplotlib's stack
         raise ConfigError("reading hyperparameter files needs PyYAML: pip install pyyaml") from None
     path = Path(path)
@@ -191,6 +189,7 @@ class LinearSchedule:
 
 
 def _eval_kwargs(text: str, key: str) -> Any:
+    # heavy: torch, only for a policy_kwargs string; keeps `sb3-aen --help` fast
     import torch as th
     from torch import nn
 
@@ -227,7 +226,7 @@ class ResolvedConfig:
         """A fresh action-noise object for a model with ``n_actions`` actions (``None`` without noise)."""
         if not self.noise_type or self.noise_std <= 0:
             return None
-        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise  # heavy: SB3
 
         mean, sigma = np.zeros(n_actions), self.noise_std * np.ones(n_actions)
         if self.noise_type == "normal":

@@ -5,6 +5,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import gymnasium as gym
+
+from sb3_aen.envs import TWO_ARM_LIFT_ID  # registers the id
+from sb3_aen.envs.cooperative import parallel_env as cooperative_env
 from sb3_aen.workflows.config import ConfigError, check_backend, check_env
 
 
@@ -14,11 +18,9 @@ def make_parallel_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str
     kwargs = {**dict(env_kwargs or {}), **extra}
     try:
         if env == "two_arm_lift":
-            from sb3_aen.envs.two_arm_lift import parallel_env
+            from sb3_aen.envs.two_arm_lift import parallel_env  # heavy: MuJoCo; the cooperative env needs none
 
             return parallel_env(backend=check_backend(backend), **kwargs)
-        from sb3_aen.envs.cooperative import parallel_env as cooperative_env
-
         kwargs.pop("render_mode", None)
         return cooperative_env(**kwargs)
     except TypeError as exc:  # unknown keyword argument of the cooperative env
@@ -35,18 +37,13 @@ def make_single_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, 
     env = check_env(env)
     kwargs = {**dict(env_kwargs or {}), **extra}
     if env == "two_arm_lift":
-        import gymnasium as gym
-
-        import sb3_aen.envs  # noqa: F401  (registers the id)
-        from sb3_aen.envs import TWO_ARM_LIFT_ID
-
         try:
             return gym.make(TWO_ARM_LIFT_ID, backend=check_backend(backend), **kwargs)
         except ValueError as exc:
             if isinstance(exc, ConfigError):
                 raise
             raise ConfigError(f"bad env_kwargs for the two_arm_lift env: {exc}") from None
-    from sb3_aen.multiagent import CentralizedEnv
+    from sb3_aen.multiagent import CentralizedEnv  # heavy: torch/SB3 (the multi-agent layer)
 
     include_shared = bool(kwargs.get("shared_features", True))
     return CentralizedEnv(make_parallel_env(env, backend, kwargs), include_shared=include_shared)

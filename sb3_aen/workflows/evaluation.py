@@ -8,6 +8,7 @@ trajectory of every episode (the paper's Figure 8).
 
 from __future__ import annotations
 
+import json
 import os
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -16,10 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from sb3_aen.workflows.callbacks import task_height
+from sb3_aen.common.imports import import_object
+from sb3_aen.envs.two_arm_lift.physics import PHYSICS
+from sb3_aen.multiagent import Coordinator, make_view_specs
+from sb3_aen.td3 import TD3
 from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
 from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
 from sb3_aen.workflows.io import atomic_write_json, read_json
+from sb3_aen.workflows.rollout import measure_episode
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
 
 SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop",
@@ -31,82 +36,16 @@ class SpaceMismatchError(ConfigError):
 
 
 # -- rollouts ---------------------------------------------------------------------------------------------------
-def _episode_record(
-    heights: list, tilts: list, devs: list, rewards: list, info: Mapping[str, Any], terminated: bool,
-    forces: list | None = None,
-) -> dict[str, Any]:
-    success = info.get("is_success")
-    forces = [f for f in (forces or []) if f is not None]
-    return {
-        "peak_handle_force": float(np.max(forces)) if forces else None,
-        "mean_handle_force": float(np.mean(forces)) if forces else None,
-        "return": float(np.sum(rewards)),
-        "length": len(rewards),
-        "final_height": heights[-1] if heights and heights[-1] is not None else None,
-        "max_height": max((h for h in heights if h is not None), default=None),
-        "max_tilt": float(np.max(tilts)) if tilts else 0.0,
-        "max_gripper_dist_dev": float(np.max(devs)) if devs else None,
-        "safety_stop": bool(info.get("safety_stop", terminated)),
-        "success": None if success is None else bool(success),
-        "heights": heights,
-        "tilts": tilts,
-    }
-
-
-def _measure(info: Mapping[str, Any], heights: list, tilts: list, devs: list, forces: list | None = None) -> None:
-    if forces is not None and "handle_force_max" in info:
-        forces.append(float(info["handle_force_max"]))
-    heights.append(task_height(info))
-    tilts.append(float(info.get("tilt", 0.0) or 0.0))
-    if "gripper_dist_dev" in info:
-        devs.append(float(info["gripper_dist_dev"]))
-
-
 def rollout_single(model: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
-    """One episode of an SB3 model on a gymnasium env; returns the summary and per-step height/tilt."""
-    obs, info = env.reset(seed=seed)
-    heights: list = []
-    tilts: list = []
-    devs: list = []
-    forces: list = []
-    rewards: list[float] = []
-    _measure(info, heights, tilts, devs)
-    terminated = truncated = False
-    while not (terminated or truncated):
-        action, _ = model.predict(obs, deterministic=deterministic)
-        obs, reward, terminated, truncated, info = env.step(action)
-        rewards.append(float(reward))
-        _measure(info, heights, tilts, devs, forces)
-    return _episode_record(heights, tilts, devs, rewards, info, bool(terminated), forces)
+    """One episode of an SB3 model on a gymnasium env; returns the summary and per-step height/tilt
+    (:func:`~sb3_aen.workflows.rollout.measure_episode`)."""
+    return measure_episode(model, env, deterministic=deterministic, seed=seed)
 
 
 def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
     """One episode of a team (a :class:`~sb3_aen.Coordinator`, or any ``joint_obs -> joint action`` callable
-    with ``reset()``) on a PettingZoo env."""
-    obs, infos = env.reset(seed=seed)
-    if hasattr(team, "reset") and not hasattr(team, "models"):
-        team.reset()
-    heights: list = []
-    tilts: list = []
-    devs: list = []
-    forces: list = []
-    rewards: list[float] = []
-    info = next(iter(infos.values()), {}) if infos else {}
-    _measure(info, heights, tilts, devs)
-    shared_on = getattr(team, "uses_shared_features", False)
-    terminated = False
-    while env.agents:
-        if hasattr(team, "models"):
-            shared = np.asarray(env.shared_observation(), dtype=np.float32) if shared_on else None
-            actions = team.predict(obs, deterministic=deterministic, shared_obs=shared)
-        else:
-            actions = team(obs)
-        obs, rew, terms, _truncs, infos = env.step(actions)
-        rewards.append(float(np.mean(list(rew.values()))) if rew else 0.0)
-        info = next(iter(infos.values()), {})
-        _measure(info, heights, tilts, devs, forces)
-        terminated = any(terms.values())
-    return _episode_record(heights, tilts, devs, rewards, info, terminated, forces)
+    with ``reset()``) on a PettingZoo env (:func:`~sb3_aen.workflows.rollout.measure_episode`)."""
+    return measure_episode(team, env, deterministic=deterministic, seed=seed)
 
 
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -154,8 +93,6 @@ def check_single_spaces(model: Any, env: Any, where: str) -> None:
 
 def load_single(path: str | os.PathLike, env: Any) -> Any:
     """Load a centralized ``td3`` zip for ``env``, refusing a checkpoint whose spaces do not fit."""
-    from sb3_aen.td3 import TD3
-
     path = Path(path)
     try:
         model = TD3.load(path, device="cpu")
@@ -167,8 +104,6 @@ def load_single(path: str | os.PathLike, env: Any) -> Any:
 
 def load_team(path: str | os.PathLike, env: Any) -> Any:
     """Load a team folder for ``env`` (``Coordinator.load``), with a one-line error for mismatching spaces."""
-    from sb3_aen.multiagent import Coordinator
-
     try:
         return Coordinator.load(path, env=env, device="cpu", load_replay_buffers=False)
     except FileNotFoundError as exc:
@@ -181,9 +116,6 @@ def load_team(path: str | os.PathLike, env: Any) -> Any:
 
 def _team_mismatch(path: str | os.PathLike, env: Any) -> str | None:
     """A one-line account of which agent's spaces do not fit ``env`` (shapes only)."""
-    from sb3_aen.multiagent import Coordinator, make_view_specs
-    from sb3_aen.common.imports import import_object
-
     try:
         manifest = Coordinator.read_manifest(path)
         specs = make_view_specs(env, include_shared=manifest.get("include_shared", True))
@@ -253,8 +185,6 @@ JUDGE_INIT_NOISE = 1.0
 
 
 def check_physics(physics: str) -> str:
-    from sb3_aen.envs.two_arm_lift.physics import PHYSICS
-
     if physics not in PHYSICS:
         raise ConfigError(f"unknown physics {physics!r}; choose one of {', '.join(PHYSICS)}")
     return physics
@@ -387,8 +317,6 @@ def evaluate_checkpoint(
 
 
 def _check_zip_is_single(path: Path) -> None:
-    import json
-
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))

@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from sb3_aen.common.files import atomic_write
+from sb3_aen.workflows.config import ConfigError
 
 
 def to_plain(obj: Any) -> Any:
@@ -49,8 +51,6 @@ def atomic_write_json(path: str | os.PathLike, data: Any) -> Path:
 
 
 def atomic_write_yaml(path: str | os.PathLike, data: Any) -> Path:
-    import yaml
-
     return atomic_write_text(path, yaml.safe_dump(to_plain(data), sort_keys=False))
 
 
@@ -134,8 +134,6 @@ def check_output_file(path: str | os.PathLike, overwrite: bool, suffixes: tuple[
     """Refuse to write ``path`` over something: a folder, a file of another type, or (without ``overwrite``) any
     existing file; with ``overwrite``, only a file of this type that ``looks_right(path)`` accepts (an earlier
     output of the same command). Returns the path."""
-    from sb3_aen.workflows.config import ConfigError
-
     path = Path(path)
     if path.suffix.lower() not in suffixes:
         raise ConfigError(f"{what} must end in {' or '.join(suffixes)}, got {str(path)!r}")

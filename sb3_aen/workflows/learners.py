@@ -175,6 +175,7 @@ class TeamLearner(Learner):
 
     @classmethod
     def load(cls, run, train_env, replay_buffer):
+        # guards nothing (training has imported both already): may move to the top
         from sb3_aen.multiagent import Coordinator
         from sb3_aen.workflows.evaluation import load_team
 
@@ -249,7 +250,7 @@ class SingleLearner(Learner):
 
     @classmethod
     def load(cls, run, train_env, replay_buffer):
-        from sb3_aen.workflows.evaluation import SpaceMismatchError
+        from sb3_aen.workflows.evaluation import SpaceMismatchError  # guards nothing (training imports it): may move up
 
         venv = train_env
         try:
@@ -264,6 +265,7 @@ class SingleLearner(Learner):
 
     @staticmethod
     def _vec_env(factory: Any, n_envs: int, seed: int | None) -> Any:
+        # guards nothing (SB3 is imported at the top already): may move to the top
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 

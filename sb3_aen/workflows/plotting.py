@@ -18,25 +18,25 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.common.files import atomic_path
 from sb3_aen.workflows.config import ALGOS
+from sb3_aen.workflows.envs import make_parallel_env
 from sb3_aen.workflows.io import read_csv
 from sb3_aen.workflows.runs import EPISODES_CSV, EVALUATIONS_CSV, RunError, RunInfo, read_run
 
 
 def _plt() -> Any:
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: see above
 
     return plt
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     _plt().close(fig)
     return path
 
@@ -213,23 +213,20 @@ def plot_height_trajectories(
 
 def episode_heights(run: RunInfo, rollout: bool = True) -> list[float | None] | None:
     """Heights of the run's noise-free episode: from ``evaluation.json`` if present, else a fresh rollout."""
-    from sb3_aen.workflows.evaluation import read_evaluation
+    from sb3_aen.workflows.evaluation import evaluate_run, read_evaluation  # heavy: torch/SB3 (loads checkpoints)
 
     ev = read_evaluation(run.path)
     if ev and ev.get("episode_records"):
         return ev["episode_records"][0].get("heights")
     if not rollout:
         return None
-    from sb3_aen.workflows.evaluation import evaluate_run
-
     return evaluate_run(run.path, episodes=1, out="")["episode_records"][0]["heights"]
 
 
 def scripted_heights(backend: str = "mujoco", env_kwargs: Mapping[str, Any] | None = None) -> list[float | None]:
     """Pot heights of the scripted reference lift (a reference line in Figure 8)."""
-    from sb3_aen.envs.two_arm_lift import ScriptedLift
-    from sb3_aen.workflows.envs import make_parallel_env
-    from sb3_aen.workflows.evaluation import rollout_team
+    from sb3_aen.envs.two_arm_lift import ScriptedLift  # heavy: MuJoCo
+    from sb3_aen.workflows.evaluation import rollout_team  # heavy: torch/SB3
 
     env = make_parallel_env("two_arm_lift", backend, dict(env_kwargs or {}))
     try:

@@ -79,10 +79,10 @@ def _run_state(path: Path) -> str:
 
 def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
     # One seed in its own process: one torch thread, so that --jobs K uses K cores.
-    import torch
+    import torch  # heavy: torch, only in the worker process
 
     torch.set_num_threads(1)
-    from sb3_aen.workflows.training import remove_partial, resume_run, train_run
+    from sb3_aen.workflows.training import remove_partial, resume_run, train_run  # heavy: torch/SB3, worker only
 
     out = Path(kwargs["out_dir"])
     try:
@@ -184,13 +184,13 @@ def run_seeds(
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
     use_ray = ray is not None and ray is not False
     if use_ray:
-        from sb3_aen.workflows import cluster
+        from sb3_aen.workflows import cluster  # cycle: cluster imports this module (its Ray tasks run _worker)
 
         cluster.check_ray_cpus(ray_cpus)
         cluster.import_ray()  # a missing extra fails here, before anything is written
     out_root = Path(out_root)
     # Validate the config once, here, so that bad input fails before any process starts.
-    from sb3_aen.workflows.training import resolve_run_config
+    from sb3_aen.workflows.training import resolve_run_config  # heavy: torch/SB3; importing seeds stays light
 
     cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
     plan: dict[int, str] = {}
@@ -272,7 +272,7 @@ def _run_plan(  # noqa: C901 - run, report each seed, summarize
         print(f"seeds: {len(seeds) - len(plan)} already complete, running {sorted(plan)}")
     tasks = {seed: dict(algo=algo, seed=seed, out_dir=str(seed_dir(out_root, algo, seed)), **common) for seed in plan}
     if tasks and use_ray:
-        from sb3_aen.workflows import cluster
+        from sb3_aen.workflows import cluster  # cycle: cluster imports this module (its Ray tasks run _worker)
 
         cluster.run_seed_tasks(
             algo, tasks, plan, finished, write_summary, num_cpus=ray_cpus, total_timesteps=total_timesteps, verbose=verbose

@@ -6,38 +6,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from sb3_aen.common.rollout import FrameRecorder, rollout
+from sb3_aen.envs.two_arm_lift import write_video
 from sb3_aen.workflows.config import ConfigError
-from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.envs import make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import load_single, load_team, run_env_kwargs
 from sb3_aen.workflows.runs import read_run
-
-
-class _CentralizedPolicy:
-    """A centralized (joint-view) SB3 model as a PettingZoo ``{agent: obs} -> {agent: action}`` policy."""
-
-    def __init__(self, model: Any, env: Any) -> None:
-        self.model, self.env = model, env
-        self.agents = list(env.possible_agents)
-        self.splits = np.cumsum([env.action_space(a).shape[0] for a in self.agents])[:-1]
-        self.shared = getattr(env, "shared_observation_space", None) is not None
-
-    def __call__(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        parts = [np.asarray(obs[a], dtype=np.float32) for a in self.agents]
-        if self.shared:
-            parts.append(np.asarray(self.env.shared_observation(), dtype=np.float32))
-        action, _ = self.model.predict(np.concatenate(parts), deterministic=True)
-        return dict(zip(self.agents, np.split(action, self.splits)))
-
-
-class _TeamPolicy:
-    def __init__(self, team: Any, env: Any) -> None:
-        self.team, self.env = team, env
-
-    def __call__(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        shared = np.asarray(self.env.shared_observation(), dtype=np.float32) if self.team.uses_shared_features else None
-        return self.team.predict(obs, deterministic=True, shared_obs=shared)
 
 
 def record_policy_video(
@@ -48,28 +22,21 @@ def record_policy_video(
     fps: float | None = None,
     max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """One episode of ``policy`` (``{agent: obs} -> {agent: action}``) on a rendering PettingZoo env, keeping every
-    ``frame_every``-th frame (software rendering costs ~0.2-0.6 s a frame on a CPU); played back at the env's
-    rate by default (``fps = render_fps / frame_every``)."""
-    from sb3_aen.envs.two_arm_lift import write_video
+    """One noise-free episode of ``policy`` on a rendering PettingZoo env, keeping every ``frame_every``-th frame
+    (software rendering costs ~0.2-0.6 s a frame on a CPU); played back at the env's rate by default
+    (``fps = render_fps / frame_every``).
 
+    :param policy: a team (:class:`~sb3_aen.Coordinator`), one SB3 model on the env's joint view (the centralized
+        baseline), or a ``{agent: obs} -> {agent: action}`` callable (:func:`sb3_aen.common.rollout.as_actor`).
+    :return: the last step's info (the first agent's) plus ``path``, ``frames`` and ``steps``.
+    """
     if frame_every < 1:
         raise ConfigError(f"frame_every must be >= 1, got {frame_every}")
-    obs, infos = env.reset()
-    if hasattr(policy, "reset"):
-        policy.reset()
-    frames = [env.render()]
-    last = next(iter(infos.values()), {})
-    steps = 0
-    while env.agents and (max_steps is None or steps < max_steps):
-        obs, _, _, _, infos = env.step(policy(obs))
-        last = next(iter(infos.values()), last)
-        steps += 1
-        if steps % frame_every == 0 or not env.agents:
-            frames.append(env.render())
+    frames = FrameRecorder(env, every=frame_every)
+    episode = rollout(env, policy, recorders=[frames], max_steps=max_steps)
     rate = fps or env.metadata.get("render_fps", 4) / frame_every
-    out = write_video(frames, path, fps=rate)
-    return {**last, "path": str(out), "frames": len(frames), "steps": steps}
+    out = write_video(frames.frames, path, fps=rate)
+    return {**episode.info, "path": str(out), "frames": len(frames.frames), "steps": episode.length}
 
 
 def record_run_video(
@@ -100,14 +67,11 @@ def record_run_video(
     env = make_parallel_env(run.env, backend, kwargs)
     try:
         if run.kind == "team":
-            policy: Any = _TeamPolicy(load_team(run.model_path, env), env)
-        else:
-            from sb3_aen.workflows.envs import make_single_env
-
+            policy: Any = load_team(run.model_path, env)
+        else:  # the centralized model acts on the joint view of the same PettingZoo env
             probe = make_single_env(run.env, backend, {k: v for k, v in kwargs.items() if not k.startswith("render")})
-            model = load_single(run.model_path, probe)
+            policy = load_single(run.model_path, probe)
             probe.close()
-            policy = _CentralizedPolicy(model, env)
         return record_policy_video(env, policy, out_file, frame_every=frame_every, fps=fps, max_steps=max_steps)
     finally:
         env.close()

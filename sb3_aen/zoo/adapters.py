@@ -28,6 +28,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
+from sb3_aen.multiagent import CentralizedEnv
 from sb3_aen.zoo.structure import TeamStructure
 
 
@@ -53,8 +54,6 @@ def single_gym_env(env: Any) -> tuple[gym.Env, VecEnv]:
     if isinstance(env, str):
         env = gym.make(env)
     if isinstance(env, ParallelEnv) or (not isinstance(env, (gym.Env, VecEnv)) and hasattr(env, "possible_agents")):
-        from sb3_aen.multiagent import CentralizedEnv
-
         env = CentralizedEnv(env)
     if isinstance(env, VecEnvWrapper):
         raise ValueError(

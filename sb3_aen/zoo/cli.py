@@ -12,6 +12,8 @@ Differences from ``python -m rl_zoo3.cli``, all additive:
   hyperparameters fit our TD3, which is SB3's TD3 without its extra arguments);
 - ``--trial-id 0`` loads trial 0 (rl-zoo3 2.9 ignores it, see :mod:`sb3_aen.zoo.experiment`);
 - ``enjoy`` on our envs (which have no human renderer) implies ``--no-render``.
+
+rl-zoo3 is imported by the command that runs it (lazy imports), so that the usage text comes fast.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from sb3_aen import registry
+from sb3_aen import presets, registry
 from sb3_aen.zoo.registration import ZOO_NAMES, register, spec_of, zoo_name
 
 USAGE = """usage: python -m sb3_aen.zoo {train,enjoy,plot_train,plot_from_file,all_plots} [rl-zoo3 options]
@@ -38,8 +40,6 @@ Run `python -m sb3_aen.zoo train --help` for the options. See docs/zoo.md.
 
 def hyperparams_dir() -> Path:
     """Our presets' folder (``sb3_aen/presets/``, package data: a wheel install has it too)."""
-    from sb3_aen import presets
-
     return presets.directory()
 
 

@@ -2,7 +2,7 @@
 
 rl-zoo3 keeps ``ALGOS`` (``rl_zoo3.utils``), ``HYPERPARAMS_SAMPLER`` and ``HYPERPARAMS_CONVERTER``
 (``rl_zoo3.hyperparams_opt``) as plain dicts that ``train``, ``enjoy`` and the ``ExperimentManager`` read at
-call time; :func:`register` adds to them in place and then imports our gymnasium ids.
+call time; :func:`register` adds to them in place (our gymnasium ids are registered on import).
 
 It only adds: every rl-zoo3 entry keeps its object. Where one of our names is already rl-zoo3's, ours is
 registered under another name (:data:`ZOO_NAMES`): sb3-aen's centralized TD3 baseline (``sb3_aen.TD3``, SB3's
@@ -15,8 +15,10 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import sb3_aen.zoo.envs  # noqa: F401  (registers sb3_aen/CooperativeLift-v0; sb3_aen/TwoArmLift-v0 comes with sb3_aen)
 from sb3_aen import registry
 from sb3_aen.zoo.hyperparams_opt import convert_aen_td3_params, sample_aen_td3_params
+from sb3_aen.zoo.team_facade import team_facade
 
 #: sb3-aen names (:mod:`sb3_aen.registry`, ``sb3-aen train --algo``) that are rl-zoo3's own names too -> the name
 #: we register under instead (rl-zoo3's ``td3`` is SB3's TD3 with rl-zoo3's sampler; it stays so).
@@ -45,8 +47,6 @@ def zoo_class(spec: registry.AlgorithmSpec) -> type:
     if spec.zoo_cls is not None:
         return registry.import_object(spec.zoo_cls)
     if spec.kind == registry.TEAM:
-        from sb3_aen.zoo.team_facade import team_facade  # imports rl-zoo3's stack: only when registering
-
         return team_facade(spec.team_name or spec.name.upper())
     return spec.load()
 
@@ -75,7 +75,7 @@ def register() -> None:
     Idempotent. Never replaces an rl-zoo3 entry: a name already there with another object (a newer rl-zoo3, or
     another plugin) raises ``RuntimeError`` before any table is changed.
     """
-    from rl_zoo3 import hyperparams_opt, utils
+    from rl_zoo3 import hyperparams_opt, utils  # optional: rl-zoo3 (the zoo extra); AENTeam works without it
 
     algos = zoo_algorithms()
     sampler: dict[str, Callable[..., Any]] = dict.fromkeys(algos, sample_aen_td3_params)
@@ -89,5 +89,3 @@ def register() -> None:
         _check_free(table, entries, name)
     for table, entries, _ in tables:
         table.update(entries)
-    import sb3_aen.envs
-    import sb3_aen.zoo.envs  # noqa: F401  (sb3_aen/CooperativeLift-v0)

@@ -39,6 +39,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_aen.common.files import atomic_path
 from sb3_aen.common.imports import import_object
 from sb3_aen.multiagent import Coordinator, make_team
+from sb3_aen.version import __version__
 from sb3_aen.zoo.adapters import (
     JointEnvAsParallel,
     SpacesOnlyParallelEnv,
@@ -319,8 +320,6 @@ class AENTeam:
 
     # -- persistence --------------------------------------------------------------------------------------
     def _metadata(self) -> dict[str, Any]:
-        from sb3_aen.version import __version__
-
         return {
             "format": TEAM_ZIP_FORMAT,
             "format_version": TEAM_ZIP_VERSION,

@@ -5,16 +5,15 @@
 
 from __future__ import annotations
 
+import argparse
+
+from sb3_aen.envs.two_arm_lift.env import parallel_env
+from sb3_aen.envs.two_arm_lift.render import record_episode
 from sb3_aen.envs.two_arm_lift.scripted import ScriptedLift
 
 
 def main(argv: list[str] | None = None) -> int:
     """Demo: ``python -m sb3_aen.envs.two_arm_lift.demo [--backend robosuite] [--video lift.gif]``."""
-    import argparse
-
-    from sb3_aen.envs.two_arm_lift.env import parallel_env
-    from sb3_aen.envs.two_arm_lift.render import record_episode
-
     parser = argparse.ArgumentParser(description="Run the scripted reference lift and print what it achieved.")
     parser.add_argument("--backend", default="mujoco", choices=["mujoco", "robosuite"])
     parser.add_argument("--delta", type=float, default=0.02, help="safety limit (m)")

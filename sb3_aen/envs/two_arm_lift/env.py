@@ -19,7 +19,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sb3_aen.envs.two_arm_lift.forces import HandleForces
+from sb3_aen.envs.two_arm_lift.mujoco_backend import MujocoBackend
 from sb3_aen.envs.two_arm_lift.physics import PotProperties
+from sb3_aen.envs.two_arm_lift.render import FrameRenderer
+from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend  # robosuite itself loads when one is built
+from sb3_aen.envs.two_arm_lift.starts import StartBank
 from sb3_aen.envs.two_arm_lift.task import (
     ACTUATED_JOINTS,
     AGENTS,
@@ -35,14 +39,10 @@ from sb3_aen.envs.two_arm_lift.task import (
 def _make_backend(cfg: TwoArmLiftConfig):
     settings = dict(physics=cfg.physics_settings, grip=cfg.grip_settings)
     if cfg.backend == "mujoco":
-        from sb3_aen.envs.two_arm_lift.mujoco_backend import MujocoBackend
-
         backend = MujocoBackend(cfg.control_freq, **settings)
         if cfg.randomize_ranges:  # per-episode changes to the model: this env needs its own copy
             backend.model = copy.deepcopy(backend.model)
         return backend
-    from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend
-
     return RobosuiteBackend(cfg.control_freq, **settings)
 
 
@@ -89,8 +89,6 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             )
         self.start_bank = None
         if self.config.init_noise > 0:
-            from sb3_aen.envs.two_arm_lift.starts import StartBank
-
             scene = hashlib.sha256(self.backend.scene_xml.encode()).hexdigest()
             key = f"{scene}|{self.config.control_freq}|{self.config.physics_settings}|{self.config.grip_settings}"
             self.start_bank = StartBank(self.backend, self.config.init_noise, key)
@@ -310,8 +308,6 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             warnings.warn("render() called on an env made with render_mode=None; nothing rendered", stacklevel=2)
             return None
         if self._renderer is None:
-            from sb3_aen.envs.two_arm_lift.render import FrameRenderer
-
             cfg = self.config
             self._renderer = FrameRenderer(self.backend.scene_xml, cfg.render_width, cfg.render_height, cfg.camera)
         return self._renderer.render(self.backend.data.qpos)

@@ -39,6 +39,7 @@ from sb3_aen.envs.two_arm_lift.physics import (
     PhysicsSettings,
     apply_settings,
 )
+from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend  # robosuite itself loads when one is built
 from sb3_aen.envs.two_arm_lift.scene import POT_BODY, SceneIndex, arm_joint_names
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED, substeps_per_control_step
 
@@ -68,8 +69,6 @@ def reference_scene(control_freq: float = 4) -> ReferenceScene:
     """Build robosuite's TwoArmLift once per process (and frequency), grasp, and cache what we need."""
     key = float(control_freq)
     if key not in _REFERENCE_SCENES:
-        from sb3_aen.envs.two_arm_lift.robosuite_backend import RobosuiteBackend
-
         ref = RobosuiteBackend(control_freq)
         xml = ref.scene_xml
         gripper_ctrl = []

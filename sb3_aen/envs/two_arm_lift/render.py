@@ -18,6 +18,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from sb3_aen.common.files import atomic_path
+from sb3_aen.common.rollout import FrameRecorder, rollout
+
 
 class FrameRenderer:
     """Render RGB frames of the scene for a given ``qpos``.
@@ -69,7 +72,7 @@ def write_video(frames: Sequence[np.ndarray] | Iterable[np.ndarray], path: str |
     The file is written to a temporary name next to ``path`` and moved into place when complete, so
     an interrupted call leaves nothing half-written.
     """
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # heavy: imageio and Pillow, only when a video is written
 
     path = Path(path)
     suffix = path.suffix.lower()
@@ -78,17 +81,11 @@ def write_video(frames: Sequence[np.ndarray] | Iterable[np.ndarray], path: str |
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
     if not frames:
         raise ValueError("no frames to write")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{suffix}")
-    try:
+    with atomic_path(path) as tmp:
         if suffix == ".gif":
             imageio.mimsave(tmp, frames, duration=1000.0 / fps, loop=0)
         else:
             imageio.mimsave(tmp, frames, fps=fps, macro_block_size=1)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -103,7 +100,8 @@ def record_episode(
     """Run one episode of a PettingZoo env with ``render_mode="rgb_array"`` and write it as GIF/MP4.
 
     :param env: a :class:`~sb3_aen.envs.two_arm_lift.TwoArmLiftParallelEnv` (or any parallel env that renders).
-    :param policy: ``{agent: observation} -> {agent: action}``.
+    :param policy: ``{agent: observation} -> {agent: action}`` (or a team or an SB3 model:
+        :func:`sb3_aen.common.rollout.as_actor`); its ``reset()``, if it has one, is called after the env's.
     :param path: output file, ``.gif`` or ``.mp4``.
     :param fps: frames per second of the video (default: the env's ``render_fps``).
     :param max_steps: stop after this many steps (default: the episode's end).
@@ -111,16 +109,7 @@ def record_episode(
     """
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError("record_episode needs an env made with render_mode='rgb_array'")
-    obs, infos = env.reset()
-    if hasattr(policy, "reset"):
-        policy.reset()
-    frames = [env.render()]
-    last = next(iter(infos.values()), {})
-    steps = 0
-    while env.agents and (max_steps is None or steps < max_steps):
-        obs, _, _, _, infos = env.step(policy(obs))
-        frames.append(env.render())
-        last = next(iter(infos.values()), last)
-        steps += 1
-    out = write_video(frames, path, fps=fps or env.metadata.get("render_fps", 4))
-    return {**last, "path": str(out), "frames": len(frames)}
+    frames = FrameRecorder(env)
+    episode = rollout(env, policy, recorders=[frames], max_steps=max_steps)
+    out = write_video(frames.frames, path, fps=fps or env.metadata.get("render_fps", 4))
+    return {**episode.info, "path": str(out), "frames": len(frames.frames)}

@@ -43,7 +43,7 @@ def _import_robosuite():
     previous = logging.root.manager.disable
     logging.disable(logging.WARNING)
     try:
-        import robosuite
+        import robosuite  # heavy: robosuite (~2 s), only for the robosuite backend
     finally:
         logging.disable(previous)
     return robosuite
@@ -69,7 +69,7 @@ def controller_config(max_speed: float = MAX_JOINT_SPEED) -> dict:
 def make_robosuite_env(control_freq: float = 4, offscreen: bool = False):
     """Build robosuite's TwoArmLift the way this task uses it (episode bookkeeping is ours)."""
     robosuite = _import_robosuite()
-    from robosuite.utils.placement_samplers import UniformRandomSampler
+    from robosuite.utils.placement_samplers import UniformRandomSampler  # heavy: robosuite (see _import_robosuite)
 
     placement = UniformRandomSampler(
         name="FixedPotPlacement",
@@ -105,7 +105,7 @@ _SNAPSHOT_TYPES = (np.ndarray, np.generic, float, int, bool, str, type(None), li
 
 def _snapshot(obj) -> dict:
     """Copies of an object's plain-data attributes (arrays, numbers, robosuite RingBuffers)."""
-    from robosuite.utils.buffers import RingBuffer
+    from robosuite.utils.buffers import RingBuffer  # heavy: robosuite (see _import_robosuite)
 
     return {
         key: copy.deepcopy(value)

@@ -29,6 +29,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from sb3_aen.common.files import atomic_path
 from sb3_aen.envs.two_arm_lift.grasp import SimState, solve_grasp_pose
 
 POT_SHIFT = 0.03

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sb3_aen.envs.two_arm_lift.physics import resolve_grip, resolve_physics, resolve_randomize
+
 AGENTS: tuple[str, str] = ("left", "right")
 """Agent names. ``"left"`` is robosuite's ``robot0`` (the paper's first arm), ``"right"`` is ``robot1``."""
 
@@ -156,8 +158,6 @@ class TwoArmLiftConfig:
             raise ValueError(f"unknown arguments: {sorted(self.extra)}")
 
     def _check_physics_and_starts(self) -> None:
-        from sb3_aen.envs.two_arm_lift.physics import resolve_grip, resolve_physics, resolve_randomize
-
         self.physics_settings = resolve_physics(self.physics)
         self.grip_settings = resolve_grip(self.grip)
         if self.backend == "robosuite" and self.physics != "reference":
