@@ -49,7 +49,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SHELL_LANGS = frozenset({"bash", "sh", "shell", "console"})
 PYTHON_LANGS = frozenset({"python", "py"})
 DEFAULT_TIMEOUT = 600.0
-MARKER = "docs-test:"
 # The scratch checkout: everything at the top level but these (the package is imported from its installed location;
 # writing into a copy of it would shadow it for `python -m`).
 SCRATCH_EXCLUDE = frozenset({

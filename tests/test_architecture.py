@@ -99,6 +99,103 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     assert layer_of("sb3_aen.deploy.cli") == "deploy.cli" and layer_of("sb3_aen.deploy.safety") == "deploy"
 
 
+# -- lazy imports ---------------------------------------------------------------------------------------------
+# An import inside a function must say why it is there (an optional or heavy dependency, a cycle...): on its own
+# line or on a comment line above it (or above the block of imports it opens). The command-line modules say it once
+# in their docstring instead (subcommand imports are lazy to keep `--help` fast).
+CLI_MODULES = {"sb3_aen.cli", "sb3_aen.deploy.cli", "sb3_aen.zoo.cli", "sb3_aen.demo"}
+
+
+def unexplained_lazy_imports(source: str) -> list[int]:
+    """Lines of the in-function imports of ``source`` that give no reason (no comment on them or above them)."""
+    lines = source.splitlines()
+    tree = ast.parse(source)
+    commented = set(_comments(source))
+
+    def has_comment(first: int, last: int) -> bool:
+        return any(line in commented for line in range(first, last + 1))
+
+    def comment_line(lineno: int) -> bool:
+        return 1 <= lineno <= len(lines) and lines[lineno - 1].strip().startswith("#")
+
+    bad = []
+    for func in ast.walk(tree):
+        if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for body in _bodies(func):
+            block_start = None  # first line of the run of consecutive imports this one belongs to
+            previous_end = None
+            for stmt in body:
+                if not isinstance(stmt, (ast.Import, ast.ImportFrom)):
+                    block_start = None
+                    continue
+                if block_start is None or previous_end is None or stmt.lineno != previous_end + 1:
+                    block_start = stmt.lineno
+                previous_end = stmt.end_lineno
+                if not (has_comment(stmt.lineno, stmt.end_lineno) or comment_line(block_start - 1)):
+                    bad.append(stmt.lineno)
+    return sorted(set(bad))
+
+
+def _bodies(func: ast.AST) -> list[list[ast.stmt]]:
+    """Every statement list inside ``func`` (its body, the branches of its ifs, trys, withs, loops...)."""
+    out = []
+    for node in ast.walk(func):
+        for name in ("body", "orelse", "finalbody", "handlers"):
+            value = getattr(node, name, None)
+            if isinstance(value, list) and value and isinstance(value[0], ast.stmt):
+                out.append(value)
+        if isinstance(node, ast.ExceptHandler):
+            out.append(node.body)
+    return out
+
+
+def _comments(source: str) -> list[int]:
+    import io
+    import tokenize
+
+    return [t.start[0] for t in tokenize.generate_tokens(io.StringIO(source).readline) if t.type == tokenize.COMMENT]
+
+
+def test_every_lazy_import_says_why():
+    bad = []
+    for path in _sources():
+        module = module_name(path)
+        source = path.read_text()
+        if module in CLI_MODULES:
+            doc = ast.get_docstring(ast.parse(source)) or ""
+            assert "lazy" in doc or "inside the functions" in doc, f"{module}: say in the docstring that imports are lazy"
+            continue
+        bad += [f"{path.relative_to(PACKAGE.parent)}:{line}" for line in unexplained_lazy_imports(source)]
+    assert not bad, (
+        "imports inside functions without a reason: move them to the top of the module, or say why on the line "
+        f"(# heavy: torch / # optional: onnx / # cycle: X imports this module): {bad}"
+    )
+
+
+def test_the_lazy_import_checker_sees_a_bare_import():
+    source = (
+        "import os\n"
+        "def f():\n"
+        "    import json\n"  # 3: no reason
+        "    import onnx  # optional: onnx\n"
+        "    # heavy: torch\n"
+        "    import torch\n"
+        "    from torch import nn\n"  # same block as the commented one above
+        "\n"
+        "    x = 1\n"
+        "    import yaml\n"  # 10: a new block, no reason
+        "    if x:\n"
+        "        import csv\n"  # 12: nested, no reason
+        "    try:\n"
+        "        import ray  # optional: ray\n"
+        "    except ImportError:\n"
+        "        import pickle\n"  # 16
+        "    return json, onnx, torch, nn, yaml\n"
+    )
+    assert unexplained_lazy_imports(source) == [3, 10, 12, 16]
+
+
 @pytest.mark.parametrize("module", ["sb3_aen.registry", "sb3_aen.workflows", "sb3_aen.deploy"])
 def test_light_modules_import_no_torch(module):
     """The registry table, ``import sb3_aen.workflows`` and the robot-side controller stay cheap to import."""

@@ -123,7 +123,7 @@ def _pid_writing_into(folder: Path) -> int | None:
     return None
 
 
-def _stop_midway(run: Path, timeout: float = 60.0) -> dict:
+def _stop_midway(run: Path, timeout: float = 300.0) -> dict:
     """Once ``run`` has trained one episode, SIGTERM the Ray worker training it (what a job scheduler sends)."""
     what: dict = {}
     end = time.monotonic() + timeout

@@ -177,8 +177,10 @@ def test_import_object_reads_both_forms():
 
 
 def test_import_object_names_what_is_missing():
-    with pytest.raises(ModuleNotFoundError, match=r"cannot import 'no_such_pkg\.mod:Thing': no module named 'no_such_pkg\.mod'"):
+    with pytest.raises(ModuleNotFoundError, match=r"cannot import 'no_such_pkg\.mod:Thing': no module named 'no_such_pkg'$"):
         import_object("no_such_pkg.mod:Thing")
+    with pytest.raises(ModuleNotFoundError, match=r"cannot import 'sb3_aen\.no_such_module:X': no module named 'sb3_aen\.no_"):
+        import_object("sb3_aen.no_such_module:X")
     with pytest.raises(ModuleNotFoundError, match="no module named 'no_such_pkg'"):
         import_object("no_such_pkg.mod.Thing")
     with pytest.raises(AttributeError, match=r"'sb3_aen\.registry' has no attribute 'NoSuchClass'"):

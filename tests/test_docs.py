@@ -17,9 +17,10 @@ and how a block runs. Why this shape:
   writes it (``.venv/bin/sb3-aen``, or after the page's ``source .venv/bin/activate``).
 - **Illustrative is explicit** (``<!-- docs-test: illustrative -->``): set-up that installs (``make``, ``pip``),
   servers (``tensorboard``), hardware (UR arms), databases and multi-hour studies. Every other block runs.
-- **Cost**: the default run covers each page's commands at tiny budgets in a few minutes on one core; blocks that
-  repeat what another page already runs, or that need minutes even when shrunk, are ``slow`` and run under
-  ``pytest -m slow`` (``make test-all``), in a second test per page that runs all of its blocks.
+- **Cost**: the default run (the README's workflow and Python API, and each page's Python snippets and cheap
+  commands, at tiny budgets) takes about two minutes of CPU on one core. Blocks that repeat what another page
+  already runs, or that need minutes even when shrunk (rl-zoo3, demos, deploy replays, benchmarks), are ``slow``:
+  ``pytest -m slow`` (``make test-all``) runs a second test per page with all of its blocks.
 
 docs/results/** is not collected: those pages record how a measurement was made (the probe or study command at its
 real budget, often hours, some pinned to an earlier commit), next to its table; the commands a reader runs are on

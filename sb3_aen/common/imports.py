@@ -42,8 +42,10 @@ def _import_module(name: str, spec: str) -> Any:
         return importlib.import_module(name)
     except ModuleNotFoundError as exc:
         missing = exc.name or name
-        needs = "" if missing == name else f" (it needs {missing!r}, which is not installed)"
-        raise ModuleNotFoundError(f"cannot import {spec!r}: no module named {name!r}{needs}", name=missing) from exc
+        if name == missing or name.startswith(f"{missing}."):  # the module (or a package above it) does not exist
+            raise ModuleNotFoundError(f"cannot import {spec!r}: no module named {missing!r}", name=missing) from exc
+        raise ModuleNotFoundError(  # it exists, but needs a package that is not installed
+            f"cannot import {spec!r}: {name!r} needs {missing!r}, which is not installed", name=missing) from exc
 
 
 def _longest_module(spec: str) -> tuple[str, str, Any]:

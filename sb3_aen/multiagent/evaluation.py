@@ -39,7 +39,8 @@ def evaluate_team(
     deterministic: bool = True,
     seed: int | None = None,
 ) -> TeamEvaluation:
-    """Run the team's policies on ``env`` for ``n_episodes`` episodes (no learning, no exploration noise).
+    """Run the team's policies on ``env`` for ``n_episodes`` episodes (no learning, no exploration noise), one
+    :func:`~sb3_aen.common.rollout.rollout` each.
 
     :param coordinator: a :class:`~sb3_aen.multiagent.Coordinator` (anything with ``predict`` and ``agents``).
     :param env: a PettingZoo ``ParallelEnv`` with the same agents and spaces as the training env (use a
