@@ -1,5 +1,5 @@
-"""rl-zoo3 on the paper's task: a short ``aen_td3`` (and ``aen_sac``) run on ``sb3_aen/TwoArmLift-v0`` (MuJoCo backend) with the
-lead's hyperparameter file, evaluated from the zip it wrote. About 40 s on a loaded 2-core machine: slow."""
+"""rl-zoo3 on the paper's task: short ``aen_td3`` and ``aen_sac`` runs on ``sb3_aen/TwoArmLift-v0`` (MuJoCo backend)
+with the lead's hyperparameter files, evaluated from the zip each wrote. About 40 s each on a loaded 2-core machine: slow."""
 
 from __future__ import annotations
 
