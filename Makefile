@@ -33,10 +33,11 @@ demo: install
 	$(BIN)/sb3-aen demo --out demo_out
 
 test: install
-	$(BIN)/python -m pytest -q -m "not slow" -n 2
+	# loadgroup: tests marked xdist_group (the Ray head of tests/test_cluster.py) run in one worker and share it
+	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadgroup
 
 test-all: install
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: install
 	$(BIN)/python benchmarks/bench_update.py
