@@ -153,9 +153,15 @@ def _finetune(args: argparse.Namespace) -> int:
 
     for stage in read_run(path).manifest.get("stages", []):
         ev = stage.get("evaluation") or {}
+        if not ev:
+            print(f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: no evaluation")
+            continue
+        lifts = "lifts" if float(ev.get("success") or 0) >= 0.5 else "does not lift"
+        stop = "stopped by the safety limit" if float(ev.get("safety_stop") or 0) >= 0.5 else "no safety stop"
+        height = ev.get("final_height")
         print(
-            f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: success {ev.get('success')}, "
-            f"final height {ev.get('final_height')}, safety stop {ev.get('safety_stop')}"
+            f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: noise-free evaluation {lifts}, "
+            f"final height {'-' if height is None else f'{float(height):.3f} m'}, {stop}"
         )
     _print_run(path)
     return 0
