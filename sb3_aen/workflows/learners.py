@@ -19,12 +19,16 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_aen import registry
 from sb3_aen.common.interrupts import StopOnRequest, StopRequest, TrainingInterrupted, interrupted
 from sb3_aen.workflows.checkpoints import REPLAY_BUFFER, save_single_checkpoint
 from sb3_aen.workflows.config import ConfigError, ResolvedConfig
+from sb3_aen.multiagent import Coordinator, make_team
 from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
+from sb3_aen.workflows.evaluation import SpaceMismatchError, load_team
 from sb3_aen.workflows.runs import TEAM_DIR, RunInfo
 
 
@@ -141,8 +145,6 @@ class TeamLearner(Learner):
 
     @classmethod
     def build(cls, cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs):
-        from sb3_aen.multiagent import make_team  # the multi-agent layer imports SB3 algorithms: only when used
-
         if n_envs != 1:
             raise ConfigError(
                 f"--n-envs {n_envs}: {cfg.algo} trains a team on one shared env (the Coordinator steps it in lock-step); "
@@ -175,10 +177,6 @@ class TeamLearner(Learner):
 
     @classmethod
     def load(cls, run, train_env, replay_buffer):
-        # guards nothing (training has imported both already): may move to the top
-        from sb3_aen.multiagent import Coordinator
-        from sb3_aen.workflows.evaluation import load_team
-
         penv = train_env
         team = load_team(run.model_path, penv)
         if replay_buffer:
@@ -250,8 +248,6 @@ class SingleLearner(Learner):
 
     @classmethod
     def load(cls, run, train_env, replay_buffer):
-        from sb3_aen.workflows.evaluation import SpaceMismatchError  # guards nothing (training imports it): may move up
-
         venv = train_env
         try:
             model = registry.get(run.algo).load().load(run.model_path, env=venv, device="cpu")
@@ -265,10 +261,6 @@ class SingleLearner(Learner):
 
     @staticmethod
     def _vec_env(factory: Any, n_envs: int, seed: int | None) -> Any:
-        # guards nothing (SB3 is imported at the top already): may move to the top
-        from stable_baselines3.common.env_util import make_vec_env
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
         return make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv)
 
     @staticmethod
