@@ -308,22 +308,36 @@ def violation_rates(base: Path, finetuned: Path, last: int = 5000) -> list[dict[
                 eval_safety_stop=None if not ev else bool(int(float(ev["safety_stop"]))),
                 eval_final_height=None if not ev else float(ev["final_height"]),
                 eval_max_tilt=None if not ev else float(ev["max_tilt"]),
+                peak_handle_force=_mean_of(recent, "peak_handle_force"),
+                eval_peak_handle_force=_float_or_none(ev.get("peak_handle_force")),
             ))
     return rows
+
+
+def _float_or_none(value: Any) -> float | None:
+    return None if value in (None, "") else float(value)
+
+
+def _mean_of(rows: list[dict[str, Any]], key: str) -> float | None:
+    """Mean of a column over episode rows (``None`` where the column is absent: runs from before it existed)."""
+    values = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
+    return statistics.fmean(values) if values else None
 
 
 def format_violation_table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| run | delta (m) | at step | training episodes (last 5k steps) | ended by the safety limit | mean length | "
-        "noise-free eval: safety stop | final pot height (m) | max tilt (rad) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "peak handle force, training (mean, N) | noise-free eval: safety stop | final pot height (m) | max tilt (rad) | "
+        "eval peak handle force (N) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         stop = r["eval_safety_stop"]
         lines.append(
             f"| {r['run']} | {r['delta']:g} | {r['steps']} | {r['episodes']} | {r['violation_rate']:.0%} | "
-            f"{r['mean_length']:.0f} | {'-' if stop is None else ('yes' if stop else 'no')} | "
-            f"{_f(r['eval_final_height'])} | {_f(r['eval_max_tilt'])} |"
+            f"{r['mean_length']:.0f} | {_f(r.get('peak_handle_force'), '{:.1f}')} | "
+            f"{'-' if stop is None else ('yes' if stop else 'no')} | "
+            f"{_f(r['eval_final_height'])} | {_f(r['eval_max_tilt'])} | {_f(r.get('eval_peak_handle_force'), '{:.1f}')} |"
         )
     return "\n".join(lines)
 
