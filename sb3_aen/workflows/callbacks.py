@@ -157,14 +157,11 @@ class DeltaScheduleCallback(BaseCallback):
         self._noise_start: list[tuple[Any, np.ndarray]] = []  # (noise object, its sigma when learn began)
         self._delta_start: float | None = None
 
-    def _models(self) -> list[Any]:
-        return list(self.model.models.values()) if _is_team(self.model) else [self.model]
-
     def _capture_noise(self) -> None:
         deltas = get_env_delta(self.training_env if not _is_team(self.model) else self.model)
         self._delta_start = deltas[0] if deltas else None
         self._noise_start = [(n, np.array(n._sigma, dtype=np.float64, copy=True))
-                             for m in self._models() for n in _gaussian_noises(getattr(m, "action_noise", None))]
+                             for m in models_of(self.model) for n in _gaussian_noises(getattr(m, "action_noise", None))]
 
     def _rescale_noise(self, delta: float) -> None:
         if not self._noise_start or not self._delta_start:
@@ -220,6 +217,11 @@ def _gaussian_noises(noise: Any) -> list[Any]:
 
 def _is_team(model: Any) -> bool:
     return isinstance(model, Coordinator)
+
+
+def models_of(model: Any) -> list[Any]:
+    """The SB3 models a callback's ``model`` stands for: a team's (``Coordinator``), or the one model itself."""
+    return list(model.models.values()) if _is_team(model) else [model]
 
 
 # -- per-episode task metrics ------------------------------------------------------------------------------

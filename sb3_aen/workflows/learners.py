@@ -128,6 +128,16 @@ class Learner:
     def close(self) -> None:
         self.train_env.close()
 
+    @staticmethod
+    def _with_warmup(learner: Learner, cfg: ResolvedConfig, env: str) -> Learner:
+        """``learner`` with its warm-up policy attached (its env closed if the option does not fit the env)."""
+        try:
+            learner.attach_warmup_policy(cfg, env)
+        except ConfigError:
+            learner.close()
+            raise
+        return learner
+
     @classmethod
     def _built(cls, model_fn: Callable[[], Any], train_env: Any, algo: str) -> Any:
         """``model_fn()``, turning a constructor's ``TypeError``/``ValueError`` into a ConfigError (env closed)."""
@@ -163,13 +173,7 @@ class TeamLearner(Learner):
             penv,
             cfg.algo,
         )
-        learner = cls(team, penv)
-        try:
-            learner.attach_warmup_policy(cfg, env)
-        except ConfigError:
-            penv.close()
-            raise
-        return learner
+        return cls._with_warmup(cls(team, penv), cfg, env)
 
     @classmethod
     def train_env_of(cls, run, cfg, n_envs=None):
@@ -233,13 +237,7 @@ class SingleLearner(Learner):
             venv,
             cfg.algo,
         )
-        learner = cls(model, venv)
-        try:
-            learner.attach_warmup_policy(cfg, env)
-        except ConfigError:
-            venv.close()
-            raise
-        return learner
+        return cls._with_warmup(cls(model, venv), cfg, env)
 
     @classmethod
     def train_env_of(cls, run, cfg, n_envs=None):

@@ -23,7 +23,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_aen.workflows.callbacks import DeltaScheduleCallback, PeriodicEvalCallback, TaskMetricsCallback
+from sb3_aen.workflows.callbacks import DeltaScheduleCallback, PeriodicEvalCallback, TaskMetricsCallback, models_of
 from sb3_aen.common.interrupts import TrainingInterrupted
 from sb3_aen.version import __version__
 from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
@@ -397,22 +397,19 @@ class _PauseTraining(BaseCallback):
         self._saved: dict[int, int] = {}
         self._start: int | None = None
 
-    def _models(self) -> list[Any]:
-        return list(self.model.models.values()) if hasattr(self.model, "models") else [self.model]
-
     def _refilling(self) -> bool:
         return self._start is not None and self.num_timesteps - self._start < self.steps
 
     def _on_training_start(self) -> None:
         if self._start is None:
             self._start = int(self.model.num_timesteps)
-        if self.steps > 0 and int(self.model.num_timesteps) - self._start < self.steps:
-            for m in self._models():
+        if self.steps > 0 and self._refilling():
+            for m in models_of(self.model):
                 self._saved.setdefault(id(m), m.gradient_steps)
                 m.gradient_steps = 0
 
     def _restore(self) -> None:
-        for m in self._models():
+        for m in models_of(self.model):
             if id(m) in self._saved:
                 m.gradient_steps = self._saved.pop(id(m))
 
