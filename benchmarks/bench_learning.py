@@ -117,21 +117,31 @@ JUDGE: dict[str, Any] = {"physics": None, "starts": 0}
 """How the report judges checkpoints (``--judge-physics``, ``--judge-starts``); ``None``: the run's own physics."""
 
 
-def checkpoint_evaluation(run_dir: Path) -> dict[str, Any]:
+def checkpoint_evaluation(run_dir: Path, physics: str | None = None, starts: int | None = None) -> dict[str, Any]:
     """The noise-free evaluation of a finished run's saved checkpoint (``sb3-aen evaluate``, on the judge's physics
-    and perturbed starts; cached in the run folder under the name ``evaluate`` gives it). The study's "final" columns
-    use it rather than the run's last training-time evaluation: before sb3-aen 0.1's fix that one ran one gradient
-    update before the saved weights, and on the lift's contact-rich physics one update can turn a lift into a drop."""
-    from sb3_aen.workflows.evaluation import evaluate_run, evaluation_filename
+    and perturbed starts, :data:`JUDGE` unless given; cached in the run folder under the name ``evaluate`` gives it).
+    The study's "final" columns use it rather than the run's last training-time evaluation: before sb3-aen 0.1's fix
+    that one ran one gradient update before the saved weights, and on the lift's contact-rich physics one update can
+    turn a lift into a drop. A snapshot folder (``RUN/snapshots/<steps>/``) is a run folder and is judged the same."""
+    from sb3_aen.workflows.evaluation import evaluate_run
+
+    physics = JUDGE["physics"] if physics is None else physics
+    starts = int(JUDGE["starts"] if starts is None else starts)
+    cached = cached_evaluation(run_dir, physics, starts)
+    return cached if cached is not None else evaluate_run(run_dir, physics=physics, starts=starts)
+
+
+def cached_evaluation(run_dir: Path, physics: str | None, starts: int) -> dict[str, Any] | None:
+    """The evaluation ``checkpoint_evaluation`` wrote earlier for this checkpoint and judge, if still current."""
+    from sb3_aen.workflows.evaluation import evaluation_filename
 
     run = read_run(run_dir)
-    physics, starts = JUDGE["physics"], int(JUDGE["starts"])
     cached = run_dir / evaluation_filename(run, run.backend, physics=physics, starts=starts)
     if cached.is_file():
         result = read_json(cached)
         if int(result.get("num_timesteps", -1)) == run.num_timesteps and result.get("backend") == run.backend:
             return result
-    return evaluate_run(run_dir, physics=physics, starts=starts)
+    return None
 
 
 def holds(result: dict[str, Any], min_starts: int) -> bool:
@@ -149,12 +159,14 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     # save (status "running"/"broken"): its evaluations are still what it reached.
     r["trained"] = r["status"] in ("complete", "interrupted") or bool(evals)
     final = {}
-    r["starts_held"] = r["starts_n"] = None
+    r["starts_held"] = r["starts_n"] = r["starts_stopped"] = None
     if r["status"] == "complete":
         final = checkpoint_evaluation(run_dir)
         r["success"] = float(final.get("success") or 0.0) >= 0.5
         if final.get("starts"):
             r["starts_held"], r["starts_n"] = int(final["starts"]["successes"]), int(final["starts"]["episodes"])
+            # how the others failed: the safety limit (the grippers' gap off by more than delta) or a drop
+            r["starts_stopped"] = int(final["starts"].get("safety_violations", 0))
     elif r["status"] == "interrupted":
         final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
     last = final or (evals[-1] if evals else {})
@@ -216,7 +228,7 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
     """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
     lines = [
         "| algorithm | seed | status | steps | first noise-free success (steps) | best eval pot height (m) | "
-        "final checkpoint lifts (nominal start) | perturbed starts lifted | "
+        "final checkpoint lifts (nominal start) | perturbed starts lifted (ended by the safety limit) | "
         "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
         "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -225,6 +237,8 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
         stop = r.get("final_safety_stop")
         lifted = "-" if r["status"] != "complete" else ("yes" if r.get("success") else "no")
         starts = "-" if r.get("starts_held") is None else f"{r['starts_held']}/{r['starts_n']}"
+        if r.get("starts_stopped") is not None:
+            starts += f" ({r['starts_stopped']} stopped)"
         lines.append(
             f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
             f"{_f(r['best_height'])} | {lifted} | {starts} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
