@@ -159,7 +159,7 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     # save (status "running"/"broken"): its evaluations are still what it reached.
     r["trained"] = r["status"] in ("complete", "interrupted") or bool(evals)
     final = {}
-    r["starts_held"] = r["starts_n"] = r["starts_stopped"] = None
+    r["starts_held"] = r["starts_n"] = r["starts_stopped"] = r["gap_drift"] = r["starts_gap_drift"] = None
     if r["status"] == "complete":
         final = checkpoint_evaluation(run_dir)
         r["success"] = float(final.get("success") or 0.0) >= 0.5
@@ -167,6 +167,12 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
             r["starts_held"], r["starts_n"] = int(final["starts"]["successes"]), int(final["starts"]["episodes"])
             # how the others failed: the safety limit (the grippers' gap off by more than delta) or a drop
             r["starts_stopped"] = int(final["starts"].get("safety_violations", 0))
+            drifts = [e["max_gripper_dist_dev"] for e in final["starts"].get("episode_records", [])
+                      if e.get("max_gripper_dist_dev") is not None]
+            r["starts_gap_drift"] = statistics.median(drifts) if drifts else None
+        # how far the grippers' gap drifted from its start (the safety limit stops the episode at delta)
+        if final.get("max_gripper_dist_dev") is not None:
+            r["gap_drift"] = float(final["max_gripper_dist_dev"])
     elif r["status"] == "interrupted":
         final = read_run(run_dir, require_model=False).manifest.get("final_evaluation") or {}
     last = final or (evals[-1] if evals else {})
@@ -214,6 +220,7 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> tuple[
                 best_height=med(values("best_height")),
                 max_tilt=med(values("final_max_tilt")),
                 violation_rate=(sum(violations) / len(violations)) if violations else None,
+                gap_drift=med(values("gap_drift")),
                 aen_error=med(values("aen_error")),
             )
         )
@@ -224,14 +231,19 @@ def _f(v: Any, fmt: str = "{:.3f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+def _mm(metres: float | None) -> str:
+    return "-" if metres is None else f"{1000 * metres:.1f}"
+
+
 def format_seed_table(rows: list[dict[str, Any]]) -> str:
     """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
     lines = [
         "| algorithm | seed | status | steps | first noise-free success (steps) | best eval pot height (m) | "
         "final checkpoint lifts (nominal start) | perturbed starts lifted (ended by the safety limit) | "
         "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
+        "gripper-gap drift, nominal / starts median (mm) | "
         "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         stop = r.get("final_safety_stop")
@@ -243,7 +255,7 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
             f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
             f"{_f(r['best_height'])} | {lifted} | {starts} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
             f"{_f(r['final_max_tilt'])} | {'-' if stop is None else ('yes' if stop else 'no')} | "
-            f"{_f(r['aen_error'], '{:.2f}')} |"
+            f"{_mm(r.get('gap_drift'))} / {_mm(r.get('starts_gap_drift'))} | {_f(r['aen_error'], '{:.2f}')} |"
         )
     return "\n".join(lines)
 
@@ -258,8 +270,9 @@ def format_table(table: list[dict[str, Any]]) -> str:
         "| algorithm | seeds trained / planned | steps per seed (median) | successes (final checkpoint, noise-free) | "
         "perturbed starts lifted (median) | seeds holding the lift (nominal + >= 90 % of starts) | "
         "seeds with any noise-free success | median steps to first success | final eval return | final pot height (m) | "
-        "best eval pot height (m) | max tilt (rad) | safety stop in final eval | AEN RMS error / 0.04 (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "best eval pot height (m) | max tilt (rad) | safety stop in final eval | gripper-gap drift, nominal (mm, median) | "
+        "AEN RMS error / 0.04 (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         starts = "-" if r.get("starts_median") is None else f"{r['starts_median']:g}/{r['starts_n']}"
@@ -268,7 +281,7 @@ def format_table(table: list[dict[str, Any]]) -> str:
             f"{r['successes']} of {r['trained']} | {starts} | {r['holding']} | "
             f"{r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | "
             f"{f(r['final_return'], '{:.1f}')} | {f(r['final_height'])} | {f(r['best_height'])} | {f(r['max_tilt'])} | "
-            f"{f(r['violation_rate'], '{:.0%}')} | {f(r['aen_error'], '{:.2f}')} |"
+            f"{f(r['violation_rate'], '{:.0%}')} | {_mm(r['gap_drift'])} | {f(r['aen_error'], '{:.2f}')} |"
         )
     return "\n".join(lines)
 
