@@ -150,12 +150,13 @@ def format_report(cells: dict[str, dict[int, dict[int, dict[str, Any]]]], need: 
                      + " | ".join(f"{r['holding']} of {r['seeds']}" for r in rows) + " |")
         reached = smallest_budget(rows, need)
         best = max(rows, key=lambda r: (r["holding"], -r["steps"]), default=None)
-        summary.append(
-            f"- {label}: {need} seeds holding the lift "
-            + (f"first at **{reached} steps**." if reached is not None else
-               f"**not reached** (at most {best['holding']} of {best['seeds']}, at {best['steps']} steps)." if best
-               else "**not reached**.")
-        )
+        if reached is not None:
+            verdict = f"first at **{reached} steps**."
+        elif best and best["holding"]:
+            verdict = f"**not reached** (at most {best['holding']} of {best['seeds']}, first at {best['steps']} steps)."
+        else:
+            verdict = "**not reached** (no seed holds the lift at any budget)."
+        summary.append(f"- {label}: {need} seeds holding the lift {verdict}")
     lines += ["", *summary, "", "Per seed:", "",
               "| algorithm | seed | " + head + " |", "|---|---|" + "---|" * len(budgets)]
     for algo, per_seed in cells.items():

@@ -45,7 +45,7 @@ def test_every_snapshot_and_the_final_checkpoint_are_judged_once(judge_snapshots
     assert not list(run_dir.rglob("evaluation_*starts*.json"))
     text = (tmp_path / "sample_efficiency.md").read_text()
     assert "| TD3 (centralized) | seeds holding the lift | 0 of 1 | 0 of 1 |" in text
-    assert "8 seeds holding the lift **not reached**" in text and "| TD3 (centralized) | 0 | no | no |" in text
+    assert "8 seeds holding the lift **not reached** (no seed holds the lift at any budget)" in text and "| TD3 (centralized) | 0 | no | no |" in text
     assert (tmp_path / "sample_efficiency.png").stat().st_size > 0
 
     judge_snapshots.main(["--out", str(tmp_path), "--algos", "td3", "--seeds", "0", "--starts", "2"])
@@ -75,6 +75,11 @@ def test_smallest_budget_needs_that_many_seeds_at_one_budget(judge_snapshots):
     rows = judge_snapshots.per_budget(cells, [10, 20, 30])
     assert [r["holding"] for r in rows] == [1, 1, 2]
     assert judge_snapshots.smallest_budget(rows, 2) == 30 and judge_snapshots.smallest_budget(rows, 3) is None
+    text = judge_snapshots.format_report({"aen_td3": cells}, 2, "reference", 20, "cmd")
+    assert "- AEN-TD3: 2 seeds holding the lift first at **30 steps**." in text
+    assert "| AEN-TD3 | 0 | **20/20** | no | **20/20** |" in text
+    text = judge_snapshots.format_report({"aen_td3": cells}, 3, "reference", 20, "cmd")
+    assert "**not reached** (at most 2 of 2, first at 30 steps)" in text
 
 
 @pytest.mark.parametrize("bad, message", [(["--starts", "-1"], "--starts"), (["--hold", "0"], "--hold")])
