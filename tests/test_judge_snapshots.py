@@ -45,7 +45,8 @@ def test_every_snapshot_and_the_final_checkpoint_are_judged_once(judge_snapshots
     assert not list(run_dir.rglob("evaluation_*starts*.json"))
     text = (tmp_path / "sample_efficiency.md").read_text()
     assert "| TD3 (centralized) | seeds holding the lift | 0 of 1 | 0 of 1 |" in text
-    assert "8 seeds holding the lift **not reached** (no seed holds the lift at any budget)" in text and "| TD3 (centralized) | 0 | no | no |" in text
+    assert "8 seeds holding the lift **not reached** (no seed holds the lift at any budget)" in text
+    assert "| TD3 (centralized) | 0 | no | no |" in text
     assert (tmp_path / "sample_efficiency.png").stat().st_size > 0
 
     judge_snapshots.main(["--out", str(tmp_path), "--algos", "td3", "--seeds", "0", "--starts", "2"])
