@@ -286,6 +286,22 @@ def format_table(table: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def figure_runs(out: Path, algos: list[str], seeds: list[int], tag: str) -> list[Any]:
+    """The runs the learning-curve figure shows. It averages an algorithm's seeds over their common length, so a
+    seed still training would cut the curve short: each algorithm shows its complete seeds (all of them while none
+    is complete, e.g. a study stopped early)."""
+    runs = []
+    for algo in algos:
+        of_algo = []
+        for s in seeds:
+            try:
+                of_algo.append(read_run(seed_dir(_study_dirs(out, algo, tag), algo, s), require_model=False))
+            except RunError:
+                pass
+        runs += [run for run in of_algo if run.status == "complete"] or of_algo
+    return runs
+
+
 def report(args: argparse.Namespace) -> None:
     JUDGE.update(physics=args.judge_physics, starts=args.judge_starts)
     out = Path(args.out)
@@ -296,13 +312,7 @@ def report(args: argparse.Namespace) -> None:
     suffix = f"_{args.tag}" if args.tag else ""
     (out / f"learning_table{suffix}.md").write_text(text + "\n")
     (out / f"learning_table{suffix}.json").write_text(json.dumps({"algorithms": table, "seeds": per_seed}, indent=2))
-    runs = []
-    for algo in args.algos:
-        for s in seeds:
-            try:
-                runs.append(read_run(seed_dir(_study_dirs(out, algo, args.tag), algo, s), require_model=False))
-            except RunError:
-                pass
+    runs = figure_runs(out, args.algos, seeds, args.tag)
     if runs:
         from sb3_aen.workflows.plotting import plot_learning_curves
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -33,6 +34,17 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
     text = (tmp_path / "learning_table.md").read_text()
     assert "Per seed:" in text and "| AEN-TD3 | 0 | complete | 50 |" in text
     assert (tmp_path / "learning_curves.png").stat().st_size > 0
+
+    # a seed still training is left out of the figure while its algorithm has complete seeds (it would cut the
+    # mean curve at its own length), and shown while none is complete
+    running = tmp_path / "aen_td3" / "aen_td3_seed1"
+    shutil.copytree(tmp_path / "aen_td3" / "aen_td3_seed0", running)
+    manifest = json.loads((running / "run.json").read_text())
+    (running / "run.json").write_text(json.dumps(dict(manifest, status="running")))
+    shown = bench.figure_runs(tmp_path, ["aen_td3", "td3"], [0, 1], "")
+    assert sorted((run.algo, run.status) for run in shown) == [("aen_td3", "complete"), ("td3", "complete")]
+    assert [run.status for run in bench.figure_runs(tmp_path, ["aen_td3"], [1], "")] == ["running"]
+    shutil.rmtree(running)
 
     stamp = (tmp_path / "aen_td3" / "aen_td3_seed0" / "run.json").stat().st_mtime_ns
     bench.main([*args, "--resume"])
