@@ -181,6 +181,9 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     r["best_height"] = max((float(e.get("max_height", e.get("final_height", 0.0)) or 0.0) for e in evals), default=None)
     r["first_success"] = next((int(e["timesteps"]) for e in evals if float(e.get("success") or 0) >= 0.5), None)
     r["steps"] = max([int(r.get("num_timesteps") or 0)] + [int(e["timesteps"]) for e in evals])
+    # keeping the lift while training: the periodic noise-free evaluations of the run's second half that lift
+    late = [e for e in evals if int(e["timesteps"]) > r["steps"] / 2]
+    r["late_lifts"], r["late_evals"] = sum(float(e.get("success") or 0) >= 0.5 for e in late), len(late)
     r["aen_error"] = aen_error(run_dir) if r["trained"] and algo == "aen_td3" else None
     return r
 
@@ -220,6 +223,8 @@ def summarize(out: Path, algos: list[str], seeds: list[int], tag: str) -> tuple[
                 best_height=med(values("best_height")),
                 max_tilt=med(values("final_max_tilt")),
                 violation_rate=(sum(violations) / len(violations)) if violations else None,
+                late_lifts=sum(r["late_lifts"] for r in present),
+                late_evals=sum(r["late_evals"] for r in present),
                 gap_drift=med(values("gap_drift")),
                 aen_error=med(values("aen_error")),
             )
@@ -238,12 +243,13 @@ def _mm(metres: float | None) -> str:
 def format_seed_table(rows: list[dict[str, Any]]) -> str:
     """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
     lines = [
-        "| algorithm | seed | status | steps | first noise-free success (steps) | best eval pot height (m) | "
+        "| algorithm | seed | status | steps | first noise-free success (steps) | "
+        "training evaluations lifting, second half | best eval pot height (m) | "
         "final checkpoint lifts (nominal start) | perturbed starts lifted (ended by the safety limit) | "
         "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
         "gripper-gap drift, nominal / starts median (mm) | "
         "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         stop = r.get("final_safety_stop")
@@ -253,7 +259,8 @@ def format_seed_table(rows: list[dict[str, Any]]) -> str:
             starts += f" ({r['starts_stopped']} stopped)"
         lines.append(
             f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
-            f"{_f(r['best_height'])} | {lifted} | {starts} | {_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
+            f"{r['late_lifts']} of {r['late_evals']} | {_f(r['best_height'])} | {lifted} | {starts} | "
+            f"{_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
             f"{_f(r['final_max_tilt'])} | {'-' if stop is None else ('yes' if stop else 'no')} | "
             f"{_mm(r.get('gap_drift'))} / {_mm(r.get('starts_gap_drift'))} | {_f(r['aen_error'], '{:.2f}')} |"
         )
@@ -269,17 +276,18 @@ def format_table(table: list[dict[str, Any]]) -> str:
     lines = [
         "| algorithm | seeds trained / planned | steps per seed (median) | successes (final checkpoint, noise-free) | "
         "perturbed starts lifted (median) | seeds holding the lift (nominal + >= 90 % of starts) | "
-        "seeds with any noise-free success | median steps to first success | final eval return | final pot height (m) | "
+        "seeds with any noise-free success | median steps to first success | "
+        "training evaluations lifting, second half (all seeds) | final eval return | final pot height (m) | "
         "best eval pot height (m) | max tilt (rad) | safety stop in final eval | gripper-gap drift, nominal (mm, median) | "
         "AEN RMS error / 0.04 (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         starts = "-" if r.get("starts_median") is None else f"{r['starts_median']:g}/{r['starts_n']}"
         lines.append(
             f"| {r['label']} | {r['trained']} / {r['seeds']} | {f(r['median_steps'], '{:.0f}')} | "
             f"{r['successes']} of {r['trained']} | {starts} | {r['holding']} | "
-            f"{r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | "
+            f"{r['ever_succeeded']} | {f(r['median_first_success'], '{:.0f}')} | {r['late_lifts']} of {r['late_evals']} | "
             f"{f(r['final_return'], '{:.1f}')} | {f(r['final_height'])} | {f(r['best_height'])} | {f(r['max_tilt'])} | "
             f"{f(r['violation_rate'], '{:.0%}')} | {_mm(r['gap_drift'])} | {f(r['aen_error'], '{:.2f}')} |"
         )

@@ -29,6 +29,8 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
     assert by_algo["aen_td3"]["trained"] == 1 and by_algo["td3"]["complete"] == 1
     seeds = {row["algo"]: row for row in data["seeds"]}
     assert seeds["aen_td3"]["steps"] == 50 and seeds["aen_td3"]["status"] == "complete"
+    # evaluations at 25 and 50 steps: the second half (after 25) holds one, and a 50-step policy does not lift
+    assert (seeds["td3"]["late_evals"], seeds["td3"]["late_lifts"]) == (1, 0) and by_algo["td3"]["late_evals"] == 1
     # the AEN's error against the true partner action (TensorBoard logs it every 4th episode), / 0.04 rad/s
     assert 0.0 < seeds["aen_td3"]["aen_error"] < 2.0 and seeds["td3"]["aen_error"] is None
     text = (tmp_path / "learning_table.md").read_text()
