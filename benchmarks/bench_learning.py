@@ -28,7 +28,7 @@ from typing import Any
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED
 from sb3_aen.workflows.io import read_csv, read_json
 from sb3_aen.workflows.runs import RunError, read_run
-from sb3_aen.workflows.seeds import parse_seeds, run_seeds, seed_dir, seed_result
+from sb3_aen.workflows.seeds import parse_seeds, run_seeds, run_summary, seed_dir, seed_result
 
 LABELS = {"td3": "TD3 (centralized)", "aen_td3": "AEN-TD3", "itd3": "ITD3"}
 
@@ -101,7 +101,11 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
     except ImportError:  # pragma: no cover - tensorboard comes with the test extras
         return None
     points: list[tuple[int, float]] = []
-    for events in sorted((run_dir / "tb").glob("*/events.out.tfevents.*")):
+    cache = run_dir / AEN_ERROR_JSON
+    logs = sorted((run_dir / "tb").glob("*/events.out.tfevents.*"))
+    if not logs and cache.is_file():  # a study's record keeps the number, not the TensorBoard logs
+        return read_json(cache).get("aen_error")
+    for events in logs:
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
         if "aen/mse_vs_true" in acc.Tags().get("scalars", []):
@@ -110,7 +114,13 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
         return None
     end = max(step for step, _ in points)
     recent = [v for step, v in points if step > end - last]
-    return float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
+    error = float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
+    cache.write_text(json.dumps({"aen_error": error, "last_steps": last, "source": "tb/aen/mse_vs_true"}, indent=2))
+    return error
+
+
+AEN_ERROR_JSON = "aen_error.json"
+"""Where :func:`aen_error` keeps its number next to the run's logs (``collect_study_logs.sh`` copies it)."""
 
 
 JUDGE: dict[str, Any] = {"physics": None, "starts": 0}
@@ -135,7 +145,7 @@ def cached_evaluation(run_dir: Path, physics: str | None, starts: int) -> dict[s
     """The evaluation ``checkpoint_evaluation`` wrote earlier for this checkpoint and judge, if still current."""
     from sb3_aen.workflows.evaluation import evaluation_filename
 
-    run = read_run(run_dir)
+    run = read_run(run_dir, require_model=False)
     cached = run_dir / evaluation_filename(run, run.backend, physics=physics, starts=starts)
     if cached.is_file():
         result = read_json(cached)
@@ -150,10 +160,27 @@ def holds(result: dict[str, Any], min_starts: int) -> bool:
     return nominal and (not result.get("starts") or int(result["starts"].get("successes", 0)) >= min_starts)
 
 
+def recorded_result(run_dir: Path) -> dict[str, Any] | None:
+    """A study's committed record (``collect_study_logs.sh``: docs/results/study_fast/) keeps each run's logs and the
+    judgement of its final checkpoint, not its weights. Such a run is complete when its manifest says so and that
+    judgement is cached for the report's judge: the report reads the judgement and never needs the weights, so the
+    tables can be rebuilt from the record alone (a study folder lost with its machine loses only what was never
+    judged)."""
+    try:
+        run = read_run(run_dir, require_model=False)
+    except RunError:
+        return None
+    if run.status != "complete" or cached_evaluation(run_dir, JUDGE["physics"], int(JUDGE["starts"])) is None:
+        return None
+    return dict(run_summary(run), status="complete", weights_kept=False)
+
+
 def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     """How far one seed got: status, steps, first noise-free success, best and final evaluation, AEN error."""
     r = seed_result(seed_dir(_study_dirs(out, algo, tag), algo, seed), seed)
     run_dir = Path(r["run"])
+    if r["status"] == "broken":  # no weights: complete all the same if it is a judged run of a study's record
+        r.update(recorded_result(run_dir) or {})
     evals = _eval_rows(run_dir)
     # A seed counts as trained when it has noise-free evaluations, even if its process died before it could
     # save (status "running"/"broken"): its evaluations are still what it reached.

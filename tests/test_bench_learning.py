@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -53,6 +55,34 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
     assert (tmp_path / "aen_td3" / "aen_td3_seed0" / "run.json").stat().st_mtime_ns == stamp
     with pytest.raises(Exception, match="already exists"):
         bench.main(args)  # without --resume a finished study is not overwritten
+
+
+def test_the_tables_rebuild_from_the_committed_record_without_the_weights(bench, tmp_path):
+    """collect_study_logs.sh copies runs without their weights; the report rebuilt from that record gives the same
+    rows (judgements and AEN errors are kept next to the logs), and --runs-only leaves the record's tables alone."""
+    study, record = tmp_path / "study", tmp_path / "record"
+    bench.main(["--algos", "aen_td3", "td3", "--seeds", "0", "--jobs", "1", "--timesteps", "50", "--eval-freq", "25",
+                "--out", str(study), "--set", *TINY])
+    record.mkdir()
+    (record / "learning_table.md").write_text("the record's own table\n")
+    collect = Path(__file__).resolve().parents[1] / "benchmarks" / "collect_study_logs.sh"
+    subprocess.run(["bash", str(collect), str(study), str(record), "--runs-only"], check=True)
+    assert (record / "learning_table.md").read_text() == "the record's own table\n"
+    assert not list(record.rglob("*.zip")) and not list(record.rglob("tb"))
+    assert (record / "aen_td3" / "aen_td3_seed0" / "aen_error.json").is_file()
+
+    def rows(out):
+        return {r["algo"]: {k: v for k, v in r.items() if k not in ("run", "weights_kept")}
+                for r in json.loads((out / "learning_table.json").read_text())["seeds"]}
+
+    bench.main(["--report", "--algos", "aen_td3", "td3", "--seeds", "0", "--out", str(record)])
+    assert rows(record) == rows(study) and rows(record)["aen_td3"]["status"] == "complete"
+    assert rows(record)["aen_td3"]["aen_error"] is not None
+    # a judge the record never ran cannot be answered without the weights: the run is not counted as complete
+    bench.main(["--report", "--algos", "td3", "--seeds", "0", "--out", str(record), "--judge-starts", "2"])
+    assert rows(record)["td3"]["status"] == "broken"
+    with pytest.raises(subprocess.CalledProcessError):
+        subprocess.run(["bash", str(collect), str(study), str(record), "--tables"], check=True, capture_output=True)
 
 
 def test_finetune_report_gives_the_violation_rate_per_delta(bench, tmp_path):

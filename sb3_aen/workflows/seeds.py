@@ -24,7 +24,7 @@ from typing import Any
 
 from sb3_aen.workflows.config import ConfigError, check_algo, check_backend, check_env
 from sb3_aen.workflows.io import atomic_write_json
-from sb3_aen.workflows.runs import RunError, read_run
+from sb3_aen.workflows.runs import RunError, RunInfo, read_run
 
 
 def parse_seeds(text: str | Iterable[int]) -> list[int]:
@@ -109,20 +109,24 @@ def seed_result(path: Path, seed: int) -> dict[str, Any]:
     state = _run_state(path)
     row: dict[str, Any] = {"seed": seed, "run": str(path), "status": state}
     if state in ("complete", "interrupted"):
-        run = read_run(path, require_model=False)
-        final = run.manifest.get("final_evaluation") or {}
-        rate = final.get("success") if final else None
-        row.update(
-            num_timesteps=run.num_timesteps,
-            # a seed succeeds when its final noise-free evaluation does (success rate >= 0.5 over its episodes)
-            success=None if rate is None else bool(float(rate) >= 0.5),
-            success_rate=rate,
-            final_height=final.get("final_height"),
-            max_tilt=final.get("max_tilt"),
-            first_success_timesteps=run.manifest.get("first_success_timesteps"),
-            wall_s=run.manifest.get("wall_s"),
-        )
+        row.update(run_summary(read_run(path, require_model=False)))
     return row
+
+
+def run_summary(run: RunInfo) -> dict[str, Any]:
+    """What a seed's summary line takes from its run's manifest (its weights are not needed)."""
+    final = run.manifest.get("final_evaluation") or {}
+    rate = final.get("success") if final else None
+    return dict(
+        num_timesteps=run.num_timesteps,
+        # a seed succeeds when its final noise-free evaluation does (success rate >= 0.5 over its episodes)
+        success=None if rate is None else bool(float(rate) >= 0.5),
+        success_rate=rate,
+        final_height=final.get("final_height"),
+        max_tilt=final.get("max_tilt"),
+        first_success_timesteps=run.manifest.get("first_success_timesteps"),
+        wall_s=run.manifest.get("wall_s"),
+    )
 
 
 def summarize_seeds(rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, Any]:

@@ -1,17 +1,29 @@
 #!/usr/bin/env bash
-# Judge the study (issue 14) from the checkout, one core: every final checkpoint and every snapshot on the
-# reference physics, nominal start + perturbed starts 0-19 (judgements are cached next to each checkpoint, so a
-# rerun only judges what is new), then copy the logs and tables into docs/results/study_fast/.
+# Judge the study (issue 14) from the checkout, one core, and rebuild its tables from the committed record:
 #   STUDY_OUT=../sb3_aen_study4 taskset -c 0 bash docs/results/study_fast/judge_study.sh
+# 1. every final checkpoint in the study folder on the reference physics, nominal start + perturbed starts 0-19
+#    (judgements are cached next to each checkpoint, so a rerun only judges what is new);
+# 2. the study folder's runs (logs, judgements, AEN errors; no weights) copied into docs/results/study_fast/;
+# 3. the tables and figures rebuilt from that record, so they cover every seed ever judged even when the study
+#    folder holds only some of them (session 7's machine had lost seeds 0-7's folders; their record remained);
+# 4. with SNAPSHOTS=1, the snapshots (the sample-efficiency table) of the seeds the study folder still holds.
 # The checkout's judge replays the pinned study worktree's bit for bit (checked on AEN-TD3 seed 2's 21 episodes:
 # identical height trajectories; the checkout adds handle-force fields).
 set -euo pipefail
 out=${STUDY_OUT:-../sb3_aen_study4}
+record=docs/results/study_fast
 python=${STUDY_PYTHON:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-osmesa} NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$PWD/.numba_cache}
 judge=(--judge-physics reference --judge-starts 20)
-"$python" benchmarks/bench_learning.py --report --algos aen_td3 td3 itd3 --seeds 0-9 --out "$out" "${judge[@]}"
-"$python" benchmarks/bench_learning.py --report --algos aen_td3 td3 --seeds 0-2 --tag paper --out "$out" "${judge[@]}"
-"$python" benchmarks/judge_snapshots.py --out "$out" --algos aen_td3 td3 itd3 --seeds 0-9
-"$python" benchmarks/judge_snapshots.py --out "$out" --algos aen_td3 td3 --seeds 0-2 --tag paper
-bash benchmarks/collect_study_logs.sh "$out" docs/results/study_fast
+main=(--algos aen_td3 td3 itd3 --seeds 0-9)
+paper=(--algos aen_td3 td3 --seeds 0-2 --tag paper)
+"$python" benchmarks/bench_learning.py --report "${main[@]}" --out "$out" "${judge[@]}" > /dev/null
+"$python" benchmarks/bench_learning.py --report "${paper[@]}" --out "$out" "${judge[@]}" > /dev/null
+bash benchmarks/collect_study_logs.sh "$out" "$record" --runs-only
+"$python" benchmarks/bench_learning.py --report "${main[@]}" --out "$record" "${judge[@]}"
+"$python" benchmarks/bench_learning.py --report "${paper[@]}" --out "$record" "${judge[@]}"
+if [ "${SNAPSHOTS:-0}" = 1 ]; then
+  "$python" benchmarks/judge_snapshots.py --out "$out" "${main[@]}"
+  "$python" benchmarks/judge_snapshots.py --out "$out" "${paper[@]}"
+  cp "$out"/sample_efficiency* "$record"/
+fi
