@@ -27,7 +27,8 @@ robosuite_env = fixtures.robosuite_env
 robosuite_scripted = fixtures.robosuite_scripted
 
 PAPER_GRASP_Q = np.array([-0.337, -1.430, 2.397, -2.538, -1.571, -0.337])
-INFO_KEYS = {"pot_height", "tilt", "tilt_deg", "gripper_dist_dev", "r_height", "r_angle", "safety_stop", "action_clipped"}
+INFO_KEYS = {"pot_height", "tilt", "tilt_deg", "gripper_dist_dev", "r_height", "r_angle", "r_gap", "safety_stop",
+             "action_clipped"}
 
 
 def zeros():
@@ -100,6 +101,19 @@ def test_shared_features():
     assert infos["left"]["tilt_deg"] == pytest.approx(math.degrees(infos["left"]["tilt"]))
 
 
+def test_the_gap_term_is_paid_by_the_real_env():
+    """gap_weight > 0: each step's team reward is r_height + r_angle + r_gap, r_gap = -w |d_t - d_0| / delta."""
+    env = parallel_env(gap_weight=0.5)
+    env.reset()
+    left_up = {"left": np.array([-0.02, -0.02, 0.04], dtype=np.float32), "right": np.zeros(3, np.float32)}
+    for _ in range(4):
+        _, rewards, _, _, infos = env.step(left_up)
+        info = infos["left"]
+        assert info["r_gap"] == pytest.approx(-0.5 * min(info["gripper_dist_dev"] / 0.02, 1.0))
+        assert rewards["left"] == pytest.approx(info["r_height"] + info["r_angle"] + info["r_gap"])
+    assert info["r_gap"] < -1e-4  # one arm lifting alone moves its gripper away from the other's
+
+
 def test_reset_restores_exactly_and_fast():
     env = parallel_env()
     actions = [
@@ -133,7 +147,16 @@ def test_task_definition_units():
     weighted = TwoArmLiftConfig(height_weight=2.0, height_offset=0.87, angle_weight=0.5, termination_penalty=3.0)
     out = evaluate_step(weighted, pot_height=1.0, tilt=0.2, gripper_dist_dev=0.05, step=1)
     assert out.r_height == pytest.approx(0.26) and out.r_angle == pytest.approx(-0.1)
-    assert out.reward == pytest.approx(0.26 - 0.1 - 3.0)
+    assert out.reward == pytest.approx(0.26 - 0.1 - 3.0) and out.r_gap == 0.0  # the paper's reward: no gap term
+    # the gap term: the used margin |d_t - d_0| / delta, capped at the limit (the trip pays termination_penalty)
+    gapped = TwoArmLiftConfig(delta=0.02, gap_weight=0.5)
+    out = evaluate_step(gapped, pot_height=1.0, tilt=0.0, gripper_dist_dev=0.01, step=1)
+    assert out.r_gap == pytest.approx(-0.25) and out.reward == pytest.approx(1.0 - 0.25)
+    assert evaluate_step(gapped, pot_height=1.0, tilt=0.0, gripper_dist_dev=0.05, step=1).r_gap == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="gap_weight must be >= 0"):
+        TwoArmLiftConfig(gap_weight=-1.0)
+    with pytest.raises(ValueError, match="gap_weight must be a number"):
+        TwoArmLiftConfig(gap_weight="0.5")
     # tilt of a rotation by 0.3 rad about x
     assert tilt_from_quat(np.array([math.cos(0.15), math.sin(0.15), 0.0, 0.0])) == pytest.approx(0.3)
 

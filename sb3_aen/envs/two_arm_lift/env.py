@@ -264,6 +264,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             "gripper_dist_dev": dev,
             "r_height": out.r_height,
             "r_angle": out.r_angle,
+            "r_gap": out.r_gap,
             "safety_stop": out.safety_stop,
             "sim_unstable": False,
             "step": self._steps,
@@ -291,7 +292,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         height, tilt, dev = self._last_measure
         info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev,
                 "sim_unstable": True, "is_success": False, "safety_stop": False, "step": self._steps,
-                "r_height": 0.0, "r_angle": 0.0}
+                "r_height": 0.0, "r_angle": 0.0, "r_gap": 0.0}
         observations = {a: o.copy() for a, o in self._last_observations.items()}
         return (
             observations,

@@ -100,6 +100,9 @@ class TwoArmLiftConfig:
     :param height_offset: height (m) subtracted before weighting; 0 makes ``r_height`` the absolute height.
     :param angle_weight: penalty per radian of tilt.
     :param termination_penalty: subtracted from the reward of the step on which the safety limit trips.
+    :param gap_weight: penalty per step on the used safety margin ``|d_t - d_0| / delta`` (0 to 1 before the
+        limit trips). 0, the default, is the paper's reward; > 0 tells every agent, before the limit ends the
+        episode, that the grippers' gap is drifting (a shaped variant: docs/RESULTS.md, the gap term).
     :param render_mode: ``None`` or ``"rgb_array"``.
     :param render_width: frame width in pixels.
     :param render_height: frame height in pixels.
@@ -124,6 +127,7 @@ class TwoArmLiftConfig:
     height_offset: float = 0.0
     angle_weight: float = 1.0
     termination_penalty: float = 0.0
+    gap_weight: float = 0.0
     render_mode: str | None = None
     render_width: int = 480
     render_height: int = 480
@@ -153,6 +157,9 @@ class TwoArmLiftConfig:
             raise ValueError(f"camera must be a camera name (str), got {self.camera!r}")
         for name in ("success_height", "height_weight", "height_offset", "angle_weight", "termination_penalty"):
             setattr(self, name, _real_number(name, getattr(self, name), positive=False))
+        self.gap_weight = _real_number("gap_weight", self.gap_weight, positive=False)
+        if self.gap_weight < 0:
+            raise ValueError(f"gap_weight must be >= 0 (a penalty on the gap's drift), got {self.gap_weight!r}")
         self._check_physics_and_starts()
         if self.extra:
             raise ValueError(f"unknown arguments: {sorted(self.extra)}")
@@ -243,6 +250,7 @@ class StepOutcome:
     reward: float
     r_height: float
     r_angle: float
+    r_gap: float
     terminated: bool
     truncated: bool
     safety_stop: bool
@@ -267,9 +275,11 @@ def evaluate_step(
     """
     r_height = cfg.height_weight * (pot_height - cfg.height_offset)
     r_angle = -cfg.angle_weight * tilt
+    # the margin used, capped at the limit: the step that trips it pays termination_penalty on top
+    r_gap = -cfg.gap_weight * min(gripper_dist_dev / cfg.delta, 1.0)
     safety_stop = bool(gripper_dist_dev > cfg.delta)
     truncated = (not safety_stop) and step >= cfg.horizon
-    reward = r_height + r_angle - (cfg.termination_penalty if safety_stop else 0.0)
+    reward = r_height + r_angle + r_gap - (cfg.termination_penalty if safety_stop else 0.0)
     is_success = None
     if safety_stop:
         is_success = False
@@ -279,6 +289,7 @@ def evaluate_step(
         reward=float(reward),
         r_height=float(r_height),
         r_angle=float(r_angle),
+        r_gap=float(r_gap),
         terminated=safety_stop,
         truncated=bool(truncated),
         safety_stop=safety_stop,
