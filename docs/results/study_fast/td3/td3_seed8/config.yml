@@ -21,3 +21,5 @@ sb3_aen/TwoArmLift-v0:
   policy_kwargs: dict(net_arch=[256, 256])
   env_kwargs:
     shared_features: height,tilt,gap
+    physics: fast
+    init_noise: 1.0
