@@ -1,4 +1,5 @@
-"""AENTD3 zips saved before the AEN mixin (checkpoints/aen_td3/team) load after it and predict the same.
+"""AENTD3 zips saved before the AEN mixin (tests/data/aen_td3_pre_mixin_team: session 3's shipped AEN-TD3 team,
+formerly checkpoints/aen_td3/team) load after it and predict the same.
 
 tests/data/aen_td3_checkpoint_reference.npz was written by the code that saved those zips (before
 ``sb3_aen.common.aen_mixin`` existed): a fixed batch of 16 observations per agent, and for it the
@@ -16,8 +17,7 @@ import torch as th
 
 from sb3_aen import AENTD3
 
-ROOT = Path(__file__).resolve().parents[1]
-TEAM = ROOT / "checkpoints" / "aen_td3" / "team"
+TEAM = Path(__file__).resolve().parent / "data" / "aen_td3_pre_mixin_team"
 REFERENCE = Path(__file__).resolve().parent / "data" / "aen_td3_checkpoint_reference.npz"
 
 

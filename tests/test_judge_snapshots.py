@@ -63,7 +63,11 @@ def test_a_lifting_checkpoint_is_judged_on_the_starts(judge_snapshots, tmp_path,
     (cell,) = json.loads((tmp_path / "sample_efficiency.json").read_text())["cells"]["td3"]["0"].values()
     assert cell["lifts"] and cell["final_height"] > 1.3 and cell["starts_lifted"] in (0, 1, 2)
     assert cell["holds"] == (cell["starts_lifted"] >= 1)
-    assert (run_dir / "evaluation_mujoco_starts2.json").is_file()  # cached under evaluate's name
+    # cached under evaluate's name (the shipped TD3 trained on the fast physics: ..._reference_starts2.json)
+    from sb3_aen.workflows.evaluation import evaluation_filename
+    from sb3_aen.workflows.runs import read_run
+
+    assert (run_dir / evaluation_filename(read_run(run_dir), "mujoco", physics="reference", starts=2)).is_file()
     text = (tmp_path / "sample_efficiency.md").read_text()
     assert ("first at **" in text) == cell["holds"]
 

@@ -16,6 +16,7 @@ import pytest
 from sb3_aen.workflows import train_run
 from sb3_aen.workflows.runs import RunError, run_folder_kind
 from sb3_aen.workflows.share import share_run
+from tests.run_folders import copy_as_trained_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"learning_starts": 20, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
@@ -29,7 +30,7 @@ def snapshot(folder: Path) -> dict[str, bytes]:
 def runs(tmp_path) -> Path:
     """``runs/td3`` (a shipped run folder) and a sibling ``runs/notes/`` that is nobody's run."""
     root = tmp_path / "runs"
-    shutil.copytree(ROOT / "checkpoints" / "td3", root / "td3")
+    copy_as_trained_run(ROOT / "checkpoints" / "td3", root / "td3")
     (root / "notes").mkdir()
     (root / "notes" / "todo.txt").write_text("keep me")
     return root

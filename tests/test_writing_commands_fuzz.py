@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from sb3_aen.cli import main
+from tests.run_folders import copy_as_trained_run
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--set", "learning_starts=20", "batch_size=16", "buffer_size=1000", "policy_kwargs=dict(net_arch=[16])"]
@@ -23,8 +24,8 @@ def tree(folder: Path) -> dict[str, bytes]:
 def template(tmp_path_factory) -> Path:
     """A workspace: two runs (single, team), an export, a share copy, a deploy output, a foreign folder, a file."""
     ws = tmp_path_factory.mktemp("template")
-    shutil.copytree(ROOT / "checkpoints" / "td3", ws / "runs" / "td3")
-    shutil.copytree(ROOT / "checkpoints" / "aen_td3", ws / "runs" / "aen")
+    copy_as_trained_run(ROOT / "checkpoints" / "td3", ws / "runs" / "td3")
+    copy_as_trained_run(ROOT / "checkpoints" / "aen_td3", ws / "runs" / "aen")
     assert main(["export", str(ws / "runs" / "td3"), "--out", str(ws / "exported")]) == 0
     assert main(["share", str(ws / "runs" / "td3"), "--out", str(ws / "shared")]) == 0
     assert main(["deploy", "--sim", "--scripted", "--policy-steps", "1", "--out", str(ws / "deployed")]) in (0, 1)

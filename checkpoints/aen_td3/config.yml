@@ -21,3 +21,6 @@ sb3_aen/TwoArmLift-v0:
   policy_kwargs: dict(net_arch=[128, 128])
   env_kwargs:
     shared_features: height,tilt,gap
+    physics: fast
+    init_noise: 1.0
+    gap_weight: 0.5
