@@ -17,11 +17,16 @@ export MUJOCO_GL=${MUJOCO_GL:-osmesa} NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$PWD/.n
 judge=(--judge-physics reference --judge-starts 20)
 main=(--algos aen_td3 td3 itd3 --seeds 0-9)
 paper=(--algos aen_td3 td3 --seeds 0-2 --tag paper)
-"$python" benchmarks/bench_learning.py --report "${main[@]}" --out "$out" "${judge[@]}" > /dev/null
-"$python" benchmarks/bench_learning.py --report "${paper[@]}" --out "$out" "${judge[@]}" > /dev/null
+gap=(--algos aen_td3 --seeds 0 --tag gap)   # the gap-term variant (run_gap.sh)
+for study in main paper gap; do
+  declare -n which=$study
+  "$python" benchmarks/bench_learning.py --report "${which[@]}" --out "$out" "${judge[@]}" > /dev/null
+done
 bash benchmarks/collect_study_logs.sh "$out" "$record" --runs-only
-"$python" benchmarks/bench_learning.py --report "${main[@]}" --out "$record" "${judge[@]}"
-"$python" benchmarks/bench_learning.py --report "${paper[@]}" --out "$record" "${judge[@]}"
+for study in main paper gap; do
+  declare -n which=$study
+  "$python" benchmarks/bench_learning.py --report "${which[@]}" --out "$record" "${judge[@]}"
+done
 if [ "${SNAPSHOTS:-0}" = 1 ]; then
   "$python" benchmarks/judge_snapshots.py --out "$out" "${main[@]}"
   "$python" benchmarks/judge_snapshots.py --out "$out" "${paper[@]}"
