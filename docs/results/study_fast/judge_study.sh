@@ -17,7 +17,7 @@ export MUJOCO_GL=${MUJOCO_GL:-osmesa} NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$PWD/.n
 judge=(--judge-physics reference --judge-starts 20)
 main=(--algos aen_td3 td3 itd3 --seeds 0-9)
 paper=(--algos aen_td3 td3 --seeds 0-2 --tag paper)
-gap=(--algos aen_td3 --seeds 0-2 --tag gap)   # the gap-term variant (run_gap.sh; seed 0 ran)
+gap=(--algos aen_td3 --seeds 0-2 --tag gap)   # the gap-term variant (run_gap.sh)
 for study in main paper gap; do
   declare -n which=$study
   "$python" benchmarks/bench_learning.py --report "${which[@]}" --out "$out" "${judge[@]}" > /dev/null
