@@ -96,15 +96,15 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
     """The AEN's RMS error against the partner's true action over the run's last ``last`` training steps
     (both agents), as a fraction of the action bound (0.04 rad/s): from the ``aen/mse_vs_true`` logs, which
     are in (rad/s)^2. ``None`` without AEN logs."""
+    cache = run_dir / AEN_ERROR_JSON
+    logs = sorted((run_dir / "tb").glob("*/events.out.tfevents.*"))
+    if not logs and cache.is_file():  # a study's record keeps the number, not the TensorBoard logs
+        return read_json(cache).get("aen_error")
     try:
         from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     except ImportError:  # pragma: no cover - tensorboard comes with the test extras
         return None
     points: list[tuple[int, float]] = []
-    cache = run_dir / AEN_ERROR_JSON
-    logs = sorted((run_dir / "tb").glob("*/events.out.tfevents.*"))
-    if not logs and cache.is_file():  # a study's record keeps the number, not the TensorBoard logs
-        return read_json(cache).get("aen_error")
     for events in logs:
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
