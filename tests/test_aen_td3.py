@@ -211,6 +211,31 @@ def test_actor_reads_only_own_state():
         assert not th.equal(model.policy.aen(x), model.policy.aen(x_other))
 
 
+@pytest.mark.parametrize("independent", [False, True])
+def test_local_actor_reads_the_whole_observation(tmp_path, independent):
+    model = make_model(actor_view="local", independent=independent, learning_starts=20)
+    assert model.policy.actor.features_extractor.indices == [0, 1]
+    assert model.policy.actor.mu[0].in_features == 2
+    x, x_other = th.tensor([[0.2, -0.7]]), th.tensor([[0.2, 0.9]])
+    with th.no_grad():
+        assert not th.equal(model.policy.actor(x), model.policy.actor(x_other))
+        if not independent:  # the AEN still reads s^{-i} only
+            assert model.policy.aen.features_extractor.indices == [1]
+    model.learn(60)
+    model.save(tmp_path / "agent.zip")
+    loaded = AENTD3.load(tmp_path / "agent.zip")
+    assert loaded.actor_view == "local" and loaded.policy.actor_view == "local"
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(16, 2)).astype(np.float32)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+
+
+def test_actor_view_errors():
+    with pytest.raises(ValueError, match="actor_view must be one of"):
+        make_model(actor_view="global")
+    with pytest.raises(ValueError, match="contradicts"):
+        make_model(actor_view="local", policy_kwargs=dict(net_arch=[32, 32], actor_view="own"))
+
+
 # --- persistence ---------------------------------------------------------------------------------------
 def test_zip_round_trip(tmp_path):
     model = make_model(learning_starts=20)
@@ -234,6 +259,7 @@ def test_zip_round_trip(tmp_path):
     assert loaded.layout == LAYOUT
     assert loaded.partner_action_space == model.partner_action_space
     assert loaded.observation_layout == {"own": [[0, 1]], "partners": [[1, 2]], "shared": []}
+    assert loaded.actor_view == "own" and loaded.policy.actor.features_extractor.indices == [0]
 
 
 def test_load_continues_training(tmp_path):

@@ -52,6 +52,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
     :param independent: ``True``: no AEN, critics on (x, a^i) only (independent SAC, the ablation).
     :param aen_objective: ``"q"`` (default), ``"observed"`` or ``"q+observed"``, as in :class:`~sb3_aen.AENTD3`.
     :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``.
+    :param actor_view: ``"own"`` (s^i, default) or ``"local"`` (all of x), as in :class:`~sb3_aen.AENTD3`.
     :param warmup_action_std: Gaussian warm-up actions (see :mod:`sb3_aen.common.exploration`).
     :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
@@ -95,6 +96,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
         independent: bool = False,
         aen_objective: str = "q",
         partner_action_observation: dict[str, Any] | None = None,
+        actor_view: str = "own",
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
@@ -153,7 +155,9 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
             device=device,
             _init_setup_model=False,
         )
-        self._init_aen(observation_layout, partner_action_space, independent, aen_objective, partner_action_observation)
+        self._init_aen(
+            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view
+        )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
             self._setup_model()

@@ -30,6 +30,7 @@ class AENSACPolicy(AENPolicyMixin, SACPolicy):
     :param independent: ablation: no AEN, critics on (x, a^i) only (independent SAC).
     :param net_arch: hidden layers; a list for all networks or ``dict(pi=..., qf=...)`` (default 128, 128 as
         AEN-TD3's, not SAC's 256, 256).
+    :param actor_view: what the actor reads: ``"own"`` (s^i, the paper's pi(s^i)) or ``"local"`` (all of x).
     :param aen_net_arch: hidden layers of the AEN; defaults to the actor's.
     Other parameters as in :class:`stable_baselines3.sac.policies.SACPolicy`.
     """
@@ -56,9 +57,11 @@ class AENSACPolicy(AENPolicyMixin, SACPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        actor_view: str = "own",
     ):
         self._init_aen_policy(
-            observation_space, observation_layout, partner_action_space, independent, aen_net_arch, share_features_extractor
+            observation_space, observation_layout, partner_action_space, independent, aen_net_arch,
+            share_features_extractor, actor_view,
         )
         super().__init__(
             observation_space,
@@ -80,7 +83,7 @@ class AENSACPolicy(AENPolicyMixin, SACPolicy):
         )
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.own_state_extractor())
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.actor_extractor())
         return Actor(**actor_kwargs).to(self.device)
 
 

@@ -51,6 +51,9 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``: the
         partners' action is read as (x'[indices] - x[indices]) / dt (e.g. the partner arm's actuated joint
         angles and the control period), clipped to ``partner_action_space``. Saved in the zip.
+    :param actor_view: what the actor reads. ``"own"`` (default, the paper's pi(s^i)): s^i only. ``"local"``:
+        the agent's whole observation x = (s^i, s^{-i} [, shared]), the partners' state and the shared
+        features included (never a partner's action: x has none). Saved in the zip; older zips load as ``"own"``.
     :param warmup_action_std: warm-up actions drawn from N(0, std) in the rescaled [-1, 1] space instead of
         SB3's uniform ones (None: uniform). See :mod:`sb3_aen.aen_td3.exploration`.
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
@@ -92,6 +95,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
         independent: bool = False,
         aen_objective: str = "q",
         partner_action_observation: dict[str, Any] | None = None,
+        actor_view: str = "own",
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
@@ -147,7 +151,9 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
             device=device,
             _init_setup_model=False,
         )
-        self._init_aen(observation_layout, partner_action_space, independent, aen_objective, partner_action_observation)
+        self._init_aen(
+            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view
+        )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
             self._setup_model()

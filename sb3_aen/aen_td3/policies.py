@@ -28,6 +28,7 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
     :param independent: ablation "ITD3": no AEN, critics on (x, a^i) only.
     :param net_arch: hidden layers; a list for all networks or ``dict(pi=..., qf=...)``. The paper uses
         128-unit layers for the decentralized agents.
+    :param actor_view: what the actor reads: ``"own"`` (s^i, the paper's pi(s^i)) or ``"local"`` (all of x).
     :param aen_net_arch: hidden layers of the AEN; defaults to the actor's (the paper: same structure).
     Other parameters as in :class:`stable_baselines3.td3.policies.TD3Policy`.
     """
@@ -50,9 +51,11 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        actor_view: str = "own",
     ):
         self._init_aen_policy(
-            observation_space, observation_layout, partner_action_space, independent, aen_net_arch, share_features_extractor
+            observation_space, observation_layout, partner_action_space, independent, aen_net_arch,
+            share_features_extractor, actor_view,
         )
         super().__init__(
             observation_space,
@@ -70,7 +73,7 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         )
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.own_state_extractor())
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.actor_extractor())
         return Actor(**actor_kwargs).to(self.device)
 
 

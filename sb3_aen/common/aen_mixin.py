@@ -4,7 +4,7 @@
 does not depend on how the algorithm trains its actor and critics:
 
 - the settings (``observation_layout``, ``partner_action_space``, ``independent``, ``aen_objective``,
-  ``partner_action_observation``), validated in ``_setup_model`` and saved in the zip;
+  ``partner_action_observation``, ``actor_view``), validated in ``_setup_model`` and saved in the zip;
 - the aliases ``aen`` / ``aen_target`` of the policy's networks and their batch-norm statistics;
 - the rollout: a^o = e(s^{-i}) is computed on the observation the action was chosen on and staged in the
   :class:`~sb3_aen.common.buffers.AENReplayBuffer` with every transition;
@@ -28,7 +28,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 
-from sb3_aen.common.aen_policy import ActionEstimator
+from sb3_aen.common.aen_policy import ACTOR_VIEWS, ActionEstimator, check_actor_view
 from sb3_aen.common.buffers import AENReplayBuffer, AENReplayBufferSamples
 from sb3_aen.common.layout import ObservationLayout
 
@@ -41,6 +41,7 @@ class AENMixin:
     """
 
     AEN_OBJECTIVES = ("q", "observed", "q+observed")
+    ACTOR_VIEWS = ACTOR_VIEWS
 
     aen: ActionEstimator | None
     aen_target: ActionEstimator | None
@@ -50,6 +51,8 @@ class AENMixin:
     independent: bool
     aen_objective: str
     partner_action_observation: dict[str, Any] | None
+    # "own" for zips saved before the option existed: SB3's load keeps __init__'s default when the zip lacks it.
+    actor_view: str = "own"
 
     @classmethod
     def _aen_replay_buffer_class(cls, replay_buffer_class: type[ReplayBuffer] | None) -> type[AENReplayBuffer]:
@@ -69,6 +72,7 @@ class AENMixin:
         independent: bool,
         aen_objective: str,
         partner_action_observation: dict[str, Any] | None,
+        actor_view: str = "own",
     ) -> None:
         # Stored as plain data so the zip's JSON part shows the layout to anyone who opens it.
         self.observation_layout = (
@@ -78,6 +82,7 @@ class AENMixin:
         self.independent = bool(independent)
         self.aen_objective = aen_objective
         self.partner_action_observation = partner_action_observation
+        self.actor_view = actor_view
 
     # -- setup ----------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -92,11 +97,19 @@ class AENMixin:
         if self.partner_action_space is None:
             raise ValueError(f"{name} needs partner_action_space, a gymnasium Box of the partners' joint action")
         self._check_aen_objective()
+        self.actor_view = check_actor_view(self.actor_view, name)
+        given = self.policy_kwargs.get("actor_view", self.actor_view)  # type: ignore[has-type]
+        if given != self.actor_view:
+            raise ValueError(
+                f"{name}: policy_kwargs actor_view={given!r} contradicts actor_view={self.actor_view!r}; "
+                "set it once, as the algorithm's actor_view"
+            )
         self.policy_kwargs = {  # type: ignore[has-type]
             **self.policy_kwargs,  # type: ignore[has-type]
             "observation_layout": layout.to_dict(),
             "partner_action_space": self.partner_action_space,
             "independent": self.independent,
+            "actor_view": self.actor_view,
         }
         self.replay_buffer_kwargs = {  # type: ignore[has-type]
             **self.replay_buffer_kwargs,  # type: ignore[has-type]

@@ -19,6 +19,21 @@ from stable_baselines3.td3.policies import Actor
 
 from sb3_aen.common.layout import ObservationLayout
 
+# What the actor reads. "own": s^i, the paper's literal actor pi(s^i). "local": the agent's whole observation
+# x = (s^i, s^{-i} [, shared]), what the paper's text allows each arm (its partner's joint angles, the pot's
+# height and tilt). Neither contains a partner's action: x never does.
+ACTOR_VIEWS = ("own", "local")
+
+
+def check_actor_view(actor_view: Any, where: str = "actor_view") -> str:
+    if actor_view not in ACTOR_VIEWS:
+        raise ValueError(
+            f"{where}: actor_view must be one of {ACTOR_VIEWS} ('own': the actor reads s^i only, the paper's "
+            f"pi(s^i); 'local': the agent's whole observation x), got {actor_view!r}"
+        )
+    return str(actor_view)
+
+
 # The keys of an actor's kwargs the AEN takes (SAC's actor has more: use_sde, log_std_init, ...).
 _AEN_KWARGS = ("observation_space", "action_space", "net_arch", "activation_fn", "normalize_images")
 
@@ -74,13 +89,14 @@ class AENPolicyMixin:
     """Adds the AEN e(s^{-i}) and its target, and critics on (x, a^i, a^o), to an SB3 actor-critic policy.
 
     The subclass calls :meth:`_init_aen_policy` before the SB3 policy's ``__init__`` and builds its actor
-    on :meth:`own_state_extractor` in ``make_actor``.
+    on :meth:`actor_extractor` in ``make_actor``.
     """
 
     observation_layout: ObservationLayout
     partner_action_space: spaces.Box
     independent: bool
     aen_net_arch: list[int] | None
+    actor_view: str
     aen: ActionEstimator | None
     aen_target: ActionEstimator | None
 
@@ -92,6 +108,7 @@ class AENPolicyMixin:
         independent: bool,
         aen_net_arch: list[int] | None,
         share_features_extractor: bool,
+        actor_view: str = "own",
     ) -> None:
         self.observation_layout = require_layout(observation_layout)
         self.observation_layout.validate(observation_space)
@@ -103,6 +120,7 @@ class AENPolicyMixin:
             )
         self.independent = bool(independent)
         self.aen_net_arch = aen_net_arch
+        self.actor_view = check_actor_view(actor_view, type(self).__name__)
 
     # -- network construction ------------------------------------------------------------------------
     @property
@@ -124,9 +142,15 @@ class AENPolicyMixin:
         )
         self.aen_target.set_training_mode(False)
 
-    def own_state_extractor(self) -> SliceExtractor:
-        """The actor's features: s^i only."""
-        return SliceExtractor(self.observation_space, self.observation_layout.own_indices)  # type: ignore[attr-defined]
+    def actor_indices(self) -> np.ndarray:
+        """Which entries of x the actor reads: s^i (``actor_view="own"``) or all of x (``"local"``)."""
+        if self.actor_view == "local":
+            return np.arange(int(np.prod(self.observation_space.shape)))  # type: ignore[attr-defined]
+        return self.observation_layout.own_indices
+
+    def actor_extractor(self) -> SliceExtractor:
+        """The actor's features: s^i, or the whole observation x (see :data:`ACTOR_VIEWS`)."""
+        return SliceExtractor(self.observation_space, self.actor_indices())  # type: ignore[attr-defined]
 
     def make_aen(self) -> ActionEstimator:
         extractor = SliceExtractor(self.observation_space, self.observation_layout.partner_indices)  # type: ignore[attr-defined]
@@ -173,5 +197,6 @@ class AENPolicyMixin:
             partner_action_space=self.partner_action_space,
             independent=self.independent,
             aen_net_arch=self.aen_net_arch,
+            actor_view=self.actor_view,
         )
         return data
