@@ -53,6 +53,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
     :param aen_objective: ``"q"`` (default), ``"observed"`` or ``"q+observed"``, as in :class:`~sb3_aen.AENTD3`.
     :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``.
     :param actor_view: ``"own"`` (s^i, default) or ``"local"`` (all of x), as in :class:`~sb3_aen.AENTD3`.
+    :param critic_partner_action: ``"estimate"`` (default) or ``"observed"``, as in :class:`~sb3_aen.AENTD3`.
     :param warmup_action_std: Gaussian warm-up actions (see :mod:`sb3_aen.common.exploration`).
     :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
@@ -97,6 +98,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
         aen_objective: str = "q",
         partner_action_observation: dict[str, Any] | None = None,
         actor_view: str = "own",
+        critic_partner_action: str = "estimate",
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
@@ -156,7 +158,8 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
             _init_setup_model=False,
         )
         self._init_aen(
-            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view
+            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view,
+            critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
@@ -251,7 +254,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
         ent_coefs, critic_losses, actor_losses, aen_losses = [], [], [], []
         for gradient_step in range(gradient_steps):
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            partner_actions = None if self.aen is None else batch.partner_actions
+            critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
@@ -260,7 +263,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
             ent_coefs.append(ent_coef.item())
 
             target_q = self.td_target(batch, ent_coef)
-            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, partner_actions))
+            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
             assert isinstance(critic_loss, th.Tensor)
             critic_losses.append(critic_loss.item())

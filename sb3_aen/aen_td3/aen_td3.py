@@ -54,6 +54,10 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     :param actor_view: what the actor reads. ``"own"`` (default, the paper's pi(s^i)): s^i only. ``"local"``:
         the agent's whole observation x = (s^i, s^{-i} [, shared]), the partners' state and the shared
         features included (never a partner's action: x has none). Saved in the zip; older zips load as ``"own"``.
+    :param critic_partner_action: the a^o the critics learn on. ``"estimate"`` (default, the paper): the AEN's
+        estimate stored at collection. ``"observed"`` (beyond the paper): the partners' action read from their
+        state change (needs ``partner_action_observation``); the AEN's estimate then enters only the TD target
+        and the actor's update.
     :param warmup_action_std: warm-up actions drawn from N(0, std) in the rescaled [-1, 1] space instead of
         SB3's uniform ones (None: uniform). See :mod:`sb3_aen.aen_td3.exploration`.
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
@@ -96,6 +100,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
         aen_objective: str = "q",
         partner_action_observation: dict[str, Any] | None = None,
         actor_view: str = "own",
+        critic_partner_action: str = "estimate",
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
@@ -152,7 +157,8 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
             _init_setup_model=False,
         )
         self._init_aen(
-            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view
+            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view,
+            critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         if _init_setup_model:
@@ -226,12 +232,13 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
             self._n_updates += 1
             # Sample a minibatch (x, a^i, a^o, r, x', done) from B
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            partner_actions = None if self.aen is None else batch.partner_actions
+            # a^o_stored for both (the paper), or the observed action for the critics (critic_partner_action)
+            critic_partner, partner_actions = self._update_partner_actions(batch)
 
             target_q = self.td_target(batch)
 
             # Critic loss: sum_j MSE(Q_j(x, a^i, a^o_stored), y)
-            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, partner_actions))
+            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             assert isinstance(critic_loss, th.Tensor)
             critic_losses.append(critic_loss.item())

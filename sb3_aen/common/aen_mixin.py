@@ -4,7 +4,8 @@
 does not depend on how the algorithm trains its actor and critics:
 
 - the settings (``observation_layout``, ``partner_action_space``, ``independent``, ``aen_objective``,
-  ``partner_action_observation``, ``actor_view``), validated in ``_setup_model`` and saved in the zip;
+  ``partner_action_observation``, ``actor_view``, ``critic_partner_action``), validated in ``_setup_model``
+  and saved in the zip;
 - the aliases ``aen`` / ``aen_target`` of the policy's networks and their batch-norm statistics;
 - the rollout: a^o = e(s^{-i}) is computed on the observation the action was chosen on and staged in the
   :class:`~sb3_aen.common.buffers.AENReplayBuffer` with every transition;
@@ -42,6 +43,7 @@ class AENMixin:
 
     AEN_OBJECTIVES = ("q", "observed", "q+observed")
     ACTOR_VIEWS = ACTOR_VIEWS
+    CRITIC_PARTNER_ACTIONS = ("estimate", "observed")
 
     aen: ActionEstimator | None
     aen_target: ActionEstimator | None
@@ -53,6 +55,7 @@ class AENMixin:
     partner_action_observation: dict[str, Any] | None
     # "own" for zips saved before the option existed: SB3's load keeps __init__'s default when the zip lacks it.
     actor_view: str = "own"
+    critic_partner_action: str = "estimate"
 
     @classmethod
     def _aen_replay_buffer_class(cls, replay_buffer_class: type[ReplayBuffer] | None) -> type[AENReplayBuffer]:
@@ -73,6 +76,7 @@ class AENMixin:
         aen_objective: str,
         partner_action_observation: dict[str, Any] | None,
         actor_view: str = "own",
+        critic_partner_action: str = "estimate",
     ) -> None:
         # Stored as plain data so the zip's JSON part shows the layout to anyone who opens it.
         self.observation_layout = (
@@ -83,6 +87,7 @@ class AENMixin:
         self.aen_objective = aen_objective
         self.partner_action_observation = partner_action_observation
         self.actor_view = actor_view
+        self.critic_partner_action = critic_partner_action
 
     # -- setup ----------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -119,21 +124,40 @@ class AENMixin:
             raise ValueError(f"{name} does not support n_steps > 1 yet (its buffer would need n-step a^o bookkeeping)")
         # The SB3 algorithm's _setup_model -> OffPolicyAlgorithm._setup_model builds buffer and policy, then aliases.
         super()._setup_model()  # type: ignore[misc]
+        self._tell_buffer_what_to_observe()
         self.aen_batch_norm_stats = get_parameters_by_name(self.aen, ["running_"]) if self.aen is not None else []
         self.aen_batch_norm_stats_target = (
             get_parameters_by_name(self.aen_target, ["running_"]) if self.aen_target is not None else []
         )
 
+    @property
+    def _observes_partner_actions(self) -> bool:
+        """Whether anything reads the partners' action from their state change (an AEN objective or the critics)."""
+        return self.aen_objective != "q" or self.critic_partner_action == "observed"
+
     def _check_aen_objective(self) -> None:
         if self.aen_objective not in self.AEN_OBJECTIVES:
             raise ValueError(f"aen_objective must be one of {self.AEN_OBJECTIVES}, got {self.aen_objective!r}")
-        if self.aen_objective == "q":
+        if self.critic_partner_action not in self.CRITIC_PARTNER_ACTIONS:
+            raise ValueError(
+                f"critic_partner_action must be one of {self.CRITIC_PARTNER_ACTIONS} ('estimate': the AEN's estimate "
+                "stored at collection, the paper; 'observed': the partners' action read from their state change), "
+                f"got {self.critic_partner_action!r}"
+            )
+        if self.critic_partner_action == "observed" and self.independent:
+            raise ValueError(
+                "critic_partner_action='observed' needs critics on (x, a^i, a^o); the independent ablation "
+                "(independent=True) has none"
+            )
+        if not self._observes_partner_actions:
             return
         spec = self.partner_action_observation
         if not isinstance(spec, dict) or "indices" not in spec or "dt" not in spec:
-            raise ValueError(
-                f"aen_objective={self.aen_objective!r} needs partner_action_observation=dict(indices=[...], dt=...)"
+            what = (
+                f"aen_objective={self.aen_objective!r}" if self.aen_objective != "q"
+                else "critic_partner_action='observed'"
             )
+            raise ValueError(f"{what} needs partner_action_observation=dict(indices=[...], dt=...)")
         indices = [int(i) for i in spec["indices"]]
         dim = int(np.prod(self.partner_action_space.shape))  # type: ignore[union-attr]
         n = int(np.prod(self.observation_space.shape))  # type: ignore[attr-defined]
@@ -158,6 +182,11 @@ class AENMixin:
         return ObservationLayout.coerce(self.observation_layout)  # type: ignore[arg-type]
 
     @property
+    def _independent_label(self) -> str:
+        """How the tables name this algorithm's independent ablation (ITD3 for AEN-TD3)."""
+        return "ITD3" if type(self).__name__ == "AENTD3" else f"independent {type(self).__name__.removeprefix('AEN')}"
+
+    @property
     def has_aen(self) -> bool:
         """False for the independent ablation (``independent=True``)."""
         return self.aen is not None
@@ -178,7 +207,8 @@ class AENMixin:
         """
         if self.aen is None:
             raise RuntimeError(
-                f"This {type(self).__name__} model is the independent ablation (ITD3, independent=True): it has no AEN"
+                f"This {type(self).__name__} model is the independent ablation ({self._independent_label}, "
+                "independent=True): it has no AEN"
             )
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
@@ -205,12 +235,29 @@ class AENMixin:
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
 
     # -- pieces of the AEN's update ---------------------------------------------------------------------
-    def observed_partner_actions(self, observations: th.Tensor, next_observations: th.Tensor) -> th.Tensor:
-        """The partners' action as seen in their state change, in the partners' rescaled [-1, 1] units."""
+    def _tell_buffer_what_to_observe(self) -> None:
+        """Let the buffer return the raw state change of the partners' actuated joints with every sample."""
+        if isinstance(self.replay_buffer, AENReplayBuffer):
+            spec = self.partner_action_observation if self._observes_partner_actions else None
+            self.replay_buffer.observed_state_indices = None if spec is None else np.asarray(spec["indices"])
+
+    def load_replay_buffer(self, *args: Any, **kwargs: Any) -> None:
+        super().load_replay_buffer(*args, **kwargs)  # type: ignore[misc]
+        self._tell_buffer_what_to_observe()  # a buffer pickled by an older version lacks the setting
+
+    def observed_partner_actions(self, batch: AENReplayBufferSamples) -> th.Tensor:
+        """The partners' action as seen in their state change, in the partners' rescaled [-1, 1] units.
+
+        Read from the raw observations the buffer stored (``batch.partner_state_change``), so that
+        ``VecNormalize(norm_obs=True)`` does not rescale it; from the sampled observations otherwise.
+        """
         spec = self.partner_action_observation
         assert spec is not None
-        idx = th.as_tensor(spec["indices"], device=observations.device)
-        rate = (next_observations.index_select(1, idx) - observations.index_select(1, idx)) / spec["dt"]
+        change = batch.partner_state_change
+        if change is None:
+            idx = th.as_tensor(spec["indices"], device=batch.observations.device)
+            change = batch.next_observations.index_select(1, idx) - batch.observations.index_select(1, idx)
+        rate = change / spec["dt"]
         low = th.as_tensor(self.partner_action_space.low, device=rate.device)  # type: ignore[union-attr]
         high = th.as_tensor(self.partner_action_space.high, device=rate.device)  # type: ignore[union-attr]
         return (2.0 * (rate - low) / (high - low) - 1.0).clamp(-1.0, 1.0)
@@ -226,8 +273,24 @@ class AENMixin:
         """
         if self.aen_objective not in ("observed", "q+observed"):
             return aen_loss
-        observed = self.observed_partner_actions(batch.observations, batch.next_observations)
+        observed = self.observed_partner_actions(batch)
         return aen_loss + F.mse_loss(estimate, observed)
+
+    def _update_partner_actions(self, batch: AENReplayBufferSamples) -> tuple[th.Tensor | None, th.Tensor | None]:
+        """a^o for this update's critic loss and for its actor loss.
+
+        ``critic_partner_action="estimate"`` (the paper): both are a^o_stored, the AEN's estimate at collection.
+        ``"observed"`` (beyond the paper; MADDPG's critics on the others' actual actions, here as each agent
+        sees them): the critics learn on the partners' action read from their state change, and the AEN's
+        estimate enters only the TD target (the target AEN) and the actor's update (the AEN now, no gradient).
+        """
+        if self.aen is None:
+            return None, None
+        if self.critic_partner_action != "observed":
+            return batch.partner_actions, batch.partner_actions
+        with th.no_grad():
+            estimate = self.aen(batch.observations)
+        return self.observed_partner_actions(batch), estimate
 
     def _aen_optimizers(self) -> list[th.optim.Optimizer]:
         return [self.aen.optimizer] if self.aen is not None else []  # type: ignore[list-item]

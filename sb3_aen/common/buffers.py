@@ -21,6 +21,9 @@ class AENReplayBufferSamples(NamedTuple):
     rewards: th.Tensor
     partner_actions: th.Tensor
     discounts: th.Tensor | None = None
+    # x'[idx] - x[idx] of the raw (never normalized) observations, for the observed partner action;
+    # None unless the algorithm set the buffer's ``observed_state_indices``.
+    partner_state_change: th.Tensor | None = None
 
 
 class AENReplayBuffer(ReplayBuffer):
@@ -59,6 +62,7 @@ class AENReplayBuffer(ReplayBuffer):
         self.partner_action_dim = int(partner_action_dim)
         self.partner_actions = np.zeros((self.buffer_size, self.n_envs, self.partner_action_dim), dtype=np.float32)
         self._staged: np.ndarray | None = None
+        self.observed_state_indices: np.ndarray | None = None
 
     def stage_partner_actions(self, partner_actions: np.ndarray) -> None:
         """Hold a^o for the next :meth:`add` (one row per env)."""
@@ -105,4 +109,10 @@ class AENReplayBuffer(ReplayBuffer):
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
             self.partner_actions[batch_inds, env_indices, :],
         )
-        return AENReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        samples = AENReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        idx = getattr(self, "observed_state_indices", None)  # absent from buffers pickled before it existed
+        if idx is None:
+            return samples
+        # Read from what was stored, before VecNormalize: a normalized difference is scaled by 1/sqrt(var).
+        change = next_obs[:, idx] - self.observations[batch_inds, env_indices, :][:, idx]
+        return samples._replace(partner_state_change=self.to_torch(change))
