@@ -331,7 +331,9 @@ def _entry(model: Any, zip_path: Path | None, name: str, onnx_file: str, folder:
         name=name, onnx=onnx_file, observation_fields=ofields, action_fields=afields,
         action_low=np.asarray(space.low, dtype=np.float64), action_high=np.asarray(space.high, dtype=np.float64),
         layout=layout, normalization=_normalization(vec_normalize, obs_dim), source=source,
-        onnx_sha256=sha256_file(folder / onnx_file))
+        onnx_sha256=sha256_file(folder / onnx_file),
+        # what the actor inside the graph reads (the graph takes the whole observation either way)
+        actor_view=getattr(model, "actor_view", None) if layout is not None else None)
 
 
 def _check_whole_team(name: str, model: Any, agents: list[str]) -> None:

@@ -312,3 +312,33 @@ def test_ctrl_c_leaves_a_resumable_checkpoint(tmp_path, algo, signame):
         return
     team = json.loads((out / "team" / "manifest.json").read_text())
     assert all((out / "team" / entry["replay_buffer"]).is_file() for entry in team["files"].values())
+
+
+def test_a_local_actor_team_through_train_evaluate_export_and_deploy(tmp_path, capsys):
+    """``--set actor_view=local`` reaches every agent's zip and the team manifest; evaluate, video, export and a
+    short simulator replay run on it, and the export's manifest says what each actor reads."""
+    pytest.importorskip("onnxruntime")
+    run = tmp_path / "local"
+    argv = ["train", "--algo", "aen_td3", "--timesteps", "24", "--out", str(run), "--eval-freq", "0",
+            "--no-progress-bar", *LIFT_TINY, "actor_view=local"]
+    assert main(argv) == 0
+    manifest = json.loads((run / "team" / "manifest.json").read_text())
+    assert manifest["actor_views"] == {"left": "local", "right": "local"}
+    assert main(["evaluate", str(run)]) == 0
+    gif = tmp_path / "ep.gif"
+    try:
+        assert main(["video", str(run), "--out", str(gif), "--width", "32", "--height", "24", "--max-steps", "2"]) == 0
+    except RuntimeError as exc:  # no OpenGL here: the rest still runs
+        print(f"offscreen rendering unavailable: {exc}")
+    assert main(["export", str(run), "--out", str(tmp_path / "exp"), "--parity-samples", "16"]) == 0
+    policies = json.loads((tmp_path / "exp" / "manifest.json").read_text())["policies"]
+    assert [p["observation"]["actor_view"] for p in policies] == ["local", "local"]
+    # the lift's shared features are in the actor's input, fed by the controller's estimator
+    assert [(f["name"], f["size"]) for f in policies[0]["observation"]["fields"]] == [
+        ("left.q", 6), ("right.q", 6), ("shared", 3)]
+    out = tmp_path / "deploy"
+    # status 1: the replay ran and the untrained team did not lift (2 would be an input error)
+    assert main(["deploy", str(tmp_path / "exp"), "--sim", "--policy-steps", "4", "--out", str(out)]) == 1
+    (replay,) = json.loads((out / "summary.json").read_text())["runs"]
+    assert replay["ticks"] == 20 and replay["end"] == "max_ticks" and not replay["controller_safe_stop"]
+    assert "error" not in capsys.readouterr().err

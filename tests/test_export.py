@@ -202,6 +202,29 @@ def test_aentd3_actor_ignores_partner_state_in_the_exported_graph(aen_zips, tmp_
     np.testing.assert_array_equal(policy.predict(obs), policy.predict(changed))
 
 
+def test_local_actor_exports_and_the_manifest_says_what_it_reads(aen_zips, tmp_path):
+    AENTD3 = _aentd3()
+    from sb3_aen.aen_td3.layout import ObservationLayout
+
+    model = AENTD3("MlpPolicy", _ArmView(), observation_layout=ObservationLayout.consecutive(6, [6]),
+                   partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32), actor_view="local",
+                   learning_starts=40, batch_size=32, policy_kwargs=dict(net_arch=[32, 32]), seed=0, device="cpu")
+    model.learn(80)
+    model.save(tmp_path / "local.zip")
+    out = export_policy(tmp_path / "local.zip", tmp_path / "exp", name="left")
+    obs = _random_obs(model.observation_space, N_PARITY)
+    policy = OnnxPolicy.from_folder(out)
+    np.testing.assert_allclose(policy.predict(obs), model.predict(obs, deterministic=True)[0], atol=1e-5, rtol=0)
+    changed = obs.copy()
+    changed[:, 6:] = np.random.default_rng(3).uniform(-3, 3, size=(N_PARITY, 6))
+    assert np.abs(policy.predict(obs) - policy.predict(changed)).max() > 1e-4  # it reads the partner's joints
+    (p,) = load_manifest(out).policies
+    assert p.actor_view == "local"
+    assert json.loads((out / "manifest.json").read_text())["policies"][0]["observation"]["actor_view"] == "local"
+    own = export_policy(aen_zips / "left.zip", tmp_path / "own", name="left")
+    assert load_manifest(own).policies[0].actor_view == "own"
+
+
 def test_team_export_with_lift_fields_drives_a_command_layout(aen_zips, tmp_path):
     AENTD3 = _aentd3()
     out = export_team({"left": aen_zips / "left.zip", "right": aen_zips / "right.zip"}, tmp_path / "team",
@@ -266,6 +289,9 @@ def _corrupt(folder: Path, edit) -> Path:
          r"normalization.epsilon: expected a positive finite number, got True"),
         (lambda d: d["policies"][0]["observation"]["fields"][0].update(joints="abc"), r"joints: expected a list"),
         (lambda d: d["policies"][0].update(name=True), r"policies\[0\].name: expected a non-empty string"),
+        (lambda d: d["policies"][0]["observation"].update(actor_view="all"), r"actor_view: expected one of"),
+        # the pendulum's TD3 has no layout: an actor view would describe nothing
+        (lambda d: d["policies"][0]["observation"].update(actor_view="own"), r"actor_view: .* has no layout"),
     ],
 )
 def test_manifest_validation_names_the_problem(pendulum_zip, tmp_path, edit, message):

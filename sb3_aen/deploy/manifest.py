@@ -19,7 +19,7 @@ Example (one AEN-TD3 agent of a two-arm team; ``team`` exports list one entry pe
         "name": "left", "onnx": "left.onnx", "onnx_sha256": "...",
         "observation": {"fields": [{"name": "left.q", "size": 6}, {"name": "right.q", "size": 6}],
                         "layout": {"own": [[0, 6]], "partners": [[6, 12]], "shared": []},
-                        "normalization": null},
+                        "actor_view": "own", "normalization": null},
         "action": {"low": [-0.04, -0.04, -0.04], "high": [0.04, 0.04, 0.04],
                    "fields": [{"name": "left.qd", "size": 3, "arm": "left",
                                "joints": ["shoulder_lift", "elbow", "wrist_1"]}]},
@@ -50,6 +50,9 @@ MANIFEST_NAME = "manifest.json"
 UR_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 #: The three joints with parallel horizontal axes that the two-arm lift actuates (paper section 3.1).
 LIFT_ACTUATED_JOINTS = ("shoulder_lift", "elbow", "wrist_1")
+#: What an AEN agent's actor reads of its input (sb3_aen's ``actor_view``): "own" = the layout's own slice,
+#: "local" = the whole input. The ONNX graph takes the whole input either way; this records which it uses.
+ACTOR_VIEWS = ("own", "local")
 
 
 class ManifestError(ValueError):
@@ -192,6 +195,8 @@ class PolicyEntry:
     :param action_low: lower action bound (the ONNX output is already in these units).
     :param action_high: upper action bound.
     :param layout: the AEN observation layout (own/partners/shared index ranges), or ``None``.
+    :param actor_view: what an AEN agent's actor reads (``"own"`` or ``"local"``, :data:`ACTOR_VIEWS`), or
+        ``None`` (a centralized policy; exports made before it was recorded).
     :param normalization: observation normalisation applied before the ONNX graph, or ``None``.
     :param source: where the policy came from (file, sha256, algorithm).
     :param onnx_sha256: SHA-256 of the ONNX file (64 hex digits), required and checked on load.
@@ -207,6 +212,7 @@ class PolicyEntry:
     normalization: Normalization | None = None
     source: dict[str, Any] = field(default_factory=dict)
     onnx_sha256: str = ""
+    actor_view: str | None = None
 
     @property
     def obs_dim(self) -> int:
@@ -224,6 +230,7 @@ class PolicyEntry:
             "observation": {
                 "fields": [f.to_dict() for f in self.observation_fields],
                 "layout": self.layout,
+                "actor_view": self.actor_view,
                 "normalization": None if self.normalization is None else self.normalization.to_dict(),
             },
             "action": {
@@ -271,10 +278,16 @@ class PolicyEntry:
         layout = obs.get("layout")
         if layout is not None:
             layout = dict(_mapping(layout, f"{where}.observation.layout"))
+        actor_view = obs.get("actor_view")
+        if actor_view is not None and actor_view not in ACTOR_VIEWS:
+            raise ManifestError(f"{where}.observation.actor_view: expected one of {ACTOR_VIEWS} or null, got {actor_view!r}")
+        if actor_view is not None and layout is None:
+            raise ManifestError(f"{where}.observation.actor_view: says what an AEN agent's actor reads, "
+                                "but the policy has no layout")
         source = dict(_mapping(data.get("source", {}), f"{where}.source"))
         return cls(name=name, onnx=onnx, observation_fields=ofields, action_fields=afields,
                    action_low=low, action_high=high, layout=layout, normalization=normalization,
-                   source=source, onnx_sha256=sha.lower())
+                   source=source, onnx_sha256=sha.lower(), actor_view=actor_view)
 
 
 @dataclass(frozen=True)

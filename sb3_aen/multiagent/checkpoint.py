@@ -132,6 +132,8 @@ def save_team(
             "files": files,
             "algorithms": {a: qualname(type(m)) for a, m in models.items()},
             "algorithm_names": {a: type(m).__name__ for a, m in models.items()},
+            # what each agent's actor reads ("own" / "local"); None for a learner without the option
+            "actor_views": {a: getattr(m, "actor_view", None) for a, m in models.items()},
             "partners": dict(partners),
             "layouts": dict(layouts),
             "include_shared": include_shared,
