@@ -256,6 +256,7 @@ def test_zoo_train_with_rl_zoo3_options_then_load_and_enjoy(tmp_path: Path, conf
         "train", "--algo", "aen_td3", "--env", COOPERATIVE_LIFT_ID, "--conf-file", str(conf_file), "-f", str(logs),
         "--n-timesteps", "200", "--eval-freq", "100", "--eval-episodes", "2", "--save-freq", "100", "--seed", "7",
         "-tb", str(tmp_path / "tb"), "--env-kwargs", "horizon:25", "--num-threads", "1",
+        "-params", "actor_view:'local'",
     ])
     # fmt: on
     run = _run_dir(logs, "aen_td3")
@@ -274,6 +275,9 @@ def test_zoo_train_with_rl_zoo3_options_then_load_and_enjoy(tmp_path: Path, conf
     team = AENTeam.load(final, env=gym.make(COOPERATIVE_LIFT_ID, horizon=25))
     model = team.models["agent_0"]
     assert model.batch_size == 32 and model.warmup_action_std == 0.3 and model.policy.net_arch == [32, 32]
+    # -params reached every learner too: local actors read the whole view (6 entries: own, partner, shared)
+    assert all(m.actor_view == "local" for m in team.models.values())
+    assert model.policy.actor.features_extractor.indices == list(range(6))
     mean, _ = evaluate_policy(team, team.get_env(), n_eval_episodes=3, deterministic=True, warn=False)
     assert np.isfinite(mean)
 
