@@ -16,10 +16,11 @@ from sb3_aen.multiagent import checkpoint as ckpt
 th.set_num_threads(1)
 
 SHIPPED_TEAM = Path(__file__).resolve().parents[1] / "checkpoints" / "aen_td3" / "team"
-# The manifest's keys, in the order they have always been written.
+# The manifest's keys, in the order they have always been written (actor_views added last, for issue 25).
 MANIFEST_KEYS = [
     "format", "format_version", "agents", "files", "algorithms", "algorithm_names", "partners", "layouts",
     "include_shared", "num_timesteps", "agent_num_timesteps", "episodes", "seed", "env", "versions", "saved_at",
+    "actor_views",
 ]
 
 
@@ -38,6 +39,7 @@ def test_round_trip_through_the_module(tmp_path):
     assert manifest["partners"]["agent_1"] == ["agent_0", "agent_2"]
     assert manifest["algorithms"]["agent_0"] == ckpt.qualname(type(team.models["agent_0"]))
     assert manifest["num_timesteps"] == 60 and manifest["seed"] == 1
+    assert manifest["actor_views"] == {a: "own" for a in team.agents}
 
     manifest2, env, models = ckpt.load_team(path)  # env rebuilt from the recorded factory and kwargs
     assert manifest2 == manifest and isinstance(env, CooperativeLiftEnv) and env.init_kwargs["n_agents"] == 3

@@ -132,8 +132,6 @@ def save_team(
             "files": files,
             "algorithms": {a: qualname(type(m)) for a, m in models.items()},
             "algorithm_names": {a: type(m).__name__ for a, m in models.items()},
-            # what each agent's actor reads ("own" / "local"); None for a learner without the option
-            "actor_views": {a: getattr(m, "actor_view", None) for a, m in models.items()},
             "partners": dict(partners),
             "layouts": dict(layouts),
             "include_shared": include_shared,
@@ -144,6 +142,9 @@ def save_team(
             "env": env_record(env),
             "versions": versions(),
             "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            # what each agent's actor reads ("own" / "local"; None for a learner without the option). Last: the
+            # keys before it keep the order they have always been written in; older manifests lack it.
+            "actor_views": {a: getattr(m, "actor_view", None) for a, m in models.items()},
         }
         atomic_write(tmp / MANIFEST, json.dumps(manifest, indent=2, default=str))  # last: it marks the folder complete
         replace_folder(tmp, path)
