@@ -27,6 +27,8 @@ def test_checkpoint_saved_before_the_mixin_predicts_the_same(agent):
     model = AENTD3.load(TEAM / f"{agent}.zip", device="cpu")
     obs = ref[f"{agent}_obs"]
     assert model.num_timesteps == int(ref[f"{agent}_num_timesteps"])
+    # saved before actor_view existed: loads as the paper's own-state actor
+    assert model.actor_view == "own" and model.policy.actor.features_extractor.indices == list(range(6))
     np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], ref[f"{agent}_action"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(model.estimate_partner_actions(obs), ref[f"{agent}_estimate"], rtol=1e-5, atol=1e-6)
     with th.no_grad():
