@@ -23,4 +23,4 @@ sb3_aen/TwoArmLift-v0:
     shared_features: height,tilt,gap
     physics: fast
     init_noise: 1.0
-    gap_weight: 0.5
+  actor_view: local
