@@ -23,6 +23,11 @@ sb3_aen/TwoArmLift-v0:
   actor_init_scale: 0.01
   train_freq: 1
   gradient_steps: 1
+  # each arm's actor reads its whole observation x (its own and the partner's joint angles, pot height, tilt and
+  # gripper gap; never the partner's action), not only its own joints: issue 25's screen (docs/RESULTS.md,
+  # session 8). 'own' is the paper's literal pi(s^i), for the reproduction (--set actor_view=own).
+  # (measured on AEN-TD3 and ITD3; AEN-SAC takes the same default untested on the lift)
+  actor_view: 'local'
   policy_kwargs: "dict(net_arch=[128, 128])"
   env_kwargs:
     shared_features: 'height,tilt,gap'
