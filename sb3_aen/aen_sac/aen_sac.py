@@ -86,6 +86,7 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    INDEPENDENT_LABEL = "independent SAC"
     policy: AENSACPolicy
 
     def __init__(

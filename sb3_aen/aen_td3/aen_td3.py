@@ -88,6 +88,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    INDEPENDENT_LABEL = "ITD3"
     policy: AENTD3Policy
 
     def __init__(

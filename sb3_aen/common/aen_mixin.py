@@ -29,7 +29,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 
-from sb3_aen.common.aen_policy import ACTOR_VIEWS, ActionEstimator, check_actor_view
+from sb3_aen.common.aen_policy import ActionEstimator, check_actor_view
 from sb3_aen.common.buffers import AENReplayBuffer, AENReplayBufferSamples
 from sb3_aen.common.layout import ObservationLayout
 
@@ -42,7 +42,8 @@ class AENMixin:
     """
 
     AEN_OBJECTIVES = ("q", "observed", "q+observed")
-    ACTOR_VIEWS = ACTOR_VIEWS
+    #: how errors and tables name this algorithm's ``independent=True`` ablation (each algorithm sets its own)
+    INDEPENDENT_LABEL = "independent"
     CRITIC_PARTNER_ACTIONS = ("estimate", "observed")
 
     aen: ActionEstimator | None
@@ -182,11 +183,6 @@ class AENMixin:
         return ObservationLayout.coerce(self.observation_layout)  # type: ignore[arg-type]
 
     @property
-    def _independent_label(self) -> str:
-        """How the tables name this algorithm's independent ablation (ITD3 for AEN-TD3)."""
-        return "ITD3" if type(self).__name__ == "AENTD3" else f"independent {type(self).__name__.removeprefix('AEN')}"
-
-    @property
     def has_aen(self) -> bool:
         """False for the independent ablation (``independent=True``)."""
         return self.aen is not None
@@ -207,7 +203,7 @@ class AENMixin:
         """
         if self.aen is None:
             raise RuntimeError(
-                f"This {type(self).__name__} model is the independent ablation ({self._independent_label}, "
+                f"This {type(self).__name__} model is the independent ablation ({self.INDEPENDENT_LABEL}, "
                 "independent=True): it has no AEN"
             )
         obs = np.asarray(observation, dtype=np.float32)

@@ -21,7 +21,8 @@ from sb3_aen.common.layout import ObservationLayout
 
 # What the actor reads. "own": s^i, the paper's literal actor pi(s^i). "local": the agent's whole observation
 # x = (s^i, s^{-i} [, shared]), what the paper's text allows each arm (its partner's joint angles, the pot's
-# height and tilt). Neither contains a partner's action: x never does.
+# height and tilt). Neither contains a partner's action: x never does. sb3_aen.deploy.manifest keeps its own copy
+# (the controller imports nothing else of sb3_aen).
 ACTOR_VIEWS = ("own", "local")
 
 

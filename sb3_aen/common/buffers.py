@@ -97,12 +97,13 @@ class AENReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AENReplayBufferSamples:  # type: ignore[override]
         # Same as SB3's, but the env index drawn for each row must also pick that row's a^o.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        obs = self.observations[batch_inds, env_indices, :]
         if self.optimize_memory_usage:
             next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
         else:
             next_obs = self.next_observations[batch_inds, env_indices, :]
         data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self._normalize_obs(obs, env),
             self.actions[batch_inds, env_indices, :],
             self._normalize_obs(next_obs, env),
             (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
@@ -114,5 +115,5 @@ class AENReplayBuffer(ReplayBuffer):
         if idx is None:
             return samples
         # Read from what was stored, before VecNormalize: a normalized difference is scaled by 1/sqrt(var).
-        change = next_obs[:, idx] - self.observations[batch_inds, env_indices, :][:, idx]
+        change = next_obs[:, idx] - obs[:, idx]
         return samples._replace(partner_state_change=self.to_torch(change))
