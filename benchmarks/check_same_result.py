@@ -12,10 +12,13 @@ the views, the predictions of the trained policy, and the team checkpoint (manif
     python benchmarks/check_same_result.py --compare /tmp/before.json    # exit status 1 on any difference
 
 Cases (about a minute on one core, the lift's scene compilation included): AEN-TD3, ITD3 and AEN-SAC teams
-and the centralized TD3 on the cooperative env (``CentralizedEnv``); an AEN-TD3 team and the centralized TD3
+and the centralized TD3 on the cooperative env (``CentralizedEnv``), as SB3's class and as ``sb3_aen.TD3``
+(with its defaults, whose fingerprints must equal SB3's, and with the lift preset's exploration options); an
+AEN-TD3 team and the centralized TD3
 (``sb3_aen/TwoArmLift-v0``) on the two-arm lift with ``physics="fast"`` and shared features; the rl-zoo3
 team facade (``AENTeam``) on ``sb3_aen/CooperativeLift-v0``; predictions of the shipped team checkpoint
-``checkpoints/aen_td3/team``. ``--cases`` picks some. A fingerprint depends on the installed versions of
+``checkpoints/aen_td3/team``. ``--cases`` picks some. Optimizer flags that only pick an implementation
+(``foreach``) are not hashed. A fingerprint depends on the installed versions of
 torch / numpy / SB3 and on the CPU, so compare runs made on the same machine and environment.
 """
 
@@ -92,9 +95,24 @@ def _progress(folder: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in _CLOCK} for row in csv.DictReader(f)]
 
 
+# Optimizer settings that pick an implementation, not a result: torch's foreach Adam does the per-tensor
+# arithmetic of the for-loop one (sb3_aen.common.fast_update turns it on), so only what they compute is hashed.
+_IMPLEMENTATION_SWITCHES = ("foreach",)
+
+
+def _parameters(model: Any) -> dict[str, Any]:
+    """``model.get_parameters()`` (weights and optimizer states) without the implementation switches."""
+    params = model.get_parameters()
+    for name, value in params.items():
+        if isinstance(value, dict) and "param_groups" in value:
+            groups = [{k: v for k, v in g.items() if k not in _IMPLEMENTATION_SWITCHES} for g in value["param_groups"]]
+            params[name] = {**value, "param_groups": groups}
+    return params
+
+
 def _model_parts(model: Any, log_dir: Path) -> dict[str, str]:
     return {
-        "parameters": fingerprint(model.get_parameters()),
+        "parameters": fingerprint(_parameters(model)),
         "replay_buffer": fingerprint(_buffer_arrays(model.replay_buffer)),
         "logged": fingerprint(_progress(log_dir)),
         "spaces": fingerprint([model.observation_space, model.action_space]),
@@ -131,11 +149,12 @@ def _team_case(make_env: Callable[[], Any], algo: str, tmp: Path, **kwargs: Any)
     return out
 
 
-def _single_case(make_env: Callable[[], Any], tmp: Path, **kwargs: Any) -> dict[str, str]:
-    from stable_baselines3 import TD3
+def _single_case(make_env: Callable[[], Any], tmp: Path, algo: str = "stable_baselines3:TD3", **kwargs: Any) -> dict[str, str]:
+    import importlib
 
+    module, _, name = algo.partition(":")
     env = make_env()
-    model = TD3("MlpPolicy", env, seed=0, **kwargs)
+    model = getattr(importlib.import_module(module), name)("MlpPolicy", env, seed=0, **kwargs)
     model.set_logger(configure(str(tmp / "log"), ["csv"]))
     model.learn(STEPS, log_interval=1)
     out = _model_parts(model, tmp / "log")
@@ -172,6 +191,23 @@ def case_coop_centralized_td3(tmp: Path) -> dict[str, str]:
     return _single_case(lambda: CentralizedEnv(parallel_env(n_agents=2)), tmp, **SMALL)
 
 
+def case_coop_sb3aen_td3(tmp: Path) -> dict[str, str]:
+    """sb3_aen.TD3 with its defaults: the same fingerprints as SB3's TD3 (coop_centralized_td3)."""
+    from sb3_aen.envs.cooperative import parallel_env
+    from sb3_aen.multiagent import CentralizedEnv
+
+    return _single_case(lambda: CentralizedEnv(parallel_env(n_agents=2)), tmp, "sb3_aen:TD3", **SMALL)
+
+
+def case_coop_sb3aen_td3_bc(tmp: Path) -> dict[str, str]:
+    """sb3_aen.TD3 with the exploration options (the lift preset's: BC term, Gaussian warm-up, small actor init)."""
+    from sb3_aen.envs.cooperative import parallel_env
+    from sb3_aen.multiagent import CentralizedEnv
+
+    return _single_case(lambda: CentralizedEnv(parallel_env(n_agents=2)), tmp, "sb3_aen:TD3", actor_bc_weight=0.4,
+                        warmup_action_std=0.1, actor_init_scale=0.01, **SMALL)
+
+
 _LIFT = dict(physics="fast", shared_features="height,tilt,gap")
 
 
@@ -197,7 +233,7 @@ def case_zoo_team(tmp: Path) -> dict[str, str]:
     out: dict[str, str] = {"structure": fingerprint(team.structure.to_dict()),
                            "spaces": fingerprint([team.observation_space, team.action_space])}
     for agent, model in team.models.items():
-        out[f"{agent}/parameters"] = fingerprint(model.get_parameters())
+        out[f"{agent}/parameters"] = fingerprint(_parameters(model))
         out[f"{agent}/replay_buffer"] = fingerprint(_buffer_arrays(model.replay_buffer))
     env = gym.make(COOPERATIVE_LIFT_ID)
     obs, _ = env.reset(seed=7)
@@ -213,7 +249,7 @@ def case_shipped_checkpoint(tmp: Path) -> dict[str, str]:
     team = Coordinator.load(TEAM_CHECKPOINT, device="cpu", load_replay_buffers=False)
     obs, _ = team.env.reset(seed=3)
     out = {"predict": fingerprint(team.predict(obs)), "num_timesteps": str(team.num_timesteps)}
-    out.update({f"{a}/parameters": fingerprint(m.get_parameters()) for a, m in team.models.items()})
+    out.update({f"{a}/parameters": fingerprint(_parameters(m)) for a, m in team.models.items()})
     return out
 
 
@@ -222,6 +258,8 @@ CASES: dict[str, Callable[[Path], dict[str, str]]] = {
     "coop_itd3": case_coop_itd3,
     "coop_aensac": case_coop_aensac,
     "coop_centralized_td3": case_coop_centralized_td3,
+    "coop_sb3aen_td3": case_coop_sb3aen_td3,
+    "coop_sb3aen_td3_bc": case_coop_sb3aen_td3_bc,
     "lift_aentd3": case_lift_aentd3,
     "lift_centralized_td3": case_lift_centralized_td3,
     "zoo_team": case_zoo_team,

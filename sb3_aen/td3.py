@@ -1,7 +1,8 @@
 """SB3's TD3 with the exploration options AEN-TD3 has (for the paper's centralized baseline).
 
 With ``warmup_action_std=None``, ``actor_init_scale=None`` and ``actor_bc_weight=None`` (the defaults) it is
-exactly :class:`stable_baselines3.TD3`; zips it writes load with either class.
+exactly :class:`stable_baselines3.TD3`, step for step and bit for bit; zips it writes load with either class.
+Its ``train`` is SB3's in fewer calls (``sb3_aen.common.fast_update``: the same arithmetic).
 """
 
 from __future__ import annotations
@@ -11,13 +12,13 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import TD3 as SB3TD3
-from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
+from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, set_training_mode
 
 
-class TD3(ExplorationOptionsMixin, SB3TD3):
+class TD3(FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
     """:class:`stable_baselines3.TD3` plus ``warmup_action_std``, ``actor_init_scale`` and ``actor_bc_weight``.
 
     :param warmup_action_std: warm-up actions from N(0, std) in the rescaled [-1, 1] action space (None: uniform).
@@ -48,11 +49,19 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
         super()._setup_model()
         self._apply_actor_init_scale()
 
+    def _target_networks(self) -> SoftUpdate:
+        return SoftUpdate(
+            [(self.critic.parameters(), self.critic_target.parameters()),
+             (self.actor.parameters(), self.actor_target.parameters())],
+            [(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
+             (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target)],
+        )
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        if not self.actor_bc_weight:
-            return super().train(gradient_steps, batch_size)
-        # SB3's TD3.train (2.9) with one change: the actor's loss is _actor_objective (the BC-regularised one).
-        self.policy.set_training_mode(True)
+        # SB3's TD3.train (2.9) with one change of loss: the actor's is _actor_objective (-Q_1 unless the BC term is
+        # on). And fewer calls, same arithmetic: the critic frozen for the actor's backward (SB3 lets it collect a
+        # gradient that its next zero_grad drops), one flat mode switch, all polyak updates at once.
+        set_training_mode(self.policy, [self.actor, self.critic], True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
@@ -84,10 +93,7 @@ class TD3(ExplorationOptionsMixin, SB3TD3):
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor.optimizer.step()
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
-                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+                self._soft_update_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", np.mean(actor_losses))

@@ -18,7 +18,6 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.sac import SAC
 from torch.nn import functional as F
 
@@ -26,6 +25,7 @@ from sb3_aen.aen_sac.policies import AENSACPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.exploration import ExplorationOptionsMixin
+from sb3_aen.common.fast_update import SoftUpdate
 from sb3_aen.common.layout import ObservationLayout
 
 SelfAENSAC = TypeVar("SelfAENSAC", bound="AENSAC")
@@ -244,6 +244,13 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
         self.ent_coef_optimizer.step()
         return ent_coef
 
+    def _target_networks(self) -> SoftUpdate:
+        aen_params, aen_stats = self._aen_target_pairs()
+        return SoftUpdate(
+            [(self.critic.parameters(), self.critic_target.parameters()), *aen_params],
+            [(self.batch_norm_stats, self.batch_norm_stats_target), *aen_stats],
+        )
+
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
@@ -285,9 +292,8 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
             self.actor.optimizer.step()
 
             if gradient_step % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-                self._update_aen_target()
+                # Q'_j and e' <- tau (online) + (1 - tau) (target)
+                self._soft_update_targets()
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

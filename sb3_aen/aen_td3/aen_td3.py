@@ -15,7 +15,6 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 
@@ -23,6 +22,7 @@ from sb3_aen.aen_td3.policies import AENTD3Policy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.exploration import ExplorationOptionsMixin
+from sb3_aen.common.fast_update import SoftUpdate
 from sb3_aen.common.layout import ObservationLayout
 
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
@@ -223,6 +223,15 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
         # Beyond the paper: regress on the partners' action read from their state change.
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
 
+    def _target_networks(self) -> SoftUpdate:
+        aen_params, aen_stats = self._aen_target_pairs()
+        return SoftUpdate(
+            [(self.critic.parameters(), self.critic_target.parameters()),
+             (self.actor.parameters(), self.actor_target.parameters()), *aen_params],
+            [(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
+             (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target), *aen_stats],
+        )
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
@@ -262,11 +271,8 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
                     actor_loss.backward()
                 self.actor.optimizer.step()
 
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
-                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
-                self._update_aen_target()
+                # Q'_j, pi' and e' <- tau (online) + (1 - tau) (target)
+                self._soft_update_targets()
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", np.mean(critic_losses))

@@ -26,15 +26,16 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+from stable_baselines3.common.utils import get_parameters_by_name
 from torch.nn import functional as F
 
 from sb3_aen.common.aen_policy import ActionEstimator, check_actor_view
 from sb3_aen.common.buffers import AENReplayBuffer, AENReplayBufferSamples
+from sb3_aen.common.fast_update import FastUpdateMixin, TensorPair
 from sb3_aen.common.layout import ObservationLayout
 
 
-class AENMixin:
+class AENMixin(FastUpdateMixin):
     """Adds the Action Estimation Network to an SB3 off-policy algorithm (see the module docstring).
 
     The subclass's ``__init__`` calls :meth:`_aen_replay_buffer_class` on its ``replay_buffer_class`` before
@@ -291,11 +292,13 @@ class AENMixin:
     def _aen_optimizers(self) -> list[th.optim.Optimizer]:
         return [self.aen.optimizer] if self.aen is not None else []  # type: ignore[list-item]
 
-    def _update_aen_target(self) -> None:
-        """e' <- tau e + (1 - tau) e' (batch-norm statistics copied)."""
-        if self.aen is not None and self.aen_target is not None:
-            polyak_update(self.aen.parameters(), self.aen_target.parameters(), self.tau)  # type: ignore[attr-defined]
-            polyak_update(self.aen_batch_norm_stats, self.aen_batch_norm_stats_target, 1.0)
+    def _aen_target_pairs(self) -> tuple[list[TensorPair], list[TensorPair]]:
+        """e' <- tau e + (1 - tau) e' (batch-norm statistics copied): the pairs for the learner's SoftUpdate."""
+        if self.aen is None or self.aen_target is None:
+            return [], []
+        return [(self.aen.parameters(), self.aen_target.parameters())], [
+            (self.aen_batch_norm_stats, self.aen_batch_norm_stats_target)
+        ]
 
     # -- persistence: the AEN, its target (inside "policy") and its optimizer go into the zip ------------
     def _excluded_save_params(self) -> list[str]:

@@ -17,6 +17,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.td3.policies import Actor
 
+from sb3_aen.common.fast_update import set_training_mode
 from sb3_aen.common.layout import ObservationLayout
 
 # What the actor reads. "own": s^i, the paper's literal actor pi(s^i). "local": the agent's whole observation
@@ -187,9 +188,9 @@ class AENPolicyMixin:
         return 2.0 * (action - low) / (high - low) - 1.0
 
     def set_training_mode(self, mode: bool) -> None:
-        super().set_training_mode(mode)  # type: ignore[misc]
-        if self.aen is not None:
-            self.aen.set_training_mode(mode)
+        """SB3's (actor and critics) plus the AEN, as one flat switch (``sb3_aen.common.fast_update``)."""
+        roots = [self.actor, self.critic] if self.aen is None else [self.actor, self.critic, self.aen]  # type: ignore[attr-defined]
+        set_training_mode(self, roots, mode)  # type: ignore[arg-type]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()  # type: ignore[misc]

@@ -97,6 +97,8 @@ class AENReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AENReplayBufferSamples:  # type: ignore[override]
         # Same as SB3's, but the env index drawn for each row must also pick that row's a^o.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if env is None:
+            return self._gather(batch_inds, env_indices)
         obs = self.observations[batch_inds, env_indices, :]
         if self.optimize_memory_usage:
             next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
@@ -117,3 +119,36 @@ class AENReplayBuffer(ReplayBuffer):
         # Read from what was stored, before VecNormalize: a normalized difference is scaled by 1/sqrt(var).
         change = next_obs[:, idx] - obs[:, idx]
         return samples._replace(partner_state_change=self.to_torch(change))
+
+    def _gather(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> AENReplayBufferSamples:
+        """The rows of a minibatch without VecNormalize: the values of the path above, copied once.
+
+        Each stored array is read as (buffer_size * n_envs, ...) rows and the batch's rows are taken with one
+        ``np.take`` (one copy, which ``torch.from_numpy`` then shares): no two-index fancy indexing, no second
+        copy in ``to_torch``.
+        """
+        rows = batch_inds * self.n_envs + env_indices
+        if self.optimize_memory_usage:
+            next_rows = ((batch_inds + 1) % self.buffer_size) * self.n_envs + env_indices
+            next_source = self.observations
+        else:
+            next_rows, next_source = rows, self.next_observations
+
+        def pick(array: np.ndarray, which: np.ndarray = rows) -> th.Tensor:
+            taken = array.reshape(self.buffer_size * self.n_envs, -1).take(which, axis=0)
+            return th.from_numpy(taken).to(self.device)
+
+        obs, next_obs = pick(self.observations), pick(next_source, next_rows)
+        samples = AENReplayBufferSamples(
+            observations=obs,
+            actions=pick(self.actions),
+            next_observations=next_obs,
+            dones=pick(self.dones) * (1 - pick(self.timeouts)),
+            rewards=pick(self.rewards),
+            partner_actions=pick(self.partner_actions),
+        )
+        idx = getattr(self, "observed_state_indices", None)  # absent from buffers pickled before it existed
+        if idx is None:
+            return samples
+        columns = th.as_tensor(idx, device=obs.device)
+        return samples._replace(partner_state_change=next_obs.index_select(1, columns) - obs.index_select(1, columns))
