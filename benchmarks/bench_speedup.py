@@ -10,7 +10,9 @@ alike), one fresh process that imports ``sb3_aen`` from that tree and measures:
   fast physics (``bench_env.py --learning``'s ``learning_rate``), ``--learning-steps`` steps after a 200-step
   warm-up.
 
-SBX (SB3 in JAX), when installed, is timed on the same sizes as the outside anchor; it is not a dependency.
+SBX (SB3 in JAX; not a dependency) is the outside anchor: ``--sbx-python`` names an interpreter of an environment
+with sbx-rl installed (e.g. ``python -m venv ../sbx && ../sbx/bin/pip install torch==2.13.0 sbx-rl``), in which
+each round also times SBX's TD3 and SB3's TD3 side by side on the same sizes; without it the row is skipped.
 
     git worktree add ../speed_base <old commit>
     taskset -c 0 python benchmarks/bench_speedup.py --baseline ../speed_base [--rounds 3]
@@ -38,13 +40,10 @@ LABELS = {"sb3_td3": "SB3 TD3", "sb3_aen_td3": "sb3_aen.TD3", "aen_td3": "AEN-TD
 
 
 # -- the probe: runs in a child process whose sys.path starts with the tree under test ------------------------------
-def _build(name: str):  # type: ignore[no-untyped-def]
+def _agent_view():  # type: ignore[no-untyped-def]
+    """The lift agent's spaces (x of 12, a^i of 3) as a trivial gymnasium env."""
     import gymnasium as gym
     from gymnasium import spaces
-    from stable_baselines3 import TD3 as SB3TD3
-    from stable_baselines3.common.logger import configure
-
-    import sb3_aen
 
     class AgentView(gym.Env):
         observation_space = spaces.Box(-np.pi, np.pi, shape=(12,), dtype=np.float32)
@@ -56,18 +55,11 @@ def _build(name: str):  # type: ignore[no-untyped-def]
         def step(self, action):  # type: ignore[no-untyped-def]
             return np.zeros(12, dtype=np.float32), 0.0, False, False, {}
 
-    common = dict(batch_size=256, policy_kwargs=dict(net_arch=[128, 128]), seed=0, device="cpu", buffer_size=20_000)
-    aen = dict(observation_layout=sb3_aen.ObservationLayout(own=(0, 6), partners=[(6, 12)]),
-               partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32))
-    if name == "sb3_td3":
-        model = SB3TD3("MlpPolicy", AgentView(), **common)
-    elif name == "sb3_aen_td3":
-        model = sb3_aen.TD3("MlpPolicy", AgentView(), **common)
-    elif name == "aen_sac":
-        model = sb3_aen.AENSAC("MlpPolicy", AgentView(), **aen, **common)
-    else:
-        model = sb3_aen.AENTD3("MlpPolicy", AgentView(), independent=(name == "itd3"), **aen, **common)
-    model.set_logger(configure(None, [""]))
+    return AgentView()
+
+
+def _fill(model):  # type: ignore[no-untyped-def]
+    """10k random transitions in the model's buffer, without stepping anything."""
     rng = np.random.default_rng(0)
     buf, n = model.replay_buffer, 10_000
     buf.observations[:n] = rng.uniform(-1, 1, (n, 1, 12))
@@ -80,6 +72,31 @@ def _build(name: str):  # type: ignore[no-untyped-def]
     return model
 
 
+COMMON = dict(batch_size=256, policy_kwargs=dict(net_arch=[128, 128]), seed=0, buffer_size=20_000)
+
+
+def _build(name: str):  # type: ignore[no-untyped-def]
+    from gymnasium import spaces
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.logger import configure
+
+    import sb3_aen
+
+    common = dict(COMMON, device="cpu")
+    aen = dict(observation_layout=sb3_aen.ObservationLayout(own=(0, 6), partners=[(6, 12)]),
+               partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32))
+    if name == "sb3_td3":
+        model = SB3TD3("MlpPolicy", _agent_view(), **common)
+    elif name == "sb3_aen_td3":
+        model = sb3_aen.TD3("MlpPolicy", _agent_view(), **common)
+    elif name == "aen_sac":
+        model = sb3_aen.AENSAC("MlpPolicy", _agent_view(), **aen, **common)
+    else:
+        model = sb3_aen.AENTD3("MlpPolicy", _agent_view(), independent=(name == "itd3"), **aen, **common)
+    model.set_logger(configure(None, [""]))
+    return _fill(model)
+
+
 def _gradient_step_ms(model, steps: int, repeats: int) -> float:  # type: ignore[no-untyped-def]
     model.train(gradient_steps=20, batch_size=model.batch_size)  # warm-up
     blocks = []
@@ -90,35 +107,34 @@ def _gradient_step_ms(model, steps: int, repeats: int) -> float:  # type: ignore
     return float(np.median(blocks))
 
 
-def _sbx_step_ms(steps: int, repeats: int) -> float | None:
-    try:
-        import sbx
-    except ImportError:
-        return None
-    # SBX keeps its buffer and update inside jitted functions; it is timed through its own learn() loop on a
-    # trivial env, minus the env and collection cost measured with learning off.
-    import gymnasium as gym
-    from gymnasium import spaces
+def probe_sbx(steps: int, repeats: int) -> dict[str, float]:
+    """SBX's TD3 (SB3 in JAX, same sizes) against SB3's TD3 in one process: the outside anchor.
 
-    class AgentView(gym.Env):
-        observation_space = spaces.Box(-np.pi, np.pi, shape=(12,), dtype=np.float32)
-        action_space = spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32)
+    SBX's ``train(n, batch)`` samples n minibatches at once and runs the n updates in one jitted call: timed at
+    one step per call (as a team loop calls it) and ten. Run in an environment with sbx-rl installed.
+    """
+    import torch as th
+    from sbx import TD3 as SBXTD3
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.logger import configure
 
-        def reset(self, *, seed=None, options=None):  # type: ignore[no-untyped-def]
-            return np.zeros(12, dtype=np.float32), {}
-
-        def step(self, action):  # type: ignore[no-untyped-def]
-            return np.zeros(12, dtype=np.float32), 0.0, False, False, {}
-
-    def run(learning_starts: int) -> float:
-        model = sbx.TD3("MlpPolicy", AgentView(), batch_size=256, policy_kwargs=dict(net_arch=[128, 128]), seed=0,
-                        learning_starts=learning_starts)
-        model.learn(300)  # compile
-        t0 = time.process_time()
-        model.learn(steps, reset_num_timesteps=False)
-        return (time.process_time() - t0) / steps * 1e3
-
-    return float(np.median([run(300) - run(10**9) for _ in range(repeats)]))
+    th.set_num_threads(1)
+    out: dict[str, float] = {}
+    sb3 = _fill(SB3TD3("MlpPolicy", _agent_view(), device="cpu", **COMMON))
+    sb3.set_logger(configure(None, [""]))
+    out["sb3_td3_ms"] = _gradient_step_ms(sb3, steps, repeats)
+    model = _fill(SBXTD3("MlpPolicy", _agent_view(), **COMMON))
+    model.set_logger(configure(None, [""]))
+    for per_call in (1, 10):
+        model.train(per_call, 256)  # compiles this shape
+        blocks = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            for _ in range(max(1, steps // per_call)):
+                model.train(per_call, 256)
+            blocks.append((time.process_time() - t0) / (max(1, steps // per_call) * per_call) * 1e3)
+        out[f"sbx_td3_{per_call}_ms"] = float(np.median(blocks))
+    return out
 
 
 def probe(steps: int, repeats: int, learning_steps: int) -> dict[str, float | str]:
@@ -130,9 +146,6 @@ def probe(steps: int, repeats: int, learning_steps: int) -> dict[str, float | st
     out: dict[str, float | str] = {"sb3_aen": sb3_aen.__file__}
     for name in LEARNERS:
         out[f"{name}_ms"] = _gradient_step_ms(_build(name), steps, repeats)
-    sbx_ms = _sbx_step_ms(steps, repeats)
-    if sbx_ms is not None:
-        out["sbx_td3_ms"] = sbx_ms
     if learning_steps:
         sys.path.insert(0, str(ROOT / "benchmarks"))  # bench_env of the tree that runs this probe (this file's)
         from bench_env import learning_rate
@@ -143,10 +156,19 @@ def probe(steps: int, repeats: int, learning_steps: int) -> dict[str, float | st
 
 
 # -- the driver -------------------------------------------------------------------------------------------------------
-def _run_probe(tree: Path, args: argparse.Namespace) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(tree), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
-    cmd = [sys.executable, str(HERE), "--probe", "--steps", str(args.steps), "--repeats", str(args.repeats),
-           "--learning-steps", str(args.learning_steps)]
+def _run_probe(tree: Path | None, args: argparse.Namespace) -> dict[str, float]:
+    """One probe process: sb3_aen imported from ``tree``, or (None) the SBX anchor in ``--sbx-python``."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    common = ["--steps", str(args.steps), "--repeats", str(args.repeats)]
+    if tree is None:
+        env.pop("PYTHONPATH", None)
+        done = subprocess.run([str(args.sbx_python), str(HERE), "--probe-sbx", *common], env=env, cwd="/",
+                              capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise SystemExit(f"the SBX probe in {args.sbx_python} failed:\n{done.stderr[-3000:]}")
+        return json.loads([x for x in done.stdout.splitlines() if x.startswith("{")][-1])
+    env["PYTHONPATH"] = str(tree)
+    cmd = [sys.executable, str(HERE), "--probe", *common, "--learning-steps", str(args.learning_steps)]
     # cwd outside both trees, so that only PYTHONPATH decides which sb3_aen is imported
     done = subprocess.run(cmd, env=env, cwd="/", capture_output=True, text=True, check=False)
     if done.returncode != 0:
@@ -172,10 +194,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timed blocks per learner per round (median)")
     parser.add_argument("--learning-steps", type=int, default=600, help="team loop steps timed (0: skip the loop)")
     parser.add_argument("--json", type=Path, help="also write the per-round figures here")
+    parser.add_argument("--sbx-python", type=Path, help="python of an environment with sbx-rl: adds the SBX anchor")
     parser.add_argument("--probe", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--probe-sbx", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.probe:
         print(json.dumps(probe(args.steps, args.repeats, args.learning_steps)))
+        return 0
+    if args.probe_sbx:
+        print(json.dumps(probe_sbx(args.steps, args.repeats)))
         return 0
     if args.baseline is None:
         parser.error("--baseline is required (a worktree of the commit to compare with)")
@@ -184,32 +211,42 @@ def main(argv: list[str] | None = None) -> int:
     trees = {"baseline": args.baseline.resolve(), "this": ROOT}
     for tree in trees.values():
         _check_tree(tree)
-    rounds: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
+    probes: dict[str, Path | None] = dict(trees)
+    if args.sbx_python is not None:
+        probes["sbx"] = None
+    rounds: dict[str, list[dict[str, float]]] = {k: [] for k in probes}
     for r in range(args.rounds):
-        for name, tree in trees.items():
+        for name, tree in probes.items():
             rounds[name].append(_run_probe(tree, args))
             print(f"round {r + 1}/{args.rounds} {name}: done", file=sys.stderr, flush=True)
     med = {name: {k: float(np.median([x[k] for x in rs])) for k in rs[0]} for name, rs in rounds.items()}
-    _print_tables(args, trees, med["baseline"], med["this"])
+    _print_tables(args, trees, med["baseline"], med["this"], med.get("sbx"))
     if args.json:
         args.json.write_text(json.dumps({"trees": {k: str(v) for k, v in trees.items()}, "rounds": rounds,
                                          "medians": med}, indent=1))
     return 0
 
 
-def _print_tables(args: argparse.Namespace, trees: dict[str, Path], base: dict[str, float], this: dict[str, float]) -> None:
+def _print_tables(args: argparse.Namespace, trees: dict[str, Path], base: dict[str, float], this: dict[str, float],
+                  sbx: dict[str, float] | None) -> None:
     print(f"rounds={args.rounds} steps={args.steps} repeats={args.repeats} learning_steps={args.learning_steps}; "
           f"baseline {trees['baseline']}; medians over rounds")
     print("| gradient step (CPU ms) | baseline | this | this / baseline | this / SB3 TD3 (same run) |")
     print("|---|---:|---:|---:|---:|")
-    for name in (*LEARNERS, "sbx_td3"):
+    for name in LEARNERS:
         key = f"{name}_ms"
-        if key not in this:
-            continue
-        b = base.get(key, float("nan"))
-        print(f"| {LABELS[name]} | {b:.2f} | {this[key]:.2f} | {this[key] / b:.2f}x | {this[key] / this['sb3_td3_ms']:.2f}x |")
-    if "sbx_td3_ms" not in this:
-        print("SBX not installed: its anchor row is skipped (pip install sbx-rl to add it)")
+        print(f"| {LABELS[name]} | {base[key]:.2f} | {this[key]:.2f} | {this[key] / base[key]:.2f}x "
+              f"| {this[key] / this['sb3_td3_ms']:.2f}x |")
+    if sbx is None:
+        print("SBX anchor skipped (--sbx-python names an environment with sbx-rl)")
+    else:
+        print()
+        print("| outside anchor, same sizes (CPU ms per gradient step) | ms | / SB3 TD3 in that process |")
+        print("|---|---:|---:|")
+        print(f"| SB3 TD3 (SBX's environment) | {sbx['sb3_td3_ms']:.2f} | 1.00x |")
+        for per_call in (1, 10):
+            ms = sbx[f"sbx_td3_{per_call}_ms"]
+            print(f"| SBX TD3, {per_call} step(s) per call | {ms:.2f} | {ms / sbx['sb3_td3_ms']:.2f}x |")
     if args.learning_steps:
         print()
         print("| AEN-TD3 team loop, fast physics | baseline | this | this / baseline | 50k steps at this rate (min) |")

@@ -39,9 +39,62 @@ def _cpu_ms(fn: Callable[[], object], repeats: int) -> float:
     return (time.process_time() - t0) / repeats * 1e3
 
 
+def _agent_pieces(model, x: np.ndarray) -> list[tuple[str, Callable[[], object], float]]:  # type: ignore[no-untyped-def]
+    """One agent's pieces of a team env step: (name, call, weight per env step)."""
+    from torch.nn import functional as F
+
+    batch = model.replay_buffer.sample(model.batch_size)
+    target = model.td_target(batch)
+    delay = 1.0 / model.policy_delay
+
+    def critic_backward() -> None:
+        current = model.critic(batch.observations, model.policy.critic_input(batch.actions, batch.partner_actions))
+        loss = sum(F.mse_loss(q, target) for q in current)
+        model.critic.optimizer.zero_grad()
+        loss.backward()  # type: ignore[union-attr]
+
+    def actor_backward() -> None:
+        actor_loss, aen_loss = model._actor_and_aen_losses(batch, batch.partner_actions)
+        model.actor.optimizer.zero_grad()
+        model.aen.optimizer.zero_grad()
+        (actor_loss + aen_loss).backward()
+
+    def actor_steps() -> None:
+        model.actor.optimizer.step()
+        model.aen.optimizer.step()
+
+    def soft_update() -> None:
+        if hasattr(model, "_soft_update_targets"):
+            model._soft_update_targets()
+        else:  # checkouts before issue 26
+            from stable_baselines3.common.utils import polyak_update
+
+            polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
+            polyak_update(model.actor.parameters(), model.actor_target.parameters(), model.tau)
+            model._update_aen_target()
+
+    def mode_switches() -> None:
+        model.policy.set_training_mode(True)
+        model.policy.set_training_mode(False)
+
+    critic_backward()  # the optimizers' steps below need gradients
+    actor_backward()
+    return [
+        ("predict (collection)", lambda: model.predict(x), 1.0),
+        ("AEN estimate stored with the transition", lambda: model._estimate_scaled(x[None]), 1.0),
+        ("replay sample", lambda: model.replay_buffer.sample(model.batch_size), 1.0),
+        ("TD target (target actor, AEN, critics)", lambda: model.td_target(batch), 1.0),
+        ("critics forward + backward", critic_backward, 1.0),
+        ("critics Adam step", model.critic.optimizer.step, 1.0),
+        ("actor + AEN forward + backward (1/d)", actor_backward, delay),
+        ("actor + AEN Adam steps (1/d)", actor_steps, delay),
+        ("soft update of the targets (1/d)", soft_update, delay),
+        ("training-mode switches (train + predict)", mode_switches, 1.0),
+    ]
+
+
 def profile(warmup: int, repeats: int, loop: int, seed: int = 0) -> tuple[list[tuple[str, float]], float]:
     import torch as th
-    from torch.nn import functional as F
 
     from sb3_aen.workflows.training import build_model, resolve_run_config
 
@@ -65,55 +118,7 @@ def profile(warmup: int, repeats: int, loop: int, seed: int = 0) -> tuple[list[t
     parts: dict[str, float] = {}
     for agent, model in team.models.items():
         x = team.specs[agent].observation(obs, team._shared_now() if team._uses_shared else None)
-        batch = model.replay_buffer.sample(model.batch_size)
-        delay = 1.0 / model.policy_delay
-
-        def critic_backward() -> None:
-            current = model.critic(batch.observations, model.policy.critic_input(batch.actions, batch.partner_actions))
-            loss = sum(F.mse_loss(q, target) for q in current)
-            model.critic.optimizer.zero_grad()
-            loss.backward()  # type: ignore[union-attr]
-
-        def actor_backward() -> None:
-            actor_loss, aen_loss = model._actor_and_aen_losses(batch, batch.partner_actions)
-            model.actor.optimizer.zero_grad()
-            model.aen.optimizer.zero_grad()
-            (actor_loss + aen_loss).backward()
-
-        def actor_steps() -> None:
-            model.actor.optimizer.step()
-            model.aen.optimizer.step()
-
-        def soft_update() -> None:
-            if hasattr(model, "_soft_update_targets"):
-                model._soft_update_targets()
-            else:  # checkouts before issue 26
-                from stable_baselines3.common.utils import polyak_update
-
-                polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
-                polyak_update(model.actor.parameters(), model.actor_target.parameters(), model.tau)
-                model._update_aen_target()
-
-        def mode_switches() -> None:
-            model.policy.set_training_mode(True)
-            model.policy.set_training_mode(False)
-
-        target = model.td_target(batch)
-        critic_backward()
-        actor_backward()
-        pieces = [
-            ("predict (collection)", lambda: model.predict(x), 1.0),
-            ("AEN estimate stored with the transition", lambda: model._estimate_scaled(x[None]), 1.0),
-            ("replay sample", lambda: model.replay_buffer.sample(model.batch_size), 1.0),
-            ("TD target (target actor, AEN, critics)", lambda: model.td_target(batch), 1.0),
-            ("critics forward + backward", critic_backward, 1.0),
-            ("critics Adam step", model.critic.optimizer.step, 1.0),
-            ("actor + AEN forward + backward (1/d)", actor_backward, delay),
-            ("actor + AEN Adam steps (1/d)", actor_steps, delay),
-            ("soft update of the targets (1/d)", soft_update, delay),
-            ("training-mode switches (train + predict)", mode_switches, 1.0),
-        ]
-        for name, fn, weight in pieces:
+        for name, fn, weight in _agent_pieces(model, x):
             parts[name] = parts.get(name, 0.0) + weight * _cpu_ms(fn, repeats)
     rows += [(f"{name}, both agents", ms) for name, ms in parts.items()]
 
