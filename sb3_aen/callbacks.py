@@ -8,10 +8,12 @@ from sb3_aen.workflows.callbacks import (
     EPISODE_FIELDS,
     EVAL_FIELDS,
     DeltaScheduleCallback,
+    ForceLimitCallback,
     PeriodicEvalCallback,
     TaskMetricsCallback,
     get_env_delta,
     set_env_delta,
+    set_env_force_limit,
     task_height,
 )
 
@@ -19,9 +21,11 @@ __all__ = [
     "EPISODE_FIELDS",
     "EVAL_FIELDS",
     "DeltaScheduleCallback",
+    "ForceLimitCallback",
     "PeriodicEvalCallback",
     "TaskMetricsCallback",
     "get_env_delta",
     "set_env_delta",
+    "set_env_force_limit",
     "task_height",
 ]

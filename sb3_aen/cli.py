@@ -64,6 +64,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _newtons(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a force limit must be a number of newtons > 0, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"a force limit must be a number of newtons > 0, got {text!r}")
+    return value
+
+
 def _delta(text: str) -> float:
     try:
         value = float(text)
@@ -148,19 +158,23 @@ def _finetune(args: argparse.Namespace) -> int:
         progress_bar=args.progress_bar,
         overwrite=args.overwrite,
         verbose=args.verbose,
+        force_limits=args.force_limit,
     )
     from sb3_aen.workflows.runs import read_run
 
     for stage in read_run(path).manifest.get("stages", []):
         ev = stage.get("evaluation") or {}
+        limit = f", force limit {stage['force_limit']:g} N" if stage.get("force_limit") is not None else ""
         if not ev:
-            print(f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: no evaluation")
+            print(f"  delta {stage['delta']:g} m{limit} to step {stage['num_timesteps']}: no evaluation")
             continue
         lifts = "lifts" if float(ev.get("success") or 0) >= 0.5 else "does not lift"
         stop = "stopped by the safety limit" if float(ev.get("safety_stop") or 0) >= 0.5 else "no safety stop"
+        if float(ev.get("force_stop") or 0) >= 0.5:
+            stop = "stopped by the force limit"
         height = ev.get("final_height")
         print(
-            f"  delta {stage['delta']:g} m to step {stage['num_timesteps']}: noise-free evaluation {lifts}, "
+            f"  delta {stage['delta']:g} m{limit} to step {stage['num_timesteps']}: noise-free evaluation {lifts}, "
             f"final height {'-' if height is None else f'{float(height):.3f} m'}, {stop}"
         )
     _print_run(path)
@@ -416,6 +430,15 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("scaled", "fixed"),
         default="scaled",
         help="exploration noise per stage: 'scaled' with delta / the run's delta (default), or 'fixed' (the run's)",
+    )
+    p.add_argument(
+        "--force-limit",
+        type=_newtons,
+        nargs="+",
+        default=None,
+        metavar="NEWTONS",
+        help="handle-force limit per stage (one for all, or one per --delta): an episode ends when a gripper's force "
+        "on its handle exceeds it (default: the run's; none in the paper's task)",
     )
     _training_options(p)
     p.set_defaults(func=_finetune)

@@ -144,11 +144,11 @@ def test_the_training_row_and_the_evaluation_record_agree_where_they_are_defined
         metrics.step(reward, info)
     row, record = metrics.row(steps[-1][1], False), metrics.record(steps[-1][1], False)
     for key in ("length", "final_height", "max_height", "max_gripper_dist_dev", "safety_stop", "success",
-                "peak_handle_force", "return", "mean_handle_force"):
+                "peak_handle_force", "return", "mean_handle_force", "force_stop"):
         assert row[key] == record[key], key
     assert row == {"return": 0.75, "length": 2, "final_height": 0.95, "max_height": 0.95, "max_tilt": 0.015,
                    "max_gripper_dist_dev": 0.002, "safety_stop": False, "success": True, "sim_unstable": False,
-                   "peak_handle_force": 7.0, "mean_handle_force": 6.5}
+                   "peak_handle_force": 7.0, "mean_handle_force": 6.5, "force_stop": False}
     assert record["max_tilt"] == 0.02 and record["tilts"] == [0.02, 0.01, 0.015]  # the start's tilt counts here
 
 

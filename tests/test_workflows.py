@@ -277,6 +277,25 @@ def test_finetune_tightens_delta_stage_by_stage(runs, tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
+def test_finetune_with_force_limits_sets_them_stage_by_stage(runs, tmp_path):
+    """Issue 27: --force-limit gives each stage its handle-force limit beside its delta (a tiny one trips at once)."""
+    out = finetune_run(runs["team"], deltas=(0.015, 0.01), timesteps=8, out_dir=tmp_path / "ftforce", refill_steps=4,
+                       eval_freq=0, force_limits=[1000.0, 1e-3])
+    run = read_run(out)
+    assert [(s["delta"], s["force_limit"]) for s in run.manifest["stages"]] == [(0.015, 1000.0), (0.01, 1e-3)]
+    assert run.manifest["force_limits"] == [1000.0, 1e-3] and run.env_kwargs["force_limit"] == 1e-3
+    assert (out / "stages" / "delta_0.01_force_0.001" / "team" / "manifest.json").is_file()
+    rows = read_csv(out / "episodes.csv")
+    # the second stage's 1 mN limit ends every one of its episodes on the first step, as a force stop
+    late = [r for r in rows if float(r["delta"]) == 0.01]
+    assert late and all(r["force_stop"] == "1" and r["safety_stop"] == "0" and r["length"] == "1" for r in late)
+    assert not any(r["force_stop"] == "1" for r in rows if float(r["delta"]) == 0.015)
+    for bad in ([0.0], [-5.0], [10.0, 20.0, 30.0]):
+        with pytest.raises(ConfigError, match="force"):
+            finetune_run(runs["team"], deltas=(0.015, 0.01), timesteps=5, out_dir=tmp_path / "badforce", force_limits=bad)
+    assert not (tmp_path / "badforce").exists()
+
+
 def test_finetune_a_team(runs, tmp_path):
     out = finetune_run(runs["team"], deltas=(0.015,), timesteps=8, out_dir=tmp_path / "ftteam", refill_steps=4, eval_freq=0)
     assert read_run(out).num_timesteps == 28

@@ -29,7 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aen.common.rollout import first_info, team_reward
-from sb3_aen.envs.two_arm_lift.task import validate_delta
+from sb3_aen.envs.two_arm_lift.task import validate_delta, validate_force_limit
 from sb3_aen.multiagent import Coordinator
 from sb3_aen.workflows.io import CsvLog, atomic_write_json, read_csv, read_json
 from sb3_aen.workflows.rollout import EpisodeMetrics, task_height
@@ -50,6 +50,7 @@ EPISODE_FIELDS = (
     "sim_unstable",
     "peak_handle_force",
     "mean_handle_force",
+    "force_stop",
 )
 EVAL_FIELDS = (
     "timesteps",
@@ -66,6 +67,7 @@ EVAL_FIELDS = (
     "sim_unstable",
     "peak_handle_force",
     "mean_handle_force",
+    "force_stop",
 )
 
 
@@ -75,24 +77,33 @@ def _unwrap_team(env: Any) -> Any:
     return env.env if isinstance(env, Coordinator) else env
 
 
-def set_env_delta(env: Any, delta: float) -> None:
-    """Set the safety limit on a live env: a VecEnv (all workers), a gymnasium env (through its wrappers),
-    a PettingZoo env, or a :class:`~sb3_aen.Coordinator`'s env. ``ValueError`` if it has no ``set_delta``."""
-    delta = validate_delta(delta)
+def _call_env_setter(env: Any, method: str, value: Any, needs: str) -> None:
+    """``env.<method>(value)`` on a live env: a VecEnv (all workers), a gymnasium env (through its wrappers),
+    a PettingZoo env, or a :class:`~sb3_aen.Coordinator`'s env. ``ValueError`` if it has no such method."""
     env = _unwrap_team(env)
     if isinstance(env, VecEnv):
-        env.env_method("set_delta", delta)
+        env.env_method(method, value)
         return
     target = env
-    for _ in range(32):  # through gymnasium wrappers to the first object with set_delta
-        if hasattr(type(target), "set_delta") or "set_delta" in getattr(target, "__dict__", {}):
-            target.set_delta(delta)
+    for _ in range(32):  # through gymnasium wrappers to the first object with the method
+        if hasattr(type(target), method) or method in getattr(target, "__dict__", {}):
+            getattr(target, method)(value)
             return
         inner = getattr(target, "env", None)
         if inner is None or inner is target:
             break
         target = inner
-    raise ValueError(f"{type(env).__name__} has no set_delta(): the delta schedule needs the two-arm lift env")
+    raise ValueError(f"{type(env).__name__} has no {method}(): {needs} needs the two-arm lift env")
+
+
+def set_env_delta(env: Any, delta: float) -> None:
+    """Set the safety limit on a live env (any kind :func:`_call_env_setter` reaches)."""
+    _call_env_setter(env, "set_delta", validate_delta(delta), "the delta schedule")
+
+
+def set_env_force_limit(env: Any, force_limit: float | None) -> None:
+    """Set the handle-force limit (N; None removes it) on a live env, like :func:`set_env_delta`."""
+    _call_env_setter(env, "set_force_limit", validate_force_limit(force_limit), "a force limit")
 
 
 def get_env_delta(env: Any) -> list[float]:
@@ -202,6 +213,32 @@ class DeltaScheduleCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         self._advance()
+        return True
+
+
+class ForceLimitCallback(BaseCallback):
+    """Set the env's handle-force limit when training starts (a fine-tuning stage's limit, beside its delta).
+
+    :param force_limit: newtons, or None to remove the limit.
+    :param envs: more envs to keep in step (e.g. the evaluation env).
+    :param verbose: 1 prints the change.
+    """
+
+    def __init__(self, force_limit: float | None, envs: Sequence[Any] = (), verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.force_limit = validate_force_limit(force_limit)
+        self.envs = list(envs)
+
+    def _on_training_start(self) -> None:
+        set_env_force_limit(self.training_env if not _is_team(self.model) else self.model, self.force_limit)
+        for env in self.envs:
+            set_env_force_limit(env, self.force_limit)
+        if self.force_limit is not None:
+            self.logger.record("task/force_limit", self.force_limit)
+        if self.verbose >= 1:
+            print(f"ForceLimit: {self.force_limit} N from timestep {self.model.num_timesteps}")
+
+    def _on_step(self) -> bool:
         return True
 
 
@@ -322,6 +359,7 @@ class TaskMetricsCallback(BaseCallback):
             ("max_gripper_dist_dev", "gripper_dist_dev_max"),
             ("success", "success_rate"),
             ("safety_stop", "safety_violation_rate"),
+            ("force_stop", "force_stop_rate"),
             ("sim_unstable", "sim_unstable_rate"),
             ("peak_handle_force", "handle_force_peak"),
         ):
@@ -447,7 +485,7 @@ class PeriodicEvalCallback(BaseCallback):
                 self.on_best(self.model, row)
         if self.on_evaluation is not None:
             self.on_evaluation(self.model, row)
-        for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop"):
+        for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop", "force_stop"):
             if row.get(key) is not None:
                 self.logger.record(f"eval/{key}", float(row[key]))
         if self._csv is not None:
@@ -487,9 +525,11 @@ __all__ = [
     "EPISODE_FIELDS",
     "EVAL_FIELDS",
     "DeltaScheduleCallback",
+    "ForceLimitCallback",
     "PeriodicEvalCallback",
     "TaskMetricsCallback",
     "get_env_delta",
     "set_env_delta",
+    "set_env_force_limit",
     "task_height",
 ]

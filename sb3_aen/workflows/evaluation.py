@@ -28,7 +28,7 @@ from sb3_aen.workflows.rollout import measure_episode
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
 
 SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop",
-                "peak_handle_force", "mean_handle_force")
+                "peak_handle_force", "mean_handle_force", "force_stop")
 
 
 class SpaceMismatchError(ConfigError):
@@ -49,13 +49,14 @@ def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | No
 
 
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Means over episodes (``success`` and ``safety_stop`` become rates) plus the episode count."""
+    """Means over episodes (``success``, ``safety_stop`` and ``force_stop`` become rates) plus the episode count."""
     out: dict[str, Any] = {"episodes": len(episodes)}
     for key in SUMMARY_KEYS:
         values = [float(e[key]) for e in episodes if e.get(key) is not None]
         out[key] = float(np.mean(values)) if values else None
     out["successes"] = int(sum(1 for e in episodes if e.get("success")))
     out["safety_violations"] = int(sum(1 for e in episodes if e.get("safety_stop")))
+    out["force_stops"] = int(sum(1 for e in episodes if e.get("force_stop")))
     return out
 
 
@@ -331,7 +332,7 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The evaluation table printed by ``sb3-aen evaluate``."""
     with_starts = any(r.get("starts") for r in rows)
     headers = ["run", "backend", "physics", "episodes", "success", "final height (m)", "max height (m)",
-               "max tilt (deg)", "safety violations", "peak handle force (N)"] + (
+               "max tilt (deg)", "safety violations", "force stops", "peak handle force (N)"] + (
                    ["perturbed starts: success"] if with_starts else [])
     lines = []
     for r in rows:
@@ -346,6 +347,7 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
             _fmt(r.get("max_height")),
             "-" if tilt is None else f"{np.degrees(tilt):.2f}",
             f"{r.get('safety_violations', 0)}/{r.get('episodes', 0)}",
+            f"{r.get('force_stops', 0)}/{r.get('episodes', 0)}",
             "-" if r.get("peak_handle_force") is None else f"{r['peak_handle_force']:.1f}",
         ]
         if with_starts:

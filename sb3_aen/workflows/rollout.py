@@ -43,7 +43,7 @@ class EpisodeMetrics:
 
     Read from each info by name (an env that does not report one leaves it empty): ``pot_height`` or ``centre``
     (:func:`task_height`), ``tilt``, ``gripper_dist_dev``, ``handle_force_max``, and at the end ``safety_stop``,
-    ``is_success``, ``sim_unstable``.
+    ``force_stop``, ``is_success``, ``sim_unstable``.
     """
 
     def __init__(self) -> None:
@@ -97,6 +97,7 @@ class EpisodeMetrics:
             "length": self.length,
             "final_height": task_height(info),
             "safety_stop": bool(info.get("safety_stop", terminated)),
+            "force_stop": bool(info.get("force_stop", False)),
             "success": None if success is None else bool(success),
         }
 
@@ -116,6 +117,7 @@ class EpisodeMetrics:
             "sim_unstable": bool(info.get("sim_unstable", False)),
             "peak_handle_force": self.max_force if self.forces else None,
             "mean_handle_force": self.force_sum / self.forces if self.forces else None,
+            "force_stop": end["force_stop"],
         }
 
     def record(self, info: Mapping[str, Any], terminated: bool) -> dict[str, Any]:
@@ -133,6 +135,7 @@ class EpisodeMetrics:
             "max_tilt": float(np.max(self.tilts)) if self.tilts else 0.0,
             "max_gripper_dist_dev": float(np.max(self.devs)) if self.devs else None,
             "safety_stop": end["safety_stop"],
+            "force_stop": end["force_stop"],
             "success": end["success"],
             "heights": self.heights,
             "tilts": self.tilts,

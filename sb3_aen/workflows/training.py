@@ -23,7 +23,14 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_aen.workflows.callbacks import DeltaScheduleCallback, PeriodicEvalCallback, TaskMetricsCallback, models_of
+from sb3_aen.envs.two_arm_lift.task import validate_force_limit
+from sb3_aen.workflows.callbacks import (
+    DeltaScheduleCallback,
+    ForceLimitCallback,
+    PeriodicEvalCallback,
+    TaskMetricsCallback,
+    models_of,
+)
 from sb3_aen.common.interrupts import TrainingInterrupted
 from sb3_aen.version import __version__
 from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
@@ -422,8 +429,24 @@ class _PauseTraining(BaseCallback):
         self._restore()
 
 
+def _check_force_limits(force_limits: Sequence[float | None] | None, stages: int) -> list[float | None] | None:
+    """One handle-force limit per stage (a single value applies to all), each > 0 newtons; None: no limit."""
+    if force_limits is None:
+        return None
+    limits = list(force_limits)
+    if len(limits) == 1:
+        limits = limits * stages
+    if len(limits) != stages:
+        raise ConfigError(f"give one --force-limit for all stages or one per --delta ({stages}), got {len(limits)}")
+    try:
+        return [validate_force_limit(f) for f in limits]
+    except ValueError as exc:
+        raise ConfigError(f"--force-limit: {exc}") from None
+
+
 def _check_finetune(
-    run: RunInfo, deltas: Sequence[float], timesteps: int, noise: str, out_dir: str | os.PathLike | None, overwrite: bool
+    run: RunInfo, deltas: Sequence[float], timesteps: int, noise: str, out_dir: str | os.PathLike | None, overwrite: bool,
+    force_limits: list[float | None] | None = None,
 ) -> tuple[list[float], int, Path]:
     """``finetune_run``'s input checked before anything is built: ``(deltas, timesteps, out folder)``."""
     if not deltas:
@@ -435,9 +458,10 @@ def _check_finetune(
         raise ConfigError(f"--timesteps must be a positive integer, got {timesteps!r}")
     if noise not in FINETUNE_NOISE:
         raise ConfigError(f"--noise must be one of {', '.join(FINETUNE_NOISE)}, got {noise!r}")
-    out = (
-        Path(out_dir) if out_dir is not None else run.path.with_name(f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}")
-    )
+    name = f"{run.path.name}_ft{'-'.join(f'{d:g}' for d in deltas)}"
+    if force_limits is not None:
+        name += "_f" + "-".join("none" if f is None else f"{f:g}" for f in force_limits)
+    out = Path(out_dir) if out_dir is not None else run.path.with_name(name)
     if out.resolve() == run.path.resolve():
         raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -462,6 +486,7 @@ def finetune_run(
     progress_bar: bool = False,
     overwrite: bool = False,
     verbose: int = 0,
+    force_limits: Sequence[float | None] | None = None,
 ) -> Path:
     """The tightened-delta stage (paper section 3.3): continue a trained run at each delta in turn.
 
@@ -475,15 +500,21 @@ def finetune_run(
     :param noise: ``"scaled"`` (default): each stage's exploration noise is the run's, scaled by delta / the run's
         delta (:class:`~sb3_aen.callbacks.DeltaScheduleCallback` ``scale_noise``); ``"fixed"``: the run's noise
         in every stage. Measured in docs/RESULTS.md ("Tightened-delta fine-tuning").
+    :param force_limits: a handle-force limit (N) per stage, or one for all (beyond the paper: the distance limit
+        does not bound squeezing, docs/results/handle_force.md); None (default): the run's own (none unless it
+        was trained with one). Each stage's folder is then ``stages/delta_<d>_force_<f>/``.
     :return: the new run folder.
     """
     run = read_run(run_dir)
-    deltas, timesteps, out = _check_finetune(run, deltas, timesteps, noise, out_dir, overwrite)
+    limits = _check_force_limits(force_limits, len(deltas) if deltas else 0)
+    deltas, timesteps, out = _check_finetune(run, deltas, timesteps, noise, out_dir, overwrite, limits)
     raw = copy.deepcopy(run.config.get("hyperparams") or {})
     raw.setdefault("env_kwargs", {})
     # The run's config holds the final (tightest) limit, which evaluate/export/deploy then use; each stage
     # sets its own delta on the live envs when it starts.
     raw["env_kwargs"] = {**raw["env_kwargs"], "delta": deltas[-1]}
+    if limits is not None:
+        raw["env_kwargs"]["force_limit"] = limits[-1]
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
     learner_cls = LEARNERS[run.kind]
     train_env = learner_cls.train_env_of(run, cfg, n_envs=1)  # a fine-tune runs one env (its manifest says so)
@@ -518,6 +549,7 @@ def finetune_run(
         deltas=deltas,
         stage_timesteps=timesteps,
         stages=[],
+        **({} if limits is None else {"force_limits": limits}),
     )
     _write_config(
         work,
@@ -528,7 +560,7 @@ def finetune_run(
         env=run.env,
         n_envs=1,
         finetune={"parent": str(run.path), "deltas": deltas, "stage_timesteps": timesteps, "refill_steps": refill_steps,
-                  "noise": noise},
+                  "noise": noise, **({} if limits is None else {"force_limits": limits})},
     )
     write_manifest(work, manifest)
     metrics = TaskMetricsCallback(work / EPISODES_CSV)
@@ -540,17 +572,18 @@ def finetune_run(
         at_end=True,
     )
 
-    def end_of_stage(delta: float) -> Callable[[], None]:
+    def end_of_stage(delta: float, force_limit: float | None, limited: bool) -> Callable[[], None]:
         def save_stage() -> None:
-            stage_dir = work / "stages" / f"delta_{delta:g}"
-            learner.save(stage_dir)
-            manifest["stages"].append(
-                {
-                    "delta": delta,
-                    "num_timesteps": learner.num_timesteps,
-                    "evaluation": evaluator.evaluations[-1] if evaluator.evaluations else None,
-                }
-            )
+            name = f"delta_{delta:g}" + (f"_force_{'none' if force_limit is None else f'{force_limit:g}'}" if limited else "")
+            learner.save(work / "stages" / name)
+            stage = {
+                "delta": delta,
+                "num_timesteps": learner.num_timesteps,
+                "evaluation": evaluator.evaluations[-1] if evaluator.evaluations else None,
+            }
+            if limited:
+                stage["force_limit"] = force_limit
+            manifest["stages"].append(stage)
             write_manifest(work, manifest)
 
         return save_stage
@@ -558,14 +591,16 @@ def finetune_run(
     # One learn() per stage, so that each stage ends with its own checkpoint and evaluation; the delta changes on
     # the live envs (training and evaluation) when the stage starts.
     refill = _PauseTraining(refill_steps)
+    stage_limits = limits if limits is not None else [None] * len(deltas)
     stages = [
         _Stage(
             timesteps,
             [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose, scale_noise=noise == "scaled"),
+             *([] if limits is None else [ForceLimitCallback(force_limit, envs=[eval_env], verbose=verbose)]),
              refill, metrics, evaluator],
-            after=end_of_stage(delta),
+            after=end_of_stage(delta, force_limit, limits is not None),
         )
-        for delta in deltas
+        for delta, force_limit in zip(deltas, stage_limits, strict=True)
     ]
     _run_stages(learner, work, manifest, stages, eval_env, progress_bar)
     learner.save(work)

@@ -49,6 +49,19 @@ class CentralizedTwoArmLift(gym.Env):
         self.parallel.set_delta(value)
 
     @property
+    def force_limit(self) -> float | None:
+        """Handle-force limit (N, or None); settable on a live env."""
+        return self.parallel.force_limit
+
+    @force_limit.setter
+    def force_limit(self, value: float | None) -> None:
+        self.parallel.set_force_limit(value)
+
+    def set_force_limit(self, value: float | None) -> None:
+        """Change the handle-force limit (N; None removes it); ``ValueError`` unless > 0 or None."""
+        self.parallel.set_force_limit(value)
+
+    @property
     def model(self):
         return self.parallel.model
 

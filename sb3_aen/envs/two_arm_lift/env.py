@@ -33,6 +33,7 @@ from sb3_aen.envs.two_arm_lift.task import (
     evaluate_step,
     tilt_from_quat,
     validate_delta,
+    validate_force_limit,
 )
 
 
@@ -119,6 +120,19 @@ class TwoArmLiftParallelEnv(ParallelEnv):
     def set_delta(self, value: float) -> None:
         """Change the safety limit (m); takes effect from the next step. ``ValueError`` unless > 0."""
         self.config.delta = validate_delta(value)
+
+    @property
+    def force_limit(self) -> float | None:
+        """Handle-force limit (N, or None: none); may be changed on a live env, e.g. for fine-tuning."""
+        return self.config.force_limit
+
+    @force_limit.setter
+    def force_limit(self, value: float | None) -> None:
+        self.set_force_limit(value)
+
+    def set_force_limit(self, value: float | None) -> None:
+        """Change the handle-force limit (N; None removes it); takes effect from the next step."""
+        self.config.force_limit = validate_force_limit(value)
 
     @property
     def unwrapped(self) -> TwoArmLiftParallelEnv:
@@ -251,9 +265,10 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         if not stable:
             return self._end_unstable(clipped)
         height, tilt, dev = self._measure()
-        out: StepOutcome = evaluate_step(self.config, pot_height=height, tilt=tilt, gripper_dist_dev=dev, step=self._steps)
         force = self.handle_forces.read()
         norms = np.linalg.norm(force, axis=1)
+        out: StepOutcome = evaluate_step(self.config, pot_height=height, tilt=tilt, gripper_dist_dev=dev, step=self._steps,
+                                         handle_force=float(norms.max()))
         info: dict[str, Any] = {
             "handle_force": {agent: force[i].tolist() for i, agent in enumerate(AGENTS)},
             "handle_force_norm": {agent: float(norms[i]) for i, agent in enumerate(AGENTS)},
@@ -266,6 +281,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
             "r_angle": out.r_angle,
             "r_gap": out.r_gap,
             "safety_stop": out.safety_stop,
+            "force_stop": out.force_stop,
             "sim_unstable": False,
             "step": self._steps,
         }
@@ -291,7 +307,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         self.agents = []
         height, tilt, dev = self._last_measure
         info = {"pot_height": height, "tilt": tilt, "tilt_deg": float(np.degrees(tilt)), "gripper_dist_dev": dev,
-                "sim_unstable": True, "is_success": False, "safety_stop": False, "step": self._steps,
+                "sim_unstable": True, "is_success": False, "safety_stop": False, "force_stop": False, "step": self._steps,
                 "r_height": 0.0, "r_angle": 0.0, "r_gap": 0.0}
         observations = {a: o.copy() for a, o in self._last_observations.items()}
         return (

@@ -93,13 +93,18 @@ class TwoArmLiftConfig:
     :param horizon: control steps per episode (the grasp-closing steps are not counted).
     :param control_freq: policy steps per second (Hz); must divide the 2 ms physics step evenly.
     :param delta: safety limit in metres on ``|d_t - d_0|``; the episode terminates when exceeded.
+    :param force_limit: handle-force limit in newtons, or ``None`` (the default: the paper's task, no force limit).
+        The episode terminates (``force_stop``) when either gripper's contact force on its pot handle
+        (``handle_force_norm``, :mod:`sb3_aen.envs.two_arm_lift.forces`) exceeds it: the distance limit bounds
+        pulling but not squeezing (docs/results/handle_force.md).
     :param shared_features: ``True`` exposes the pot's height (m) and tilt (rad) as shared features; a list
         (or comma-separated string) picks from :data:`SHARED_FEATURES` (``height``, ``tilt``, ``gap``).
     :param success_height: pot height (m, world z) to count an episode as a success.
     :param height_weight: reward per metre of pot height.
     :param height_offset: height (m) subtracted before weighting; 0 makes ``r_height`` the absolute height.
     :param angle_weight: penalty per radian of tilt.
-    :param termination_penalty: subtracted from the reward of the step on which the safety limit trips.
+    :param termination_penalty: subtracted from the reward of the step on which the safety limit (or the force
+        limit) trips.
     :param gap_weight: penalty per step on the used safety margin ``|d_t - d_0| / delta`` (0 to 1 before the
         limit trips). 0, the default, is the paper's reward; > 0 tells every agent, before the limit ends the
         episode, that the grippers' gap is drifting (a shaped variant: docs/RESULTS.md, the gap term).
@@ -121,6 +126,7 @@ class TwoArmLiftConfig:
     horizon: int = 200
     control_freq: float = 4
     delta: float = 0.02
+    force_limit: float | None = None
     shared_features: bool | tuple[str, ...] | list[str] | str = False
     success_height: float = 1.3
     height_weight: float = 1.0
@@ -148,6 +154,7 @@ class TwoArmLiftConfig:
             raise ValueError(f"control_freq must be between {MIN_CONTROL_FREQ} and {MAX_CONTROL_FREQ} Hz, "
                              f"got {self.control_freq!r}")
         self.delta = validate_delta(self.delta)
+        self.force_limit = validate_force_limit(self.force_limit)
         self.shared_feature_names = resolve_shared_features(self.shared_features)
         if self.render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
@@ -218,6 +225,18 @@ def validate_delta(value: float) -> float:
     return value
 
 
+def validate_force_limit(value: float | None) -> float | None:
+    """Return ``value`` as a float (or None: no force limit), or raise ``ValueError`` unless it is a finite number > 0."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"force_limit must be a number > 0 (newtons) or None, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"force_limit must be a finite number > 0 (newtons) or None, got {value!r}")
+    return value
+
+
 def substeps_per_control_step(control_freq: float, timestep: float) -> int:
     """Physics steps per control step; refuse frequencies that do not divide the physics step evenly.
 
@@ -255,6 +274,7 @@ class StepOutcome:
     truncated: bool
     safety_stop: bool
     is_success: bool | None  # None while the episode continues
+    force_stop: bool = False
 
 
 def evaluate_step(
@@ -264,24 +284,29 @@ def evaluate_step(
     tilt: float,
     gripper_dist_dev: float,
     step: int,
+    handle_force: float = 0.0,
 ) -> StepOutcome:
-    """The task definition: reward, termination (safety limit), truncation (horizon) and success.
+    """The task definition: reward, termination (safety limit, force limit), truncation (horizon) and success.
 
     :param cfg: task configuration (weights, delta, horizon, success height).
     :param pot_height: pot height in metres (world z of the pot body).
     :param tilt: pot tilt in radians.
     :param gripper_dist_dev: ``|d_t - d_0|`` in metres.
     :param step: number of control steps taken in this episode, including this one.
+    :param handle_force: the larger of the two grippers' handle forces (N); a non-finite one trips any force limit.
     """
     r_height = cfg.height_weight * (pot_height - cfg.height_offset)
     r_angle = -cfg.angle_weight * tilt
     # the margin used, capped at the limit: the step that trips it pays termination_penalty on top
     r_gap = -cfg.gap_weight * min(gripper_dist_dev / cfg.delta, 1.0)
     safety_stop = bool(gripper_dist_dev > cfg.delta)
-    truncated = (not safety_stop) and step >= cfg.horizon
-    reward = r_height + r_angle + r_gap - (cfg.termination_penalty if safety_stop else 0.0)
+    # "not <=" so that a NaN force trips the limit
+    force_stop = cfg.force_limit is not None and not bool(handle_force <= cfg.force_limit)
+    terminated = safety_stop or force_stop
+    truncated = (not terminated) and step >= cfg.horizon
+    reward = r_height + r_angle + r_gap - (cfg.termination_penalty if terminated else 0.0)
     is_success = None
-    if safety_stop:
+    if terminated:
         is_success = False
     elif truncated:
         is_success = bool(pot_height > cfg.success_height)
@@ -290,8 +315,9 @@ def evaluate_step(
         r_height=float(r_height),
         r_angle=float(r_angle),
         r_gap=float(r_gap),
-        terminated=safety_stop,
+        terminated=terminated,
         truncated=bool(truncated),
         safety_stop=safety_stop,
         is_success=is_success,
+        force_stop=force_stop,
     )
