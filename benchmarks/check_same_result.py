@@ -15,7 +15,8 @@ Cases (about a minute on one core, the lift's scene compilation included): AEN-T
 and the centralized TD3 on the cooperative env (``CentralizedEnv``), as SB3's class and as ``sb3_aen.TD3``
 (with its defaults, whose fingerprints must equal SB3's, and with the lift preset's exploration options); an
 AEN-TD3 team and the centralized TD3
-(``sb3_aen/TwoArmLift-v0``) on the two-arm lift with ``physics="fast"`` and shared features; the rl-zoo3
+(``sb3_aen/TwoArmLift-v0``) on the two-arm lift with ``physics="fast"`` and shared features; the studies' team
+(the committed AEN-TD3 preset, local actors, perturbed starts, a shortened warm-up); the rl-zoo3
 team facade (``AENTeam``) on ``sb3_aen/CooperativeLift-v0``; predictions of the shipped team checkpoint
 ``checkpoints/aen_td3/team``. ``--cases`` picks some. Optimizer flags that only pick an implementation
 (``foreach``) are not hashed. A fingerprint depends on the installed versions of
@@ -217,6 +218,26 @@ def case_lift_aentd3(tmp: Path) -> dict[str, str]:
     return _team_case(lambda: parallel_env(**_LIFT), "AENTD3", tmp, **SMALL)
 
 
+def case_lift_study_preset(tmp: Path) -> dict[str, str]:
+    """The studies' team: the committed AEN-TD3 lift preset (local actors, scripted warm-up, BC term, [128, 128])
+    on the fast physics with perturbed starts, its warm-up shortened to 100 steps: 300 steps, 200 gradient steps."""
+    from sb3_aen.multiagent import Coordinator
+    from sb3_aen.workflows.training import build_model, resolve_run_config
+
+    cfg = resolve_run_config("aen_td3", "two_arm_lift", overrides={"learning_starts": 100, "actor_view": "local"},
+                             env_kwargs={"physics": "fast", "init_noise": 1.0})
+    team, penv = build_model(cfg, "two_arm_lift", "mujoco", 0)
+    assert isinstance(team, Coordinator)
+    team.learn(STEPS)
+    out: dict[str, str] = {}
+    for agent, model in team.models.items():
+        out[f"{agent}/parameters"] = fingerprint(_parameters(model))
+        out[f"{agent}/replay_buffer"] = fingerprint(_buffer_arrays(model.replay_buffer))
+    obs, _ = penv.reset(seed=5)
+    out["predict"] = fingerprint(team.predict(obs))
+    return out
+
+
 def case_lift_centralized_td3(tmp: Path) -> dict[str, str]:
     import gymnasium as gym
 
@@ -261,6 +282,7 @@ CASES: dict[str, Callable[[Path], dict[str, str]]] = {
     "coop_sb3aen_td3": case_coop_sb3aen_td3,
     "coop_sb3aen_td3_bc": case_coop_sb3aen_td3_bc,
     "lift_aentd3": case_lift_aentd3,
+    "lift_study_preset": case_lift_study_preset,
     "lift_centralized_td3": case_lift_centralized_td3,
     "zoo_team": case_zoo_team,
     "shipped_checkpoint": case_shipped_checkpoint,
