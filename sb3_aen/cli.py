@@ -64,24 +64,23 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _newtons(text: str) -> float:
+def _positive_finite(text: str, what: str) -> float:
+    """``text`` as a finite number > 0, or argparse's error naming ``what`` (e.g. "delta must be a number of metres")."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"a force limit must be a number of newtons > 0, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"{what} > 0, got {text!r}") from None
     if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"a force limit must be a number of newtons > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"{what} > 0, got {text!r}")
     return value
+
+
+def _newtons(text: str) -> float:
+    return _positive_finite(text, "a force limit must be a number of newtons")
 
 
 def _delta(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"delta must be a number of metres > 0, got {text!r}") from None
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"delta must be a number of metres > 0, got {text!r}")
-    return value
+    return _positive_finite(text, "delta must be a number of metres")
 
 
 # -- handlers ----------------------------------------------------------------------------------------------------
