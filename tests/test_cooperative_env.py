@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -100,17 +99,19 @@ def test_bad_arguments():
         env.step({"agent_0": np.array([np.nan]), "agent_1": np.zeros(1)})
 
 
-def test_fast():
+def test_long_run_with_resets():
+    """5000 steps with resets at every episode end (the rate is benchmarks/bench_cooperative_env.py's)."""
     env = parallel_env()
     env.reset(seed=0)
     act = {a: np.zeros(1, dtype=np.float32) for a in env.possible_agents}
-    n, start = 0, time.perf_counter()
-    while n < 5000:
-        _, _, term, trunc, _ = env.step(act)
-        n += 1
+    episodes = 0
+    for _ in range(5000):
+        obs, _, term, trunc, _ = env.step(act)
+        assert all(np.isfinite(o).all() for o in obs.values())
         if term["agent_0"] or trunc["agent_0"]:
+            episodes += 1
             env.reset()
-    assert n / (time.perf_counter() - start) > 3000  # measured ~40k steps/s; generous for a loaded CI core
+    assert episodes >= 1
 
 
 def test_imports_no_learner():

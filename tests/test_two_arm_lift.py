@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -114,19 +113,26 @@ def test_the_gap_term_is_paid_by_the_real_env():
     assert info["r_gap"] < -1e-4  # one arm lifting alone moves its gripper away from the other's
 
 
-def test_reset_restores_exactly_and_fast():
+def test_reset_restores_exactly_without_building(monkeypatch):
     env = parallel_env()
     actions = [
         {a: np.random.default_rng(k).uniform(-0.04, 0.04, 3).astype(np.float32) for a in AGENTS} for k in range(8)
     ]
     first = run_episode(env, actions=actions)
-    start = time.perf_counter()
+    # a reset restores the cached grasped state: it never compiles a model (what made it slow once);
+    # its time is benchmarks/bench_env.py's "reset (ms)" column
+    import mujoco
+
+    def built(*_args, **_kwargs):
+        raise AssertionError("reset compiled a model")
+
+    monkeypatch.setattr(mujoco.MjModel, "from_xml_string", built)
+    monkeypatch.setattr(mujoco.MjModel, "from_xml_path", built)
     env.reset()
-    reset_s = time.perf_counter() - start
     second = run_episode(env, actions=actions)
+    monkeypatch.undo()
     np.testing.assert_array_equal(np.array(first.joint_angles), np.array(second.joint_angles))
     np.testing.assert_array_equal(first.pot_height, second.pot_height)
-    assert reset_s < 0.05
     # a second env in the same process starts from the same cached state
     third = run_episode(parallel_env(), actions=actions)
     np.testing.assert_array_equal(np.array(first.joint_angles), np.array(third.joint_angles))

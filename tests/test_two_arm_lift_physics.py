@@ -295,13 +295,16 @@ def test_snapshots_along_a_run(tmp_path):
         ({"angle_weight": float("nan")}, "angle_weight must be a finite number"),
     ],
 )
-def test_wrong_types_are_refused_quickly(kwargs, match):
-    import time
+def test_wrong_types_are_refused_before_any_scene(kwargs, match, monkeypatch):
+    from sb3_aen.envs.two_arm_lift import env as env_module
 
-    start = time.perf_counter()
+    def built(*_args, **_kwargs):
+        raise AssertionError("a scene was built before the kwargs were checked")
+
+    # refused before any scene is built (a 0.05 Hz control rate used to build one for 68 s first)
+    monkeypatch.setattr(env_module, "_make_backend", built)
     with pytest.raises(ValueError, match=match):
         parallel_env(**kwargs)
-    assert time.perf_counter() - start < 5.0  # refused before any scene is built (0.05 Hz used to take 68 s)
 
 
 def test_string_and_bool_actions_are_refused(mujoco_env):
