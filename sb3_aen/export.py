@@ -37,6 +37,7 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
+from sb3_aen.deploy.force import validate_force_limit_n
 from sb3_aen.deploy.manifest import FORMAT as MANIFEST_FORMAT
 from sb3_aen.deploy.manifest import (
     LIFT_ACTUATED_JOINTS,
@@ -389,6 +390,7 @@ def export_team(
     opset: int = DEFAULT_OPSET,
     parity_samples: int = 512,
     extra: Mapping[str, Any] | None = None,
+    force_limit_n: float | None = None,
 ) -> Path:
     """Export several policies (a decentralized team, or one centralized policy) into one folder.
 
@@ -407,6 +409,8 @@ def export_team(
     :param opset: ONNX opset.
     :param parity_samples: random observations for the parity check (0 skips it).
     :param extra: free-form metadata stored in the manifest.
+    :param force_limit_n: the force limit (N) the controller enforces by default (``manifest.force_limit_n``);
+        ``None``: none.
     :return: the export folder.
     """
     if not members:
@@ -414,6 +418,10 @@ def export_team(
     if isinstance(policy_rate_hz, bool) or not isinstance(policy_rate_hz, numbers.Real) \
             or not (math.isfinite(policy_rate_hz) and policy_rate_hz > 0):
         raise ExportError(f"policy_rate_hz must be a positive, finite number of Hz, got {policy_rate_hz!r}")
+    try:
+        force_limit_n = validate_force_limit_n(force_limit_n)
+    except ValueError as exc:
+        raise ExportError(str(exc)) from None
     out, tmp = _atomic_folder(out_dir, overwrite, sources=[s for s in members.values() if isinstance(s, (str, Path))])
     try:
         loaded = {name: load_model(src, algo) for name, src in members.items()}
@@ -430,7 +438,7 @@ def export_team(
         arm_joints = {a: {"joints": list((arms or {}).get(a, UR_JOINTS))} for a in sorted(commanded)}
         meta = {"exported_at": datetime.now(UTC).isoformat(timespec="seconds"), **dict(extra or {})}
         manifest = Manifest(policies=tuple(entries), policy_rate_hz=float(policy_rate_hz), arms=arm_joints,
-                            versions=_versions(opset), extra=meta)
+                            versions=_versions(opset), extra=meta, force_limit_n=force_limit_n)
         manifest.write(tmp)
         if parity_samples:
             for name, (model, _) in loaded.items():

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.deploy import robots
+from sb3_aen.deploy.force import ForceCalibrationError
 from sb3_aen.deploy.controller import build_controller, replay_in_sim, sim_env_kwargs_for
 from sb3_aen.deploy.kinematics import DEFAULT_GAP_DELTA, load_calibration
 from sb3_aen.deploy.manifest import MANIFEST_NAME, ManifestError
@@ -65,8 +66,32 @@ def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="how observation/action map to the robot: two_arm_lift (joint angles per arm, 3 velocities "
                         "per arm), generic (plain vectors; cannot drive a robot), auto (two_arm_lift if the shapes fit)")
     p.add_argument("--parity-samples", type=int, default=512, help="random observations for the parity check (0: skip)")
+    p.add_argument("--force-limit", type=_force_limit_arg, default=None, metavar="N|off",
+                   help="force limit the controller enforces by default, newtons (manifest force_limit_n; default: the "
+                        "one the run was trained or fine-tuned with, none if it had none; 'off': none)")
     p.set_defaults(func=run_export)
     return p
+
+
+def _is_positive(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def _trained_env_kwargs(run: Path) -> dict[str, Any]:
+    """The env kwargs the run was trained (or last fine-tuned) with, from its ``config.json``; {} if none is found.
+
+    Looked up beside the zip or team folder and one folder up (a run folder holds ``team/left.zip``).
+    """
+    start = run.parent if run.is_file() else run
+    for folder in (start, start.parent):
+        path = folder / "config.json"
+        if path.is_file():
+            try:
+                env_kwargs = json.loads(path.read_text()).get("env_kwargs")
+            except (ValueError, AttributeError, OSError):
+                return {}  # not a run's config: the export goes on without the trained limits
+            return dict(env_kwargs) if isinstance(env_kwargs, dict) else {}
+    return {}
 
 
 def _find_members(run: Path, generic: bool = False) -> dict[str, Path]:
@@ -113,9 +138,16 @@ def run_export(args: argparse.Namespace) -> int:
             if stats.is_file():
                 vec_normalize[name] = stats
         fields = None if args.fields == "generic" else args.fields
+        trained = _trained_env_kwargs(Path(args.run))
+        extra: dict[str, Any] = {"run": str(Path(args.run).absolute())}
+        if _is_positive(trained.get("delta")):
+            extra["delta"] = float(trained["delta"])  # the gap feature's unit on --ur (kinematics.shared_vector)
+        force_limit = args.force_limit
+        if force_limit is None:
+            force_limit = float(trained["force_limit"]) if _is_positive(trained.get("force_limit")) else None
         out = export_team(members, args.out, policy_rate_hz=args.policy_rate, fields=fields, overwrite=args.overwrite,
-                          vec_normalize=vec_normalize or None, parity_samples=args.parity_samples,
-                          extra={"run": str(Path(args.run).absolute())})
+                          vec_normalize=vec_normalize or None, parity_samples=args.parity_samples, extra=extra,
+                          force_limit_n=None if force_limit == _OFF else force_limit)
     except (CliError, ManifestError, ValueError, OSError) as exc:
         return _fail(str(exc))
     what = "the centralized policy (one graph for both arms)" if list(members) == ["team"] else ", ".join(members)
@@ -152,6 +184,10 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--gripper-delta", type=_gripper_delta_arg, default=None, metavar="M|off",
                    help="stop if |d_t - d_0| exceeds this, m (default 0.02; 'off': no gripper margin). On --ur the "
                         "distance comes from forward kinematics and needs --calibration")
+    p.add_argument("--force-limit", type=_force_limit_arg, default=None, metavar="N|off",
+                   help="stop when a gripper's measured force exceeds this, newtons (default: the manifest's "
+                        "force_limit_n, none if it has none; 'off': none). --sim reads the handle contact force; --ur "
+                        "reads getActualTCPForce, compensated by a rest reading taken before the first command")
     p.add_argument("--calibration", default=None, metavar="FILE",
                    help="(--ur) JSON file with each arm's base pose in a common world frame (see docs/deployment.md): "
                         "the gripper margin and the pot height/tilt/gap shared features are computed from it")
@@ -177,6 +213,30 @@ def _gripper_delta_arg(text: str) -> float | str:
         raise argparse.ArgumentTypeError(f"expected metres or 'off', got {text!r}") from None
 
 
+def _force_limit_arg(text: str) -> float | str:
+    if text.strip().lower() in (_OFF, "none"):
+        return _OFF
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected newtons or 'off', got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of newtons > 0 or 'off', got {text!r}")
+    return value
+
+
+def _force_limit(args: argparse.Namespace) -> float | None:
+    """``--force-limit``, else the export's ``force_limit_n`` (None: no force limit)."""
+    value = getattr(args, "force_limit", None)
+    if value is not None:
+        return None if value == _OFF else float(value)
+    if getattr(args, "export_dir", None):
+        from sb3_aen.deploy.manifest import load_manifest
+
+        return load_manifest(args.export_dir, verify=False).force_limit_n  # verified when the policy loads
+    return None
+
+
 def _gripper_delta(args: argparse.Namespace) -> float | None:
     value = getattr(args, "gripper_delta", None)
     if value is None:
@@ -186,7 +246,7 @@ def _gripper_delta(args: argparse.Namespace) -> float | None:
 
 def _limits(args: argparse.Namespace) -> Any:
     return SafetyLimits(max_velocity=args.max_velocity, max_delta=args.max_delta, delta_mode=args.delta_mode,
-                        gripper_delta=_gripper_delta(args))
+                        gripper_delta=_gripper_delta(args), force_limit=_force_limit(args))
 
 
 def _print_table(rows: list[dict[str, Any]]) -> None:
@@ -327,8 +387,12 @@ def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, output: Deplo
     hosts = _parse_hosts(args.ur)
     policy = TeamPolicy(policy)  # validated, and its shared features known, before any arm is connected
     kwargs = _ur_backend_kwargs(args, policy, hosts)
+    if limits.force_limit is not None:
+        kwargs["force_sensing"] = True  # the rest reading is taken on connecting, before the first command
     try:
         backend = robots.URBackend(hosts, **kwargs)
+    except ForceCalibrationError as exc:
+        raise CliError(f"force calibration failed, nothing was commanded: {exc}") from None
     except (RuntimeError, OSError) as exc:  # ur_rtde raises RuntimeError when it cannot connect
         raise CliError(f"could not connect to the UR arms {hosts}: {exc}") from None
     with backend:

@@ -59,6 +59,7 @@ def build_controller(
     for arm, joints in layout.arms.items():
         if tuple(joints) != tuple(backend.arms[arm]):
             raise ValueError(f"arm '{arm}': policy joints {list(joints)} differ from the backend's {list(backend.arms[arm])}")
+    _check_force_sensing(limits, backend)
     config = replace(config or LoopConfig(), control_rate_hz=control_rate_hz)
     if joint_limits is None:
         merged = dict(backend.joint_limits or {})
@@ -73,6 +74,12 @@ def build_controller(
     safety = SafetyFilter(layout.size, limits, control_rate_hz)
     log = RunLog(layout.slot_names())
     return ControlLoop(backend, policy, layout, interp, safety, config, log=log, joint_limits=joint_limits), log
+
+
+def _check_force_sensing(limits: SafetyLimits | None, backend: RobotBackend) -> None:
+    if limits is not None and limits.force_limit is not None and not backend.measures_force:
+        raise ValueError(f"a force limit of {limits.force_limit:g} N needs a backend that measures force; "
+                         f"{type(backend).__name__} does not (on a UR: URBackend(force_sensing=True))")
 
 
 def lift_layout(arms: Sequence[str] = ("left", "right")) -> CommandLayout:
@@ -93,6 +100,7 @@ class SimRun:
     env_safety_stop: bool
     success: bool
     smoothness: dict[str, float] = field(default_factory=dict)
+    peak_force_n: float = float("nan")  # largest gripper-on-handle force of the replay (N)
 
     def row(self) -> dict[str, Any]:
         return {
@@ -103,6 +111,7 @@ class SimRun:
             "delta_exceeded": int(self.report.safety_counts.get("delta_exceeded", 0)),
             "max_cmd_step": round(self.smoothness.get("max_step", 0.0), 5),
             "rms_cmd_step": round(self.smoothness.get("rms_step", 0.0), 6),
+            "peak_force_n": round(self.peak_force_n, 2),
         }
 
 
@@ -185,10 +194,12 @@ def replay_in_sim(
     finally:
         backend.close()
     heights = log.column("pot_height") if log.rows else np.array([np.nan])
+    forces = [log.column(k) for k in (log.rows[0] if log.rows else {}) if k.startswith("force.")]
+    peak_force = float(np.nanmax(np.concatenate(forces))) if forces else float("nan")
     final_h = float(final.extras.get("pot_height", heights[-1]))
     max_h = float(np.nanmax(np.append(heights, final_h)))
     env_stop = bool(final.extras.get("safety_stop", 0.0))
     success = (final_h > success_height) and not env_stop and not report.safe_stopped
     return SimRun(label=label or ("interpolated" if interpolate else "hold"), report=report, log=log,
                   max_pot_height=max_h, final_pot_height=final_h, env_safety_stop=env_stop, success=success,
-                  smoothness=log.smoothness())
+                  smoothness=log.smoothness(), peak_force_n=peak_force)

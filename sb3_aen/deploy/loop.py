@@ -8,13 +8,16 @@ scheduled at the next slot on the original grid (late ticks are skipped, never b
 
 Safe stop (``backend.stop()``: zero velocity, ``speedStop`` on a UR) happens on:
 
-- a stale state: the backend's timestamp has not advanced for ``max_state_age_s`` or is not finite
-  (a NaN timestamp never "advances"), or the backend reports itself not ok (disconnected, protective
-  stop, an empty ``getActualQ``), or the joint angles are missing, of the wrong size or NaN/inf;
+- a stale state: an arm's timestamp (``RobotState.arm_stamps``, each judged against that arm's previous
+  one, since two robot controllers keep two clocks; else the state's ``timestamp``) has not advanced for
+  ``max_state_age_s`` or is not finite (a NaN timestamp never "advances"), or the backend reports itself
+  not ok (disconnected, protective stop, an empty ``getActualQ``), or the joint angles are missing, of
+  the wrong size or NaN/inf;
 - a measured joint outside the arm's joint limits (``joint_limits``: the manifest's, else the
   backend's), checked on every joint of every arm, commanded or not;
 - a non-finite policy output;
-- a stop requested by the safety filter (gripper margin, joint limit, refusal streak, non-finite command);
+- a stop requested by the safety filter (gripper margin, force limit, joint limit, refusal streak,
+  non-finite command);
 - the missed-deadline streak;
 - any exception, including ``KeyboardInterrupt``: the robot is stopped first, then the exception
   propagates (the report is kept in :attr:`ControlLoop.report`).
@@ -96,6 +99,7 @@ class LoopReport:
     interp_s: list[float] = field(default_factory=list)
     safety_s: list[float] = field(default_factory=list)
     safety_counts: dict[str, int] = field(default_factory=dict)
+    force_peak_n: dict[str, float] = field(default_factory=dict)
 
     def timing_table(self) -> dict[str, dict[str, float]]:
         """Seconds, p50/p99/max, for each measured part of a tick."""
@@ -107,7 +111,7 @@ class LoopReport:
             "ticks": self.ticks, "policy_calls": self.policy_calls, "end_reason": self.end_reason,
             "safe_stopped": self.safe_stopped, "deadline_misses": self.deadline_misses,
             "max_deadline_streak": self.max_deadline_streak, "safety_counts": dict(self.safety_counts),
-            "timing_s": self.timing_table(),
+            "force_peak_n": dict(self.force_peak_n), "timing_s": self.timing_table(),
         }
 
 
@@ -193,7 +197,11 @@ class ControlLoop:
         """Raise :class:`SafeStop` if the reading must not be acted on."""
         if not state.ok:
             raise SafeStop(f"robot_not_ok: {state.reason}")
-        self._check_stamp(state.timestamp, now)
+        if state.arm_stamps:
+            for arm, stamp in state.arm_stamps.items():
+                self._check_stamp(stamp, now, arm)
+        else:
+            self._check_stamp(state.timestamp, now)
         for arm, joints in self.backend.arms.items():
             q = state.q.get(arm)
             if q is None or np.shape(q) != (len(joints),):
@@ -203,18 +211,21 @@ class ControlLoop:
             raise SafeStop("nonfinite_state")
         self._check_joint_limits(state)
 
-    def _check_stamp(self, stamp: float, now: float) -> None:
+    def _check_stamp(self, stamp: float, now: float, arm: str = "") -> None:
+        """Stop unless ``stamp`` (of ``arm``'s reading, or of the whole state) changed within ``max_state_age_s``."""
+        which = f"arm '{arm}': " if arm else ""
         try:
             finite = math.isfinite(float(stamp))
         except (TypeError, ValueError):
             finite = False
         if not finite:
             # NaN != NaN: compared as usual, a NaN timestamp would look new on every tick forever.
-            raise SafeStop(f"stale_state: the state's timestamp is not finite ({stamp!r})")
-        if self._last_stamp is None or stamp != self._last_stamp:
-            self._last_stamp, self._last_change = stamp, now
-        elif now - self._last_change > self.config.max_state_age_s:
-            raise SafeStop(f"stale_state: no new reading for {now - self._last_change:.3f} s")
+            raise SafeStop(f"stale_state: {which}the state's timestamp is not finite ({stamp!r})")
+        last = self._last_stamps.get(arm)
+        if last is None or stamp != last[0]:
+            self._last_stamps[arm] = (stamp, now)
+        elif now - last[1] > self.config.max_state_age_s:
+            raise SafeStop(f"stale_state: {which}no new reading for {now - last[1]:.3f} s")
 
     def _check_joint_limits(self, state: RobotState) -> None:
         for arm, (lo, hi) in self.joint_limits.items():
@@ -246,10 +257,11 @@ class ControlLoop:
         proposal = self.interpolator.step()
         p2 = perf()
         q_cmd = self.layout.gather(state.q)
-        result = self.safety.filter(proposal, q=q_cmd, gripper_dist_dev=state.extras.get("gripper_dist_dev"))
+        result = self.safety.filter(proposal, q=q_cmd, gripper_dist_dev=state.extras.get("gripper_dist_dev"),
+                                    force=state.force, force_stamps=state.force_stamps or None)
         p3 = perf()
         if result.stop:
-            raise SafeStop(f"safety_{result.reason}")
+            raise SafeStop(f"safety_{result.reason}" + (f": {result.detail}" if result.detail else ""))
         self.backend.send_joint_velocities(self.layout.to_arm_velocities(result.command))
         rep.ticks += 1
         if new_action is not None:
@@ -259,7 +271,7 @@ class ControlLoop:
         rep.compute_s.append(perf() - c0)
         if self.log is not None:
             self.log.record(now - t0, k, result.command, proposal, q_cmd, state.extras,
-                            result.refused, result.reason, new_action)
+                            result.refused, result.reason, new_action, force=state.force)
         return True
 
     def run(self, max_ticks: int | None = None) -> LoopReport:
@@ -272,8 +284,10 @@ class ControlLoop:
         period, clock = self.period, self.clock
         t0 = clock()
         k = streak = 0
-        self._last_stamp: float | None = None
-        self._last_change = t0
+        self._last_stamps: dict[str, tuple[float, float]] = {}  # arm ("" = the whole state) -> (stamp, seen at)
+        watchdog = self.safety.force_watchdog
+        if watchdog is not None:
+            watchdog.peak_n.clear()  # this run's peaks
         try:
             rep.end_reason = "max_ticks"
             while max_ticks is None or rep.ticks < max_ticks:
@@ -307,4 +321,5 @@ class ControlLoop:
             raise
         finally:
             rep.safety_counts = dict(self.safety.counts)
+            rep.force_peak_n = dict(watchdog.peak_n) if watchdog is not None else {}
         return rep

@@ -299,6 +299,9 @@ class Manifest:
     :param arms: arm name -> ``{"joints": [...]}``, the full joint list of each commanded arm.
     :param versions: library versions at export time.
     :param extra: free-form metadata (env id, delta the policy was fine-tuned for, ...).
+    :param force_limit_n: the force limit (N) the controller enforces by default (optional; ``null`` or absent:
+        none). ``sb3-aen export`` writes the one the team was trained or fine-tuned with; ``deploy
+        --force-limit`` overrides it (:mod:`sb3_aen.deploy.force`).
     """
 
     policies: tuple[PolicyEntry, ...]
@@ -306,6 +309,7 @@ class Manifest:
     arms: dict[str, dict[str, Any]] = field(default_factory=dict)
     versions: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    force_limit_n: float | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -315,6 +319,8 @@ class Manifest:
         if not self.policies:
             raise ManifestError("manifest: no policies")
         _positive_number(self.policy_rate_hz, "manifest.policy_rate_hz")
+        if self.force_limit_n is not None:
+            _positive_number(self.force_limit_n, "manifest.force_limit_n")
         names = [p.name for p in self.policies]
         if len(set(names)) != len(names):
             raise ManifestError(f"manifest.policies: duplicate names {names}")
@@ -348,7 +354,7 @@ class Manifest:
                 for arm, spec in self.arms.items() if "q_min" in spec and "q_max" in spec}
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "format": FORMAT,
             "schema_version": SCHEMA_VERSION,
             "policy_rate_hz": float(self.policy_rate_hz),
@@ -357,6 +363,9 @@ class Manifest:
             "versions": self.versions,
             "extra": self.extra,
         }
+        if self.force_limit_n is not None:  # optional: exports without one stay as they were
+            out["force_limit_n"] = float(self.force_limit_n)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Manifest:
@@ -391,6 +400,8 @@ class Manifest:
             arms={str(k): dict(v) for k, v in arms.items()},
             versions=dict(_mapping(data.get("versions", {}), "manifest.versions")),
             extra=dict(_mapping(data.get("extra", {}), "manifest.extra")),
+            force_limit_n=(None if data.get("force_limit_n") is None
+                           else _positive_number(data["force_limit_n"], "manifest.force_limit_n")),
         )
 
     def write(self, folder: str | Path) -> Path:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.deploy.force import ForceCalibrationError, RestForce
 from sb3_aen.deploy.kinematics import (
     DEFAULT_GAP_DELTA,
     UR5E_Q_MAX,
@@ -31,6 +32,7 @@ from sb3_aen.deploy.kinematics import (
     Calibration,
     PotEstimator,
     shared_vector,
+    ur5e_fk,
 )
 from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
 
@@ -50,6 +52,12 @@ class RobotState:
     :param ok: False if the backend knows the reading is unusable (disconnected, protective stop...).
     :param reason: why it is not ok.
     :param done: the episode is over (simulation only): the controller ends the run normally.
+    :param arm_stamps: arm name -> when that arm's reading was taken, on *its own* clock (s). Two robot
+        controllers keep two clocks, so the loop judges each arm's staleness against that arm's previous
+        stamp; without them it judges ``timestamp``.
+    :param force: arm name -> measured force at the gripper (N), for the force watchdog
+        (:mod:`sb3_aen.deploy.force`); empty when the backend measures none.
+    :param force_stamps: arm name -> when each force was measured (s, the arm's clock).
     """
 
     timestamp: float
@@ -58,6 +66,9 @@ class RobotState:
     ok: bool = True
     reason: str = ""
     done: bool = False
+    arm_stamps: dict[str, float] = field(default_factory=dict)
+    force: dict[str, float] = field(default_factory=dict)
+    force_stamps: dict[str, float] = field(default_factory=dict)
 
     def signals(self) -> dict[str, Any]:
         """Name -> value, in the naming of manifest observation fields (``"left.q"``, ``"pot_height"``)."""
@@ -72,10 +83,13 @@ class RobotBackend(abc.ABC):
     :attr arms: arm name -> joint names, in the order :meth:`send_joint_velocities` expects.
     :attr joint_limits: arm name -> (lower, upper) position limits of its joints (rad), or ``None`` when
         the backend knows none. The control loop checks every measured joint against them each tick.
+    :attr measures_force: the states carry a force per arm (``RobotState.force``), so a force limit can be
+        enforced; a controller with a force limit refuses a backend without.
     """
 
     arms: dict[str, tuple[str, ...]]
     joint_limits: JointLimits | None = None
+    measures_force: bool = False
 
     @abc.abstractmethod
     def read_state(self) -> RobotState:
@@ -146,7 +160,8 @@ class SimBackend(RobotBackend):
     The environment (``sb3_aen.envs.two_arm_lift.parallel_env``) is imported here, not at module import,
     so the controller stays importable without MuJoCo/robosuite. Each :meth:`send_joint_velocities`
     steps the physics by one control period; the backend's :attr:`clock` is simulated time, so a replay
-    runs as fast as the physics allows unless the loop is asked to pace it in real time.
+    runs as fast as the physics allows unless the loop is asked to pace it in real time. Each state
+    carries the force of each gripper on its pot handle (``RobotState.force``, N), for the force watchdog.
 
     :param control_freq: environment control frequency (Hz), the controller's tick rate.
     :param horizon: episode length in control ticks (200 policy steps at 4 Hz = 1000 ticks at 20 Hz).
@@ -182,6 +197,9 @@ class SimBackend(RobotBackend):
         self.dt = 1.0 / float(control_freq)
         self._ticks = 0
         self.clock = lambda: self._ticks * self.dt
+        # The gripper-on-handle contact force the training env's force_limit checks (newtons, per arm).
+        self._handle_forces = getattr(env, "handle_forces", None)
+        self.measures_force = self._handle_forces is not None
         obs, infos = env.reset(seed=seed)
         self._update(obs, infos, done=False)
 
@@ -193,6 +211,10 @@ class SimBackend(RobotBackend):
                 extras[key] = float(info[key])
         q = {a: np.asarray(obs[a], dtype=np.float64)[: len(UR_JOINTS)].copy() for a in self.agents}
         state = RobotState(timestamp=self.clock(), q=q, extras=extras, done=done)
+        if self._handle_forces is not None:
+            norms = np.linalg.norm(self._handle_forces.read(), axis=1)
+            state.force = {a: float(norms[i]) for i, a in enumerate(self.agents)}
+            state.force_stamps = {a: state.timestamp for a in self.agents}
         if getattr(self.env, "shared_observation_space", None) is not None:
             # Policies trained with shared features read them as the "shared" observation field.
             state.extras["shared"] = np.asarray(self.env.shared_observation(), dtype=np.float64)  # type: ignore[assignment]
@@ -264,6 +286,11 @@ class URBackend(RobotBackend):
         "gap")`` for the shipped teams); needs ``calibration``.
     :param gap_delta: the delta ``gap`` is measured in (the one the policy was trained with, 0.02 m).
     :param joint_limits: arm name -> (lower, upper) limits (rad); default the UR5e's for every arm.
+    :param force_sensing: read each arm's flange force (``getActualTCPForce()``) every tick into
+        ``RobotState.force``, compensated by a rest reading taken when the backend connects
+        (:meth:`calibrate_force`; the arms must be at rest, holding the part): needed for a force limit.
+    :param force_samples: rest readings averaged by that calibration.
+    :param sleep: pause between those readings (s -> None); default ``time.sleep``.
     :param base_in_world: older alternative to ``calibration``: arm name -> 4x4 base pose; the gripper
         distance is then taken from ``getActualTCPPose()`` (the TCP configured on the robot).
     :param control_factory: ``host -> control interface``; default ``rtde_control.RTDEControlInterface``.
@@ -283,6 +310,9 @@ class URBackend(RobotBackend):
         shared_features: Sequence[str] = (),
         gap_delta: float = DEFAULT_GAP_DELTA,
         joint_limits: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+        force_sensing: bool = False,
+        force_samples: int = 25,
+        sleep: Callable[[float], None] | None = None,
     ) -> None:
         if not hosts:
             raise ValueError("URBackend needs at least one arm: hosts={'left': '192.168.1.10', ...}")
@@ -320,6 +350,65 @@ class URBackend(RobotBackend):
         self.receive = {arm: make_r(host) for arm, host in hosts.items()}
         self.control = {arm: make_c(host) for arm, host in hosts.items()}
         self._d0: float | None = None
+        self.rest_force: dict[str, RestForce] = {}
+        self.measures_force = bool(force_sensing)
+        if self.measures_force:
+            try:
+                self.calibrate_force(force_samples, sleep or time.sleep)
+            except BaseException:
+                self.close()  # nothing was commanded; do not leave the connections open
+                raise
+
+    def calibrate_force(self, samples: int = 25, sleep: Callable[[float], None] = time.sleep,
+                        interval_s: float = 0.01) -> dict[str, RestForce]:
+        """Take each arm's rest force (``samples`` readings ``interval_s`` apart; 25 x 10 ms by default).
+
+        Call it with the arms at rest at the grasped start, before the first command: what the sensor reads
+        then (the part's weight share, a residual payload, the sensor's bias) is subtracted from every later
+        reading (:class:`~sb3_aen.deploy.force.RestForce`). Raises ``ForceCalibrationError`` if an arm moves
+        (``getActualQd`` above 0.01 rad/s) or reports no usable force meanwhile.
+        """
+        if not (isinstance(samples, int) and samples >= 1):
+            raise ValueError(f"force calibration needs a positive number of samples, got {samples!r}")
+        readings: dict[str, list[np.ndarray]] = {arm: [] for arm in self.receive}
+        for k in range(samples):
+            for arm, r in self.receive.items():
+                if hasattr(r, "getActualQd"):
+                    qd = np.asarray(r.getActualQd(), dtype=np.float64)
+                    if qd.size and np.max(np.abs(qd)) > 0.01:
+                        raise ForceCalibrationError(f"{arm}: the arm moves ({np.max(np.abs(qd)):.3f} rad/s) during the force "
+                                           "calibration; it must be at rest, holding the part")
+                f = self._read_force_vector(r)
+                if not np.all(np.isfinite(f)):
+                    raise ForceCalibrationError(f"{arm}: getActualTCPForce gave no usable reading during the "
+                                                "force calibration")
+                readings[arm].append(f)
+            if k + 1 < samples:
+                sleep(interval_s)
+        for arm, r in self.receive.items():
+            q = np.asarray(r.getActualQ(), dtype=np.float64)
+            if q.shape != (len(UR_JOINTS),) or not np.all(np.isfinite(q)):
+                raise ForceCalibrationError(f"{arm}: no usable joint angles for the force calibration's tool orientation")
+            self.rest_force[arm] = RestForce.from_samples(readings[arm], ur5e_fk(q)[:3, :3])
+        return dict(self.rest_force)
+
+    @staticmethod
+    def _read_force_vector(r: Any) -> np.ndarray:
+        """The force part (Fx, Fy, Fz; N, base frame) of ``getActualTCPForce()``; NaN when unusable."""
+        try:
+            raw = np.asarray(r.getActualTCPForce(), dtype=np.float64).reshape(-1)
+        except Exception:  # a dropped connection raises from ur_rtde: a NaN force stops the loop
+            return np.full(3, np.nan)
+        return raw[:3].copy() if raw.shape == (6,) else np.full(3, np.nan)
+
+    def _read_force(self, arm: str, r: Any, q: np.ndarray) -> float:
+        f = self._read_force_vector(r)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(q))):
+            return math.nan
+        rest = self.rest_force.get(arm)
+        if rest is None:
+            return math.nan  # never calibrated: the watchdog stops rather than trust an uncompensated reading
+        return float(np.linalg.norm(rest.external(f, ur5e_fk(q)[:3, :3])))
 
     def _gripper_dev(self) -> dict[str, float]:
         if len(self.base_in_world) != 2:
@@ -356,16 +445,23 @@ class URBackend(RobotBackend):
         except (TypeError, ValueError):
             return math.nan  # the loop treats a non-finite timestamp as stale
 
+    @staticmethod
+    def _check_receive(arm: str, r: Any, problems: list[str]) -> None:
+        if hasattr(r, "isConnected") and not r.isConnected():
+            problems.append(f"{arm}: receive interface disconnected")
+        for flag in ("isProtectiveStopped", "isEmergencyStopped"):
+            if hasattr(r, flag) and getattr(r, flag)():
+                problems.append(f"{arm}: {flag[2:]}")
+
     def read_state(self) -> RobotState:
-        q, stamps, problems = {}, [], []
+        q, stamps, problems = {}, {}, []
+        force: dict[str, float] = {}
         for arm, r in self.receive.items():
-            if hasattr(r, "isConnected") and not r.isConnected():
-                problems.append(f"{arm}: receive interface disconnected")
-            for flag in ("isProtectiveStopped", "isEmergencyStopped"):
-                if hasattr(r, flag) and getattr(r, flag)():
-                    problems.append(f"{arm}: {flag[2:]}")
+            self._check_receive(arm, r, problems)
             q[arm] = self._read_q(arm, r, problems)
-            stamps.append(self._read_stamp(r))
+            stamps[arm] = self._read_stamp(r)
+            if self.measures_force:
+                force[arm] = self._read_force(arm, r, q[arm])
         for arm, c in self.control.items():
             if hasattr(c, "isConnected") and not c.isConnected():
                 problems.append(f"{arm}: control interface disconnected")
@@ -377,9 +473,12 @@ class URBackend(RobotBackend):
                     extras["shared"] = shared_vector(extras, self.shared_features)
             else:
                 extras.update(self._gripper_dev())
-        # The oldest arm's timestamp: the state is only as fresh as its stalest part (NaN if any is NaN).
-        stamp = math.nan if any(not math.isfinite(t) for t in stamps) else min(stamps)
-        return RobotState(timestamp=stamp, q=q, extras=extras, ok=not problems, reason="; ".join(problems))
+        # Each arm's own clock: the loop judges each arm's staleness against its own previous stamp (a min() over
+        # two controllers' clocks hides a frozen arm whose clock runs ahead). ``timestamp`` stays for logs.
+        values = list(stamps.values())
+        stamp = math.nan if any(not math.isfinite(t) for t in values) else min(values)
+        return RobotState(timestamp=stamp, q=q, extras=extras, ok=not problems, reason="; ".join(problems),
+                          arm_stamps=dict(stamps), force=force, force_stamps=dict(stamps) if force else {})
 
     def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
         for arm, c in self.control.items():

@@ -38,6 +38,7 @@ class RunLog:
         refused: bool,
         reason: str,
         new_action: np.ndarray | None,
+        force: Mapping[str, float] | None = None,
     ) -> None:
         row: dict[str, Any] = {"t": t, "tick": tick, "refused": int(bool(refused)), "reason": reason,
                                "policy_step": int(new_action is not None)}
@@ -47,6 +48,8 @@ class RunLog:
             row[f"q.{name}"] = float(qq)
         for key in EXTRAS:
             row[key] = float(extras.get(key, math.nan))
+        for arm, value in (force or {}).items():
+            row[f"force.{arm}"] = float(value)  # N, what the force watchdog judged
         self.rows.append(row)
 
     def event(self, t: float, tick: int, kind: str, detail: str) -> None:

@@ -6,9 +6,11 @@ that may be sent, or a request to stop. In order:
 1. **Non-finite** (NaN/inf anywhere): stop. Nothing sensible can be sent.
 2. **Gripper-distance margin**: if the state reports ``gripper_dist_dev`` (``|d_t - d_0|``, metres)
    above ``gripper_delta`` (the training ``delta``, 0.02 / 0.015 / 0.01 m), stop.
-3. **Joint-position limits, hard**: a measured angle outside ``[q_min, q_max]`` stops the robot.
-4. **Velocity limit**: each joint is clipped to ``+-max_velocity`` (counted as ``velocity_clipped``).
-5. **Change limit** (the paper's acceleration filter): if any joint's command differs from the command
+3. **Force limit** (``force_limit``, N; off by default): a measured force above it, a non-finite or a
+   missing reading, or one not refreshed for ``max_force_age_s``, stops (:mod:`sb3_aen.deploy.force`).
+4. **Joint-position limits, hard**: a measured angle outside ``[q_min, q_max]`` stops the robot.
+5. **Velocity limit**: each joint is clipped to ``+-max_velocity`` (counted as ``velocity_clipped``).
+6. **Change limit** (the paper's acceleration filter): if any joint's command differs from the command
    last sent by more than ``max_delta`` (rad/s per tick, i.e. an acceleration of
    ``max_delta * control_rate``), the command is *refused* (counted as ``delta_refused``) and, by
    ``delta_mode``:
@@ -19,7 +21,7 @@ that may be sent, or a request to stop. In order:
    - ``"ramp"``: the last sent command moves toward the proposal by at most ``max_delta`` per joint,
      so the arm still follows, at the allowed acceleration;
    - ``"off"``: nothing is refused, exceedances are only counted (``delta_exceeded``), for comparisons.
-6. **Joint-position limits, soft**: a joint that would cross a limit within the next tick
+7. **Joint-position limits, soft**: a joint that would cross a limit within the next tick
    (``q + u * dt``) has its velocity moved toward zero by at most ``max_delta`` (counted as
    ``position_limited``), so it decelerates within the change limit instead of jumping to zero.
 
@@ -33,9 +35,12 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from sb3_aen.deploy.force import DEFAULT_MAX_FORCE_AGE_S, ForceWatchdog, validate_force_limit_n
 
 DELTA_MODES = ("hold", "ramp", "off")
 DELTA_TOL = 1e-12
@@ -57,6 +62,9 @@ class SafetyLimits:
     :param q_min: lower joint-position limits (rad) of the commanded joints, or ``None``.
     :param q_max: upper joint-position limits (rad), or ``None``.
     :param gripper_delta: stop when ``gripper_dist_dev`` exceeds this (m), or ``None`` to ignore.
+    :param force_limit: stop when an arm's measured force exceeds this (N), or ``None`` (default) for no force
+        limit; the backend must then report forces (:mod:`sb3_aen.deploy.force`).
+    :param max_force_age_s: a force reading not refreshed for this long (s) stops the robot.
     """
 
     max_velocity: float | np.ndarray = 0.04
@@ -66,6 +74,8 @@ class SafetyLimits:
     q_min: np.ndarray | None = None
     q_max: np.ndarray | None = None
     gripper_delta: float | None = 0.02
+    force_limit: float | None = None
+    max_force_age_s: float = DEFAULT_MAX_FORCE_AGE_S
 
     def __post_init__(self) -> None:
         if self.delta_mode not in DELTA_MODES:
@@ -82,6 +92,10 @@ class SafetyLimits:
             raise ValueError("q_min must be below q_max for every joint")
         if self.gripper_delta is not None and not (math.isfinite(self.gripper_delta) and self.gripper_delta > 0):
             raise ValueError(f"gripper_delta must be positive, got {self.gripper_delta!r}")
+        validate_force_limit_n(self.force_limit, "force_limit")
+        if not (isinstance(self.max_force_age_s, (int, float)) and math.isfinite(self.max_force_age_s)
+                and self.max_force_age_s > 0):
+            raise ValueError(f"max_force_age_s must be a positive number of seconds, got {self.max_force_age_s!r}")
 
 
 @dataclass
@@ -92,12 +106,14 @@ class SafetyResult:
     :param refused: the proposal was refused by the change limit this tick.
     :param stop: the robot must be stopped; ``reason`` says why.
     :param reason: short machine-readable reason (``"delta"``, ``"nonfinite"``, ``"gripper_margin"``...).
+    :param detail: for a force stop, which arm and what it measured.
     """
 
     command: np.ndarray
     refused: bool = False
     stop: bool = False
     reason: str = ""
+    detail: str = ""
     notes: list[str] = field(default_factory=list)
 
 
@@ -121,21 +137,25 @@ class SafetyFilter:
         else:
             self._qmin = self._qmax = None
         self.counts: Counter[str] = Counter()
+        self.force_watchdog = (ForceWatchdog(self.limits.force_limit, self.dt, self.limits.max_force_age_s)
+                               if self.limits.force_limit is not None else None)
         self.reset()
 
     def reset(self) -> None:
         """Start from rest: the reference for the change limit is zero velocity."""
         self.last_sent = np.zeros(self.size)
         self.refusal_streak = 0
+        if self.force_watchdog is not None:
+            self.force_watchdog.reset()
 
     def notify_stopped(self) -> None:
         """The robot was stopped (by this filter or the loop): it is at rest now."""
         self.reset()
 
-    def _stop(self, reason: str) -> SafetyResult:
+    def _stop(self, reason: str, detail: str = "") -> SafetyResult:
         self.counts[f"stop_{reason}"] += 1
         self.notify_stopped()
-        return SafetyResult(command=np.zeros(self.size), stop=True, reason=reason)
+        return SafetyResult(command=np.zeros(self.size), stop=True, reason=reason, detail=detail)
 
     def _hard_stop(self, u: np.ndarray, q: np.ndarray | None, gripper_dist_dev: float | None) -> str:
         """The reason to stop now, or ``""``."""
@@ -190,12 +210,16 @@ class SafetyFilter:
         proposal: np.ndarray,
         q: np.ndarray | None = None,
         gripper_dist_dev: float | None = None,
+        force: Mapping[str, float] | None = None,
+        force_stamps: Mapping[str, float] | None = None,
     ) -> SafetyResult:
         """Decide what to send this tick.
 
         :param proposal: the command the interpolator wants to send (rad/s per commanded joint).
         :param q: measured positions of the commanded joints (rad), for the position limits.
         :param gripper_dist_dev: measured ``|d_t - d_0|`` (m), for the gripper margin.
+        :param force: arm -> measured force (N), for the force limit.
+        :param force_stamps: arm -> when each force was measured (s, the arm's clock), for its age.
         """
         u = np.asarray(proposal, dtype=np.float64).reshape(-1)
         if u.shape != (self.size,):
@@ -206,6 +230,10 @@ class SafetyFilter:
         reason = self._hard_stop(u, q, gripper_dist_dev)
         if reason:
             return self._stop(reason)
+        if self.force_watchdog is not None:
+            reason, detail = self.force_watchdog.check(force, force_stamps)
+            if reason:
+                return self._stop(reason, detail)
 
         result = SafetyResult(command=u)
         clipped = np.clip(u, -self._vmax, self._vmax)
