@@ -80,7 +80,7 @@ def test_export_single_zip_generic_fields(zips, tmp_path):
         (["deploy", "{tmp}", "--sim", "--scripted"], "either an export folder or --scripted"),
         (["deploy", "--ur", "left=1.2.3.4", "--scripted"], "only in the simulator"),
         (["deploy", "--sim", "--scripted", "--policy-steps", "0"], "--policy-steps must be positive"),
-        (["deploy", "--sim", "--scripted", "--max-delta", "-1"], "max_delta must be positive"),
+        (["deploy", "--sim", "--scripted", "--max-delta", "-1"], "--max-delta must be a positive, finite number of rad/s"),
         (["deploy", "--sim", "--scripted", "--rate", "18"], "not a whole multiple"),
     ],
 )

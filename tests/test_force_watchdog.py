@@ -164,7 +164,7 @@ def test_force_calibration_refuses_a_moving_arm_and_closes():
     arms["10.0.0.1"].qd_reading = np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0])
     from sb3_aen.deploy import URBackend
 
-    with pytest.raises(ForceCalibrationError, match="left: the arm moves .* during the force calibration"):
+    with pytest.raises(ForceCalibrationError, match=r"left: the arm moves .* during the force calibration"):
         URBackend(HOSTS, control_factory=f, receive_factory=f, force_sensing=True, sleep=lambda s: None)
     assert speedj_count(calls) == 0 and any(c[1] == "disconnect" for c in calls)
 
@@ -282,7 +282,7 @@ def test_manifest_force_limit_round_trips_and_is_validated(team_export):  # noqa
     assert Manifest.from_dict(data).force_limit_n == 25.0
     for bad in (0, -5, "30", True, float("inf")):
         data["force_limit_n"] = bad
-        with pytest.raises(ManifestError, match="manifest.force_limit_n: expected a positive finite number"):
+        with pytest.raises(ManifestError, match=r"manifest\.force_limit_n: expected a positive finite number"):
             Manifest.from_dict(data)
     data["force_limit_n"] = None
     assert Manifest.from_dict(data).force_limit_n is None

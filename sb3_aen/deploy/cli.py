@@ -177,8 +177,11 @@ def add_deploy_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-interp", action="store_true", help="zero-order hold instead of linear interpolation")
     p.add_argument("--compare", action="store_true", help="(--sim) also replay with zero-order hold and plot both")
     p.add_argument("--policy-steps", type=int, default=200, help="(--sim) episode length in policy steps (default 200)")
-    p.add_argument("--max-velocity", type=float, default=0.04, help="joint velocity limit, rad/s (default 0.04)")
-    p.add_argument("--max-delta", type=float, default=0.02, help="largest command change per tick, rad/s (default 0.02)")
+    p.add_argument("--max-velocity", type=float, default=None,
+                   help="joint velocity limit, rad/s (default: the manifest's action bound, 0.04 for the shipped teams; "
+                        "never above it)")
+    p.add_argument("--max-delta", type=float, default=None,
+                   help="largest command change per tick, rad/s (default 0.02, or the action bound if lower; never above it)")
     p.add_argument("--delta-mode", choices=("hold", "ramp", "off"), default="hold",
                    help="what a refused command becomes: hold (resend the last; paper), ramp (step toward it), off")
     p.add_argument("--gripper-delta", type=_gripper_delta_arg, default=None, metavar="M|off",
@@ -244,8 +247,39 @@ def _gripper_delta(args: argparse.Namespace) -> float | None:
     return None if value == _OFF else float(value)
 
 
+DEFAULT_MAX_VELOCITY = 0.04
+DEFAULT_MAX_DELTA = 0.02
+
+
+def _action_bound(args: argparse.Namespace) -> float | None:
+    """The largest action magnitude the export's manifest allows (rad/s); None for --scripted."""
+    if not getattr(args, "export_dir", None):
+        return None
+    from sb3_aen.deploy.manifest import load_manifest
+
+    manifest = load_manifest(args.export_dir, verify=False)  # verified when the policy loads
+    return max(float(max(abs(p.action_low).max(), abs(p.action_high).max())) for p in manifest.policies)
+
+
+def _bounded(args: argparse.Namespace, name: str, default: float, bound: float | None) -> float:
+    value = getattr(args, name)
+    flag = "--" + name.replace("_", "-")
+    # the manifest's bounds are the action space's float32 values (0.04 is 0.03999999911): compare at that precision
+    above = bound is not None and (value if value is not None else default) > bound * (1 + 1e-6)
+    if value is None:
+        return bound if above else default
+    if not (math.isfinite(value) and value > 0):
+        raise CliError(f"{flag} must be a positive, finite number of rad/s, got {value}")
+    if above:
+        raise CliError(f"{flag} {value:g} rad/s is above the manifest's action bound {bound:g} rad/s: the controller "
+                       "never sends more than the policy was trained to command")
+    return float(value)
+
+
 def _limits(args: argparse.Namespace) -> Any:
-    return SafetyLimits(max_velocity=args.max_velocity, max_delta=args.max_delta, delta_mode=args.delta_mode,
+    bound = _action_bound(args)
+    return SafetyLimits(max_velocity=_bounded(args, "max_velocity", DEFAULT_MAX_VELOCITY, bound),
+                        max_delta=_bounded(args, "max_delta", DEFAULT_MAX_DELTA, bound), delta_mode=args.delta_mode,
                         gripper_delta=_gripper_delta(args), force_limit=_force_limit(args))
 
 

@@ -15,7 +15,7 @@ Safe stop (``backend.stop()``: zero velocity, ``speedStop`` on a UR) happens on:
   the wrong size or NaN/inf;
 - a measured joint outside the arm's joint limits (``joint_limits``: the manifest's, else the
   backend's), checked on every joint of every arm, commanded or not;
-- a non-finite policy output;
+- a non-finite policy output, or one of another width than the manifest says (checked on every call);
 - a stop requested by the safety filter (gripper margin, force limit, joint limit, refusal streak,
   non-finite command);
 - the missed-deadline streak;
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from sb3_aen.deploy.interpolator import Interpolator
-from sb3_aen.deploy.policy import CommandLayout
+from sb3_aen.deploy.policy import CommandLayout, PolicyOutputError
 from sb3_aen.deploy.robots import RobotBackend, RobotState
 from sb3_aen.deploy.runlog import RunLog
 from sb3_aen.deploy.safety import SafetyFilter
@@ -247,7 +247,13 @@ class ControlLoop:
         p0 = perf()
         new_action = None
         if self.interpolator.needs_action:
-            new_action = np.asarray(self.policy(state.signals()), dtype=np.float64)
+            try:
+                new_action = np.asarray(self.policy(state.signals()), dtype=np.float64)
+            except PolicyOutputError as exc:
+                raise SafeStop(f"policy_bad_output: {exc}") from None
+            if new_action.shape != (self.layout.size,):
+                raise SafeStop(f"policy_bad_output: the policy returned {new_action.size} values for the "
+                               f"{self.layout.size} commanded joints")
             rep.policy_calls += 1
             if not np.all(np.isfinite(new_action)):
                 raise SafeStop("policy_nonfinite")

@@ -24,6 +24,10 @@ INPUT_NAME = "obs"
 OUTPUT_NAME = "action"
 
 
+class PolicyOutputError(ValueError):
+    """A graph returned an output of another shape than its manifest entry's action (checked on every call)."""
+
+
 def make_session(path: str | Path | bytes, threads: int = 1) -> ort.InferenceSession:
     """An onnxruntime CPU session (from a file or the model's bytes) tuned for one tiny MLP per tick.
 
@@ -152,7 +156,14 @@ class OnnxPolicy:
         if self.entry.normalization is not None:
             x = self.entry.normalization.apply(x)
         (a,) = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})
+        if np.shape(a) != (x.shape[0], self.action_dim):
+            raise self._bad_output(a, x.shape[0])
         return a[0] if single else a
+
+    def _bad_output(self, a: Any, batch: int) -> PolicyOutputError:
+        return PolicyOutputError(
+            f"policy '{self.entry.name}' returned an output of shape {_shape(np.shape(a))} for {batch} observation(s); "
+            f"its manifest says [{batch}, {self.action_dim}] (a graph whose output width depends on its input)")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if obs.shape == (self.obs_dim,):
@@ -161,7 +172,12 @@ class OnnxPolicy:
             x[0] = obs
             if self.entry.normalization is not None:
                 x = self.entry.normalization.apply(x)
-            return self.session.run([OUTPUT_NAME], {INPUT_NAME: x})[0][0]
+            a = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+            # checked on every call, not only at load: the load-time probe sees one (zero) observation, and a graph
+            # whose width depends on its input would shift a team's commands onto the partner's joints
+            if a.shape != (1, self.action_dim):
+                raise self._bad_output(a, 1)
+            return a[0]
         return self.predict(obs)
 
 
@@ -226,7 +242,8 @@ class TeamPolicy:
 
     Each policy sees only the signals its manifest names (an AEN-TD3 agent its own and its partner's
     joint angles; it never sees the partner's action), and the outputs are concatenated into one flat
-    command in :attr:`layout` order.
+    command in :attr:`layout` order, clipped to the manifest's action bounds (``low``/``high``): whatever a
+    graph returns, no command leaves the bounds the policy was trained in.
 
     :param folder: export folder written by :func:`sb3_aen.export.export_policy` or ``export_team``.
     :param threads: onnxruntime threads per policy.
@@ -238,8 +255,9 @@ class TeamPolicy:
         self.layout = CommandLayout.from_manifest(self.manifest)
         self.policies = [OnnxPolicy(self.folder / p.onnx, p, threads) for p in self.manifest.policies]
         self.policy_rate_hz = self.manifest.policy_rate_hz
-        self.low = np.concatenate([p.low for p in self.policies]).astype(np.float64)
-        self.high = np.concatenate([p.high for p in self.policies]).astype(np.float64)
+        # the manifest's float64 bounds (the policies' are float32: 0.001 would become 0.0010000000475)
+        self.low = np.concatenate([np.asarray(p.entry.action_low, dtype=np.float64) for p in self.policies])
+        self.high = np.concatenate([np.asarray(p.entry.action_high, dtype=np.float64) for p in self.policies])
 
     @property
     def size(self) -> int:
@@ -247,4 +265,11 @@ class TeamPolicy:
 
     def __call__(self, signals: Mapping[str, Any]) -> np.ndarray:
         """One flat command (rad/s per commanded joint) for the given state signals."""
-        return np.concatenate([p(observation_from_state(p.entry, signals)) for p in self.policies]).astype(np.float64)
+        action = np.concatenate([p(observation_from_state(p.entry, signals)) for p in self.policies]).astype(np.float64)
+        # NaN stays NaN through clip: the loop stops on a non-finite output rather than send a bound
+        return np.clip(action, self.low, self.high)
+
+    @property
+    def max_abs_action(self) -> float:
+        """The largest action magnitude the manifest allows on any joint (rad/s)."""
+        return float(np.max(np.maximum(np.abs(self.low), np.abs(self.high))))
