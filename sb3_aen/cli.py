@@ -234,7 +234,8 @@ def _plot(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.plotting import plot_runs
 
     for path in plot_runs(
-        args.runs, args.out, x=args.x, smooth=args.smooth, trajectories=not args.no_trajectories, scripted=args.scripted
+        args.runs, args.out, x=args.x, smooth=args.smooth, trajectories=not args.no_trajectories, scripted=args.scripted,
+        overwrite=args.overwrite,
     ):
         print(f"written: {path}")
     return 0
@@ -243,9 +244,9 @@ def _plot(args: argparse.Namespace) -> int:
 def _video(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.video import record_run_video
 
-    from sb3_aen.workflows.io import check_output_file
+    from sb3_aen.workflows.io import check_output_file, is_video_file
 
-    check_output_file(args.out, args.overwrite, (".gif", ".mp4"), "video")
+    check_output_file(args.out, args.overwrite, (".gif", ".mp4"), "video", is_video_file)
     info = record_run_video(
         args.run,
         args.out,
@@ -288,7 +289,8 @@ def _seeds(args: argparse.Namespace) -> int:
     )
     print(format_seeds_table(summary))
     print(f"written: {Path(args.out) / ('seeds_' + summary['algo'] + '.json')}")
-    return 0 if summary["complete"] == summary["n"] else 1
+    failed = any(r.get("error") for r in summary["runs"])  # e.g. a seed another process was training
+    return 0 if summary["complete"] == summary["n"] and not failed else 1
 
 
 def _share(args: argparse.Namespace) -> int:
@@ -491,6 +493,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--smooth", type=int, default=20, help="moving-mean window in episodes (default 20)")
     p.add_argument("--no-trajectories", action="store_true", help="skip the pot-height figure (it may need a rollout per run)")
+    p.add_argument("--overwrite", action="store_true", help="replace figures an earlier plot wrote into --out")
     p.add_argument("--scripted", action="store_true", help="add the scripted reference lift to the pot-height figure")
     p.set_defaults(func=_plot)
 

@@ -4,6 +4,7 @@ model and a replay buffer from different saves are refused, and logs never repea
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -91,3 +92,39 @@ def test_team_save_cut_between_its_renames_is_restored(tmp_path):
     notes = ckpt.repair_checkpoint(run, "team")
     assert team.is_dir() and (team / "manifest.json").is_file()
     assert not list(run.glob(".team.*")) and any("restored team/" in n for n in notes)
+
+
+# -- issue 28: best/ as one unit, leftovers of saves cut short ----------------------------------------------------
+def test_best_is_swapped_in_whole_and_a_cut_save_is_undone_on_resume(tmp_path):
+    """Item 4: a kill inside best/'s save leaves the previous best/ whole, never a model beside another manifest."""
+    run, _model = interrupted_single_run(tmp_path)
+    best = run / "best"
+    assert (best / "model.zip").is_file() and (best / "run.json").is_file()
+    before = json.loads((best / "run.json").read_text())["num_timesteps"]
+    assert not list(run.glob(".best.*"))  # the save left nothing beside it
+    # killed mid-save: the new copy is half written (no run.json yet) beside the old best/
+    half = run / ".best.tmp-kill"
+    half.mkdir()
+    (half / "model.zip").write_bytes(b"half a zip")
+    with pytest.warns(RuntimeWarning, match=r"removed \.best\.tmp-kill"):
+        ckpt.prepare_resume(run, "single")
+    assert json.loads((best / "run.json").read_text())["num_timesteps"] == before and not half.exists()
+    # killed between the two renames: no best/, the old one aside, the new one complete
+    shutil.copytree(best, run / ".best.tmp-new")
+    os.rename(best, run / ".best.old-prev")
+    with pytest.warns(RuntimeWarning, match=r"restored best/ from \.best\.tmp-new"):
+        ckpt.prepare_resume(run, "single")
+    assert (best / "run.json").is_file() and not list(run.glob(".best.*"))
+    assert read_run(best).status == "complete"
+
+
+def test_a_kill_during_the_first_save_is_cleaned_before_the_resume_refuses(tmp_path):
+    """Item 6: the first save's temporary files (35 MB on the lift) are removed, then the resume says why it cannot."""
+    run, _model = interrupted_single_run(tmp_path)
+    (run / "model.zip").unlink()
+    (run / ".model.zip.tmp-77.zip").write_bytes(b"x" * 1000)
+    (run / ".replay_buffer.pkl.tmp-77.pkl").write_bytes(b"x" * 1000)
+    (run / "..checkpoint.pending.json.k3j9.tmp.json").write_text("{")  # a kill inside the record's own write
+    with pytest.warns(RuntimeWarning), pytest.raises(RunError, match="model.zip is missing"):
+        resume_run(run, eval_freq=0)
+    assert not list(run.glob(".*tmp*"))

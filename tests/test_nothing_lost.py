@@ -223,3 +223,44 @@ def test_written_files_follow_the_umask_not_mkstemps_0600(tmp_path):
         for path in [root, *root.rglob("*")]:
             mode = stat.S_IMODE(path.stat().st_mode)
             assert mode == (0o755 if path.is_dir() else 0o644), (str(path), oct(mode))
+
+
+def test_a_runs_own_history_a_text_file_and_foreign_folders_are_never_replaced(tmp_path, capsys):
+    """Issue 28 item 5: evaluate --json onto RUN/evaluations.json, video --overwrite onto a text file named .gif,
+    plot --out onto a user's figure, a run folder, an export or a checkout."""
+    from sb3_aen.cli import main
+
+    run = tmp_path / "td3"
+    shutil.copytree(ROOT / "checkpoints" / "td3", run)
+    history = run / "evaluations.json"
+    history.write_text(json.dumps({"evaluations": [{"timesteps": 100, "return": 1.0}]}))
+    before = history.read_bytes()
+    assert main(["evaluate", str(run), "--set", "horizon=2", "--json", str(history), "--overwrite"]) == 2
+    assert "not an earlier evaluation JSON" in capsys.readouterr().err and history.read_bytes() == before
+    text = tmp_path / "notes.gif"
+    text.write_text("my notes, misnamed")
+    assert main(["video", str(run), "--out", str(text), "--overwrite", "--max-steps", "1"]) == 2
+    assert "not an earlier video" in capsys.readouterr().err and text.read_text() == "my notes, misnamed"
+
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    (figures / "learning_curves.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"a user's figure")
+    plot = ["plot", str(run), "--out"]
+    assert main([*plot, str(figures), "--no-trajectories"]) == 2
+    assert "already holds learning_curves.png; pass --overwrite" in capsys.readouterr().err
+    assert (figures / "learning_curves.png").read_bytes().endswith(b"a user's figure")
+    (tmp_path / "fake").mkdir()
+    (tmp_path / "fake" / "learning_curves.png").write_text("not a png")
+    checkout = tmp_path / "checkout"
+    checkout.mkdir()
+    (checkout / "pyproject.toml").write_text("[project]\n")
+    for out, message in ((run, "is a run folder (run.json)"), (checkout, "is a source checkout (pyproject.toml)"),
+                         (tmp_path / "fake", "learning_curves.png is not a PNG figure"),
+                         (text, "is a file; give a folder")):
+        snap = snapshot(out) if out.is_dir() else {"": out.read_bytes()}
+        assert main([*plot, str(out), "--no-trajectories", "--overwrite"]) == 2
+        assert message in capsys.readouterr().err
+        assert (snapshot(out) if out.is_dir() else {"": out.read_bytes()}) == snap
+    trained = train_run("td3", 0, 60, tmp_path / "trained", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+    assert main(["plot", str(trained), "--out", str(figures), "--overwrite"]) == 0  # an earlier figure: replaced
+    assert not (figures / "learning_curves.png").read_bytes().endswith(b"a user's figure")

@@ -386,6 +386,12 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
     run = read_run(tmp_path / "r")
     assert run.status == "interrupted" and run.num_timesteps == 40
+    if algo == "td3":  # issue 28 item 1: the checkpoint holds every step it counts (it used to hold 39 of 40)
+        from sb3_aen.td3 import TD3
+
+        model = TD3.load(run.model_path, device="cpu")
+        model.load_replay_buffer(run.path / "replay_buffer.pkl")
+        assert model.num_timesteps == 40 and model.replay_buffer.size() == 40
     monkeypatch.setattr(training, "_callbacks", real)
     resume_run(tmp_path / "r", eval_freq=0)
     run = read_run(tmp_path / "r")
@@ -393,6 +399,66 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
     assert not (tmp_path / "r" / "replay_buffer.pkl").exists()
     with pytest.raises(RunError, match="complete"):
         resume_run(tmp_path / "r")
+
+
+def _interrupted_at_40_of_80(tmp_path, monkeypatch, algo, folder):
+    from sb3_aen.workflows import training
+    from sb3_aen.workflows.training import TrainingStopped
+
+    real = training._callbacks
+
+    def with_signal(*args, **kwargs):
+        cbs, evaluator = real(*args, **kwargs)
+        return [*cbs, _SignalAt(40, signal.SIGTERM)], evaluator
+
+    monkeypatch.setattr(training, "_callbacks", with_signal)
+    with pytest.raises(TrainingStopped):
+        train_run(algo, 0, 80, folder, eval_freq=0, **COOP)
+    monkeypatch.setattr(training, "_callbacks", real)
+    return folder
+
+
+def _cut_team_save_between_its_renames(run):
+    import shutil
+
+    team = run / "team"
+    shutil.copytree(team, run / ".team.tmp-1")  # the new checkpoint, complete (its manifest is written last)
+    os.rename(team, run / ".team.old-1")  # killed right after the first of the two renames
+
+
+def test_a_team_save_cut_between_its_renames_resumes(tmp_path, monkeypatch):
+    """Issue 28 item 2: `train --resume` repairs the checkpoint before reading it; `seeds --resume` resumes it."""
+    from sb3_aen.workflows.training import resume_run
+
+    run = _interrupted_at_40_of_80(tmp_path, monkeypatch, "aen_td3", tmp_path / "r")
+    _cut_team_save_between_its_renames(run)
+    with pytest.warns(RuntimeWarning, match="restored team/ from .team.tmp-1"):
+        resume_run(run, eval_freq=0)
+    info = read_run(run)
+    assert info.status == "complete" and info.num_timesteps == 80 and info.manifest["resumed_from"] == 40
+    assert not list(run.glob(".team.*"))
+
+    seeds_root = tmp_path / "study"
+    seed = _interrupted_at_40_of_80(tmp_path, monkeypatch, "aen_td3", seeds_root / "aen_td3_seed0")
+    _cut_team_save_between_its_renames(seed)
+    with pytest.warns(RuntimeWarning):
+        summary = run_seeds("aen_td3", "0", seeds_root, jobs=1, timesteps=80, resume=True, eval_freq=0, verbose=0,
+                            **COOP)
+    assert summary["complete"] == 1
+    assert read_run(seed).manifest.get("resumed_from") == 40  # continued, not deleted and retrained
+
+
+def test_seeds_resume_continues_a_killed_run_with_a_valid_checkpoint(tmp_path, monkeypatch):
+    """Issue 28 item 3: status `running` (SIGKILL after the checkpoint was committed) is resumed, not retrained."""
+    seeds_root = tmp_path / "study"
+    seed = _interrupted_at_40_of_80(tmp_path, monkeypatch, "td3", seeds_root / "td3_seed0")
+    manifest = json.loads((seed / "run.json").read_text())
+    manifest["status"] = "running"  # the process died before it could say "interrupted"
+    (seed / "run.json").write_text(json.dumps(manifest))
+    summary = run_seeds("td3", "0", seeds_root, jobs=1, timesteps=80, resume=True, eval_freq=0, verbose=0, **COOP)
+    assert summary["complete"] == 1
+    info = read_run(seed)
+    assert info.manifest.get("resumed_from") == 40 and info.num_timesteps == 80
 
 
 def test_module_constants_are_consistent():

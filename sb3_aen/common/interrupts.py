@@ -83,14 +83,35 @@ class StopRequest:
 
 
 class StopOnRequest(BaseCallback):
-    """Ends SB3's ``learn`` after the current step once ``request`` holds a signal (``_on_step`` returns False)."""
+    """Ends SB3's ``learn`` after the current step once ``request`` holds a signal (``_on_step`` returns False).
+
+    SB3's off-policy loop asks its callbacks *between* counting a step (``num_timesteps``) and storing its
+    transition, so a plain ``return False`` would leave a checkpoint one transition short of its step count.
+    Before stopping, this callback finishes the step's bookkeeping the way the loop would have: the episode
+    info buffer, the replay buffer (``_store_transition``, which also moves ``_last_obs`` on) and the episode
+    counter. The checkpoint then holds every step it counts.
+    """
 
     def __init__(self, request: StopRequest) -> None:
         super().__init__()
         self.request = request
 
     def _on_step(self) -> bool:
-        return not self.request.requested
+        if not self.request.requested:
+            return True
+        self._finish_step()
+        return False
+
+    def _finish_step(self) -> None:
+        loc = self.locals
+        needed = ("replay_buffer", "buffer_actions", "new_obs", "rewards", "dones", "infos")
+        if not all(k in loc for k in needed) or loc["replay_buffer"] is None:
+            return  # not SB3's off-policy rollout (an on-policy learner stores nothing per step here)
+        model = self.model
+        model._update_info_buffer(loc["infos"], loc["dones"])
+        model._store_transition(loc["replay_buffer"], loc["buffer_actions"], loc["new_obs"], loc["rewards"],
+                                loc["dones"], loc["infos"])
+        model._episode_num += int(sum(bool(d) for d in loc["dones"]))
 
 
 def interrupted(request: StopRequest, save: Callable[[], object] | None) -> TrainingInterrupted:

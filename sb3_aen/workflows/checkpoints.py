@@ -35,7 +35,16 @@ from typing import Any
 
 from sb3_aen.common.files import atomic_write
 from sb3_aen.workflows.io import atomic_write_json, read_json
-from sb3_aen.workflows.runs import EPISODES_CSV, EVALUATIONS_CSV, MODEL_ZIP, TEAM_DIR, RunError
+from sb3_aen.workflows.runs import (
+    BEST_DIR,
+    EPISODES_CSV,
+    EVALUATIONS_CSV,
+    MODEL_ZIP,
+    RUN_MANIFEST,
+    SNAPSHOTS_DIR,
+    TEAM_DIR,
+    RunError,
+)
 
 REPLAY_BUFFER = "replay_buffer.pkl"
 CHECKPOINT_JSON = "checkpoint.json"
@@ -83,8 +92,17 @@ def _complete(run_dir: Path, record: dict[str, Any]) -> None:
 
 def repair_checkpoint(run_dir: Path, kind: str) -> list[str]:
     """Bring ``run_dir``'s checkpoint to a consistent state before a resume; returns what was done (or
-    raises :class:`RunError` when the files on disk do not belong together)."""
-    return _repair_team(run_dir) if kind == "team" else _repair_single(run_dir)
+    raises :class:`RunError` when the files on disk do not belong together). ``best/`` and the snapshots are
+    swapped in as whole folders too: a save of one cut short is completed or discarded the same way."""
+    notes = _repair_swapped(run_dir, TEAM_DIR, TEAM_MANIFEST) if kind == "team" else _repair_single(run_dir)
+    notes += _repair_swapped(run_dir, BEST_DIR, RUN_MANIFEST)
+    snapshots = run_dir / SNAPSHOTS_DIR
+    if snapshots.is_dir():
+        names = {p.name.split(".")[1] for p in snapshots.glob(".*.tmp-*")} | \
+                {p.name.split(".")[1] for p in snapshots.glob(".*.old-*")}
+        for name in sorted(names):
+            notes += [f"{SNAPSHOTS_DIR}/: {n}" for n in _repair_swapped(snapshots, name, RUN_MANIFEST)]
+    return notes
 
 
 def _repair_single(run_dir: Path) -> list[str]:
@@ -98,7 +116,10 @@ def _repair_single(run_dir: Path) -> list[str]:
                 raise RunError(f"{tmp}: does not match the interrupted save's record; cannot resume safely")
         _complete(run_dir, record)
         notes.append(f"completed a checkpoint save cut short at {record['num_timesteps']} steps")
-    for stray in sorted(run_dir.glob(f".{MODEL_ZIP}.tmp-*")) + sorted(run_dir.glob(f".{REPLAY_BUFFER}.tmp-*")):
+    strays = [*sorted(run_dir.glob(f".{MODEL_ZIP}.tmp-*")), *sorted(run_dir.glob(f".{REPLAY_BUFFER}.tmp-*")),
+              # atomic_write_json's own temporary files of the two records, left by a kill inside that write
+              *sorted(run_dir.glob(f".{PENDING_JSON}.*.tmp.json")), *sorted(run_dir.glob(f".{CHECKPOINT_JSON}.*.tmp.json"))]
+    for stray in strays:
         stray.unlink()
         notes.append(f"removed {stray.name} (a save that never finished; the previous checkpoint stands)")
     record_file = run_dir / CHECKPOINT_JSON
@@ -115,18 +136,21 @@ def _repair_single(run_dir: Path) -> list[str]:
     return notes
 
 
-def _repair_team(run_dir: Path) -> list[str]:
+def _repair_swapped(parent: Path, name: str, marker: str) -> list[str]:
+    """A folder ``parent/name`` written by :func:`~sb3_aen.common.files.replace_folder` (``team/``, ``best/``, a
+    snapshot): if a save was cut between its two renames, move the new copy in when it is complete (``marker``,
+    written last, is there), else the old one; remove the leftovers of saves cut short."""
     notes: list[str] = []
-    team = run_dir / TEAM_DIR
-    tmps = sorted(run_dir.glob(f".{TEAM_DIR}.tmp-*"), key=lambda p: p.stat().st_mtime)
-    olds = sorted(run_dir.glob(f".{TEAM_DIR}.old-*"), key=lambda p: p.stat().st_mtime)
-    if not team.exists():
-        complete = [t for t in tmps if (t / TEAM_MANIFEST).is_file()]
+    folder = parent / name
+    tmps = sorted(parent.glob(f".{name}.tmp-*"), key=lambda p: p.stat().st_mtime)
+    olds = sorted(parent.glob(f".{name}.old-*"), key=lambda p: p.stat().st_mtime)
+    if not folder.exists():
+        complete = [t for t in tmps if (t / marker).is_file()]
         source = complete[-1] if complete else (olds[-1] if olds else None)
         if source is None:
             return notes
-        os.rename(source, team)
-        notes.append(f"restored team/ from {source.name} (a save cut short between its two renames)")
+        os.rename(source, folder)
+        notes.append(f"restored {name}/ from {source.name} (a save cut short between its two renames)")
     for leftover in [*tmps, *olds]:
         if leftover.exists():
             shutil.rmtree(leftover, ignore_errors=True)

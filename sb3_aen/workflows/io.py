@@ -148,9 +148,23 @@ def check_output_file(path: str | os.PathLike, overwrite: bool, suffixes: tuple[
 
 
 def is_evaluation_json(path: str | os.PathLike) -> bool:
-    """An ``sb3-aen evaluate --json`` output (one evaluation, or ``{"evaluations": [...]}``)."""
+    """An ``sb3-aen evaluate --json`` output (one evaluation, or ``{"evaluations": [...]}``), and not a run's own
+    periodic-evaluation history (``RUN/evaluations.json``, the same shape: it is the run's record, never an output)."""
+    path = Path(path)
+    if path.name == "evaluations.json" and (path.parent / "run.json").is_file():
+        return False
     try:
         data = read_json(path)
     except (OSError, ValueError):
         return False
     return isinstance(data, dict) and ("evaluations" in data or {"run", "success", "episodes"} <= set(data))
+
+
+def is_video_file(path: str | os.PathLike) -> bool:
+    """A GIF or MP4 file by its content (``GIF87a``/``GIF89a``, or an ``ftyp`` box), not only by its name."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(12)
+    except OSError:
+        return False
+    return head[:6] in (b"GIF87a", b"GIF89a") or head[4:8] == b"ftyp"

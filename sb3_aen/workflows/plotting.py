@@ -235,6 +235,44 @@ def scripted_heights(backend: str = "mujoco", env_kwargs: Mapping[str, Any] | No
         env.close()
 
 
+#: The figures :func:`plot_runs` writes (``learning_curves_<algo>.png`` too).
+PLOT_NAMES = ("learning_curves.png", "eval_curves.png", "height_trajectories.png")
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == _PNG_MAGIC
+    except OSError:
+        return False
+
+
+def check_plot_folder(out_dir: str | os.PathLike, overwrite: bool) -> Path:
+    """Refuse a destination that is not a folder of figures (``RunError``, one line): a file; a run folder, an
+    export or a team (their own files sit there); a source checkout; a folder whose figures of these names exist
+    (without ``overwrite``) or are not PNG images (never replaced)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise RunError(f"--out {out} is a file; give a folder for the figures")
+    if out.is_dir():
+        marks = {"run.json": "a run folder", "manifest.json": "an export or a team checkpoint",
+                 "pyproject.toml": "a source checkout", ".git": "a source checkout"}
+        for name, what in marks.items():
+            if (out / name).exists():
+                raise RunError(f"--out {out} is {what} ({name}); write the figures into a folder of their own")
+        existing = [p for p in out.iterdir() if p.name in PLOT_NAMES or
+                    (p.name.startswith("learning_curves_") and p.suffix == ".png")]
+        not_png = [p.name for p in existing if not _is_png(p)]
+        if not_png:
+            raise RunError(f"--out {out}: {', '.join(not_png)} is not a PNG figure; it is never replaced. Choose "
+                           "another folder")
+        if existing and not overwrite:
+            raise RunError(f"--out {out} already holds {', '.join(sorted(p.name for p in existing))}; pass --overwrite "
+                           "to replace earlier figures, or choose another folder")
+    return out
+
+
 def plot_runs(
     run_dirs: Sequence[str | os.PathLike],
     out_dir: str | os.PathLike,
@@ -242,14 +280,16 @@ def plot_runs(
     smooth: int = 20,
     trajectories: bool = True,
     scripted: bool = False,
+    overwrite: bool = False,
 ) -> list[Path]:
     """All figures for ``run_dirs`` into ``out_dir``: ``learning_curves.png``, ``learning_curves_<algo>.png`` (for
     an algorithm with several seeds), ``eval_curves.png`` and (two-arm lift runs) ``height_trajectories.png``.
-    Returns the files written."""
+    Returns the files written. ``out_dir`` is a folder of figures (:func:`check_plot_folder`): an earlier
+    figure of the same name is replaced only with ``overwrite``."""
     if not run_dirs:
         raise RunError("give at least one run folder to plot")
     runs = [read_run(p, require_model=False) for p in run_dirs]
-    out = Path(out_dir)
+    out = check_plot_folder(out_dir, overwrite)
     written = [plot_learning_curves(runs, out / "learning_curves.png", x=x, smooth=smooth)]
     for group in group_runs(runs).values():
         if len(group) > 1:

@@ -13,17 +13,23 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import statistics
 import sys
+import threading
+import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.workflows.checkpoints import repair_checkpoint
 from sb3_aen.workflows.config import ConfigError, check_algo, check_backend, check_env
 from sb3_aen.workflows.io import atomic_write_json
+from sb3_aen.workflows.locks import holder, run_lock
 from sb3_aen.workflows.runs import RunError, RunInfo, read_run
 
 
@@ -54,27 +60,37 @@ def seed_dir(out_root: str | os.PathLike, algo: str, seed: int) -> Path:
     return Path(out_root) / f"{algo}_seed{seed}"
 
 
-def _run_state(path: Path) -> str:
-    """``missing``, ``complete``, ``interrupted`` or ``broken``."""
+def _run_state(path: Path, repair: bool = False) -> str:
+    """``missing``, ``complete``, ``interrupted``, ``broken`` or ``busy`` (another live process holds its lock).
+
+    A run with status ``interrupted``, or ``running`` (its process was killed: SIGKILL, a lost node), counts as
+    interrupted when its checkpoint is readable, so ``--resume`` continues it as ``train --resume`` would instead
+    of deleting a valid checkpoint. With ``repair`` (``--resume``) a checkpoint save cut short is repaired first
+    (:func:`~sb3_aen.workflows.checkpoints.repair_checkpoint`): a team save killed between its two renames has
+    no ``team/`` until then.
+    """
     if not path.exists():
         return "missing"
+    if holder(path) is not None:
+        return "busy"  # another live process trains it: neither resumed nor deleted from here
     try:
         run = read_run(path, require_model=False)
     except RunError:
         return "broken"
-    if run.status == "complete":
+    if run.status not in ("complete", "interrupted", "running"):
+        return "broken"
+    if repair and run.status != "complete":
         try:
-            read_run(path)
-            return "complete"
-        except RunError:
+            notes = repair_checkpoint(path, run.kind)
+        except (RunError, OSError, ValueError, KeyError):
             return "broken"
-    if run.status == "interrupted":
-        try:
-            read_run(path)
-            return "interrupted"
-        except RunError:
-            return "broken"
-    return "broken"
+        for note in notes:  # said, as train --resume says its repairs
+            warnings.warn(f"{path}: {note}", RuntimeWarning, stacklevel=3)
+    try:
+        read_run(path)
+    except RunError:
+        return "broken"
+    return "complete" if run.status == "complete" else "interrupted"
 
 
 def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
@@ -85,13 +101,15 @@ def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
     from sb3_aen.workflows.training import remove_partial, resume_run, train_run  # heavy: torch/SB3, worker only
 
     out = Path(kwargs["out_dir"])
+    _TRAINING.set()
     try:
-        if mode == "resume":
-            resume_run(out, eval_freq=kwargs["eval_freq"], eval_episodes=kwargs["eval_episodes"])
-        else:
-            if mode == "restart":
-                remove_partial(out)
-            train_run(**kwargs)
+        with run_lock(out):  # held before a restart deletes the folder: never delete a run another process trains
+            if mode == "resume":
+                resume_run(out, eval_freq=kwargs["eval_freq"], eval_episodes=kwargs["eval_episodes"])
+            else:
+                if mode == "restart":
+                    remove_partial(out)
+                train_run(**kwargs)
         return {"seed": kwargs["seed"], "ok": True}
     except KeyboardInterrupt:
         return {"seed": kwargs["seed"], "ok": False, "error": "interrupted"}
@@ -102,6 +120,32 @@ def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
             "error": f"{type(exc).__name__}: {exc}",
             "traceback": traceback.format_exc(),
         }
+    finally:
+        _TRAINING.clear()
+
+
+#: Set while this worker process trains a seed (read by the parent watch).
+_TRAINING = threading.Event()
+
+
+def _watch_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Pool initializer: a worker dies with its driver instead of training, then idling, forever.
+
+    When the driver is gone (SIGKILL, a closed terminal) the worker is re-parented; the watch then sends the
+    worker one SIGTERM, the stop training already handles (a resumable checkpoint at the next step boundary), and
+    exits the process once no seed is training. Polling ``getppid`` needs no pipe the driver must keep open.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        if _TRAINING.is_set():
+            os.kill(os.getpid(), signal.SIGTERM)
+            while _TRAINING.is_set():
+                time.sleep(poll_s)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="sb3-aen-parent-watch", daemon=True).start()
 
 
 def seed_result(path: Path, seed: int) -> dict[str, Any]:
@@ -199,7 +243,7 @@ def run_seeds(
     cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
     plan: dict[int, str] = {}
     for seed in seeds:
-        state = _run_state(seed_dir(out_root, algo, seed))
+        state = _run_state(seed_dir(out_root, algo, seed), repair=resume)
         if state == "missing":
             plan[seed] = "train"
         elif not resume:
@@ -208,6 +252,8 @@ def run_seeds(
             )
         elif state == "complete":
             continue
+        elif state == "busy":
+            plan[seed] = "busy"
         else:
             plan[seed] = "resume" if state == "interrupted" else "restart"
     common = dict(  # train_run's arguments shared by every seed
@@ -272,8 +318,14 @@ def _run_plan(  # noqa: C901 - run, report each seed, summarize
                 + (f"first noise-free success at {first} steps" if first else "no noise-free success")
             )
 
-    if verbose and len(plan) < len(seeds):
-        print(f"seeds: {len(seeds) - len(plan)} already complete, running {sorted(plan)}")
+    for seed in [s for s, mode in plan.items() if mode == "busy"]:
+        path = seed_dir(out_root, algo, seed)
+        errors[seed] = f"{path} is being trained by {holder(path) or 'another process'}: not run here"
+        if verbose:
+            print(f"seed {seed}: {errors[seed]}", file=sys.stderr)
+    plan = {s: mode for s, mode in plan.items() if mode != "busy"}
+    if verbose and len(plan) + len(errors) < len(seeds):
+        print(f"seeds: {len(seeds) - len(plan) - len(errors)} already complete, running {sorted(plan)}")
     tasks = {seed: dict(algo=algo, seed=seed, out_dir=str(seed_dir(out_root, algo, seed)), **common) for seed in plan}
     if tasks and use_ray:
         from sb3_aen.workflows import cluster  # cycle: cluster imports this module (its Ray tasks run _worker)
@@ -293,15 +345,35 @@ def _run_local(
     finished: Callable[[int, Mapping[str, Any]], None],
     write_summary: Callable[[], Any],
 ) -> None:
-    """Each seed in its own (spawned) process, ``jobs`` at a time; ``finished(seed, result)`` as each one ends."""
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(_worker, tasks[s], plan[s]): s for s in tasks}
+    """Each seed in its own (spawned) process, ``jobs`` at a time; ``finished(seed, result)`` as each one ends.
+
+    A seed is handed to the pool only when a worker is free (the pool would otherwise queue the next ones where a
+    cancel cannot reach them), and none after a stop: Ctrl-C (or a seed ended by a signal) checkpoints the seeds
+    that run and starts no other. Workers watch their driver and stop with it (:func:`_watch_parent`).
+    """
+    queue = list(tasks)
+    workers = min(jobs, len(tasks))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_watch_parent,
+                             initargs=(os.getpid(),)) as pool:
+        pending: dict[Any, int] = {}
+        stopped = False
+
+        def refill() -> None:
+            while queue and not stopped and len(pending) < workers:
+                seed = queue.pop(0)
+                pending[pool.submit(_worker, tasks[seed], plan[seed])] = seed
+
+        refill()
         try:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    finished(pending.pop(fut), fut.result())
+                    result = fut.result()
+                    stopped = stopped or result.get("error") == "interrupted"  # a signal reached the workers
+                    finished(pending.pop(fut), result)
+                refill()
         except KeyboardInterrupt:
+            queue.clear()
             pool.shutdown(wait=True, cancel_futures=True)
             write_summary()
             raise

@@ -25,6 +25,7 @@ from typing import Any
 from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.workflows.config import hyperparams_dir
 from sb3_aen.workflows.io import read_json
+from sb3_aen.workflows.locks import LOCK_NAME
 from sb3_aen.workflows.runs import RUN_MANIFEST, RunError, check_replaceable, read_run, write_manifest
 
 BUFFER_SUFFIX = "replay_buffer.pkl"
@@ -68,8 +69,8 @@ def _copy_one(path: Path, target: Path, checkout: Path) -> None:
     """One file or folder of the run into the shared copy (buffers skipped, paths made portable)."""
     if path.is_dir():
         target.mkdir(parents=True, exist_ok=True)
-    elif path.name.endswith(BUFFER_SUFFIX):
-        return
+    elif path.name.endswith(BUFFER_SUFFIX) or path.name == LOCK_NAME:
+        return  # buffers are large and machine-bound; the lock file is the training process's, not data
     elif path.name.startswith("evaluation") and path.suffix == ".json" and path.name != "evaluations.json":
         return  # `sb3-aen evaluate` output: names the machine's run path, and the copy can re-evaluate itself
     elif path.suffix == ".zip":

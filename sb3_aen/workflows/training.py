@@ -31,6 +31,7 @@ from sb3_aen.workflows.callbacks import (
     TaskMetricsCallback,
     models_of,
 )
+from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.common.interrupts import TrainingInterrupted
 from sb3_aen.version import __version__
 from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
@@ -50,6 +51,7 @@ from sb3_aen.workflows.config import (
 from sb3_aen.workflows.evaluation import evaluate_policy, summarize
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
 from sb3_aen.workflows.learners import LEARNERS, Learner, learner_class
+from sb3_aen.workflows.locks import run_lock
 from sb3_aen.workflows.runs import (
     BEST_DIR,
     CONFIG_JSON,
@@ -164,13 +166,21 @@ def _callbacks(
     snapshot_freq: int = 0,
 ) -> tuple[list[BaseCallback], PeriodicEvalCallback]:
     def save_checkpoint_folder(model: Any, row: Any, folder: Path, **marks: Any) -> None:
-        # a run folder of its own (config + manifest), so evaluate, export, share and finetune take it like any run
-        save_model(model, kind, folder)
-        for name in (CONFIG_JSON, CONFIG_YAML):
-            shutil.copy2(run_dir / name, folder / name)
-        manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in _NOT_OF_BEST}
-        manifest.update(num_timesteps=int(row["timesteps"]), status="complete", final_evaluation=row, **marks)
-        write_manifest(folder, manifest)
+        # a run folder of its own (config + manifest), so evaluate, export, share and finetune take it like any run;
+        # built beside it and swapped in as one unit (a kill mid-save leaves the previous one whole, never a model of
+        # one step count beside a manifest of another); its manifest is written last: the mark of a complete copy
+        tmp = temp_folder(folder)
+        try:
+            save_model(model, kind, tmp)
+            for name in (CONFIG_JSON, CONFIG_YAML):
+                shutil.copy2(run_dir / name, tmp / name)
+            manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in _NOT_OF_BEST}
+            manifest.update(num_timesteps=int(row["timesteps"]), status="complete", final_evaluation=row, **marks)
+            write_manifest(tmp, manifest)
+            replace_folder(tmp, folder)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
 
     def save_best(model: Any, row: Any) -> None:
         # The checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
@@ -609,8 +619,16 @@ def finetune_run(
 
 
 def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq: int = 5000, eval_episodes: int = 1) -> Path:
-    """Continue an interrupted run (status ``interrupted``) to its requested timesteps, with its replay buffer."""
-    run = read_run(run_dir)
+    """Continue an interrupted run (status ``interrupted``, or ``running`` after a kill) to its requested timesteps,
+    with its replay buffer. A checkpoint save that was cut short is repaired first (before the checkpoint is read:
+    a team save killed between its two renames leaves no ``team/`` until then). One process at a time: a run
+    another live process is training is refused (:class:`~sb3_aen.workflows.locks.RunBusy`)."""
+    with run_lock(run_dir):
+        return _resume_run(run_dir, progress_bar, eval_freq, eval_episodes)
+
+
+def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int, eval_episodes: int) -> Path:
+    run = read_run(run_dir, require_model=False)
     if run.status == "complete":
         raise RunError(f"{run.path} is complete ({run.num_timesteps} steps); nothing to resume (fine-tune it instead)")
     if "parent" in run.manifest:
@@ -618,6 +636,7 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
             f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}"
         )
     repairs = prepare_resume(run.path, run.kind)
+    run = read_run(run.path)  # now with its checkpoint
     raw = run.config.get("hyperparams") or {}
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
     learner_cls = LEARNERS[run.kind]
