@@ -125,6 +125,6 @@ def test_a_kill_during_the_first_save_is_cleaned_before_the_resume_refuses(tmp_p
     (run / ".model.zip.tmp-77.zip").write_bytes(b"x" * 1000)
     (run / ".replay_buffer.pkl.tmp-77.pkl").write_bytes(b"x" * 1000)
     (run / "..checkpoint.pending.json.k3j9.tmp.json").write_text("{")  # a kill inside the record's own write
-    with pytest.warns(RuntimeWarning), pytest.raises(RunError, match="model.zip is missing"):
+    with pytest.warns(RuntimeWarning), pytest.raises(RunError, match=r"model\.zip is missing"):
         resume_run(run, eval_freq=0)
     assert not list(run.glob(".*tmp*"))
