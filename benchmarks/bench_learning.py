@@ -364,6 +364,7 @@ def violation_rates(base: Path, finetuned: Path, last: int = 5000) -> list[dict[
     the end of it. The first row is the base run at its own delta (before fine-tuning)."""
     rows = []
     for run_dir, label in ((base, "before (base run)"), (finetuned, "after fine-tuning")):
+        force_limits = _stage_force_limits(run_dir)
         episodes = read_csv(run_dir / "episodes.csv")
         evals = read_csv(run_dir / "evaluations.csv")
         deltas = sorted({float(e["delta"]) for e in episodes}, reverse=True)
@@ -376,6 +377,12 @@ def violation_rates(base: Path, finetuned: Path, last: int = 5000) -> list[dict[
             rows.append(dict(
                 run=label, delta=delta, steps=end, episodes=len(recent),
                 violation_rate=sum(int(e["safety_stop"]) for e in recent) / len(recent),
+                force_limit=force_limits.get(delta),
+                force_stop_rate=(sum(int(float(e["force_stop"])) for e in recent if e.get("force_stop") not in (None, ""))
+                                 / len(recent)),
+                max_peak_handle_force=max((float(e["peak_handle_force"]) for e in recent
+                                           if e.get("peak_handle_force") not in (None, "")), default=None),
+                eval_force_stop=None if not ev or ev.get("force_stop") in (None, "") else bool(int(float(ev["force_stop"]))),
                 mean_length=statistics.fmean(float(e["length"]) for e in recent),
                 eval_safety_stop=None if not ev else bool(int(float(ev["safety_stop"]))),
                 eval_final_height=None if not ev else float(ev["final_height"]),
@@ -384,6 +391,17 @@ def violation_rates(base: Path, finetuned: Path, last: int = 5000) -> list[dict[
                 eval_peak_handle_force=_float_or_none(ev.get("peak_handle_force")),
             ))
     return rows
+
+
+def _stage_force_limits(run_dir: Path) -> dict[float, float | None]:
+    """delta -> the handle-force limit its stage trained with (a fine-tune's ``stages``, else the run's own)."""
+    manifest = json.loads((run_dir / "run.json").read_text())
+    stages = manifest.get("stages") or []
+    if stages:
+        return {float(st["delta"]): st.get("force_limit") for st in stages}
+    config = json.loads((run_dir / "config.json").read_text())
+    env_kwargs = config.get("env_kwargs") or {}
+    return {float(env_kwargs.get("delta", 0.02)): env_kwargs.get("force_limit")}
 
 
 def _float_or_none(value: Any) -> float | None:
@@ -398,17 +416,22 @@ def _mean_of(rows: list[dict[str, Any]], key: str) -> float | None:
 
 def format_violation_table(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| run | delta (m) | at step | training episodes (last 5k steps) | ended by the safety limit | mean length | "
-        "peak handle force, training (mean, N) | noise-free eval: safety stop | final pot height (m) | max tilt (rad) | "
-        "eval peak handle force (N) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | delta (m) | force limit (N) | at step | training episodes (last 5k steps) | ended by the safety limit | "
+        "ended by the force limit | mean length | peak handle force, training (mean / max, N) | noise-free eval: safety "
+        "stop / force stop | final pot height (m) | max tilt (rad) | eval peak handle force (N) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def yes_no(value: bool | None) -> str:
+        return "-" if value is None else ("yes" if value else "no")
+
     for r in rows:
-        stop = r["eval_safety_stop"]
+        limit = r.get("force_limit")
         lines.append(
-            f"| {r['run']} | {r['delta']:g} | {r['steps']} | {r['episodes']} | {r['violation_rate']:.0%} | "
-            f"{r['mean_length']:.0f} | {_f(r.get('peak_handle_force'), '{:.1f}')} | "
-            f"{'-' if stop is None else ('yes' if stop else 'no')} | "
+            f"| {r['run']} | {r['delta']:g} | {'-' if limit is None else f'{limit:g}'} | {r['steps']} | {r['episodes']} | "
+            f"{r['violation_rate']:.0%} | {r.get('force_stop_rate', 0.0):.0%} | {r['mean_length']:.0f} | "
+            f"{_f(r.get('peak_handle_force'), '{:.1f}')} / {_f(r.get('max_peak_handle_force'), '{:.1f}')} | "
+            f"{yes_no(r['eval_safety_stop'])} / {yes_no(r.get('eval_force_stop'))} | "
             f"{_f(r['eval_final_height'])} | {_f(r['eval_max_tilt'])} | {_f(r.get('eval_peak_handle_force'), '{:.1f}')} |"
         )
     return "\n".join(lines)

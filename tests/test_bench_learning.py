@@ -90,7 +90,8 @@ def test_finetune_report_gives_the_violation_rate_per_delta(bench, tmp_path):
 
     small = {"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
     base = train_run("aen_td3", 0, 40, tmp_path / "base", env_kwargs={"horizon": 10}, model_kwargs=small, eval_freq=20)
-    tuned = finetune_run(base, deltas=(0.015, 0.01), timesteps=30, refill_steps=10, eval_freq=15)
+    tuned = finetune_run(base, deltas=(0.015, 0.01), timesteps=30, refill_steps=10, eval_freq=15,
+                         force_limits=(30.0, 20.0))
     bench.main(["--finetune", str(base), str(tuned)])
     rows = bench.violation_rates(base, tuned)
     assert [(r["run"], r["delta"]) for r in rows] == [
@@ -99,7 +100,11 @@ def test_finetune_report_gives_the_violation_rate_per_delta(bench, tmp_path):
         assert r["episodes"] >= 1 and 0.0 <= r["violation_rate"] <= 1.0
     assert rows[0]["steps"] == 40 and rows[-1]["steps"] == 100
     assert rows[-1]["eval_safety_stop"] is not None  # the stage ends with a noise-free evaluation at 0.01
-    assert "| after fine-tuning | 0.01 |" in (tuned / "violation_rates.md").read_text()
+    assert [r["force_limit"] for r in rows] == [None, 30.0, 20.0]
+    for r in rows:
+        assert 0.0 <= r["force_stop_rate"] <= 1.0 and r["max_peak_handle_force"] >= r["peak_handle_force"]
+    assert rows[-1]["eval_force_stop"] is not None
+    assert "| after fine-tuning | 0.01 | 20 |" in (tuned / "violation_rates.md").read_text()
 
 
 def test_compare_draws_settings_side_by_side(bench, tmp_path):
