@@ -254,3 +254,29 @@ def test_the_local_path_does_not_import_ray():
             "print('ray' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"
+
+
+def test_an_unreachable_head_is_refused_at_once_in_one_line(tmp_path, capsys):
+    """Issue 28 item 11: `seeds --ray nosuchhost:6379` used to hang past 120 s printing Ray's retry lines."""
+    import socket
+
+    out = tmp_path / "study"
+    start = time.monotonic()
+    assert cli_main(["seeds", "--algo", "td3", "--seeds", "0", "--env", "cooperative", "--ray", "nosuchhost.invalid:6379",
+                     "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot connect to a Ray cluster: host 'nosuchhost.invalid' does not resolve" in err
+    assert not out.exists() and time.monotonic() - start < cluster.CONNECT_TIMEOUT_S + 30  # no minutes of retries
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(cluster.ConfigError, match=rf"127\.0\.0\.1:{port} .*is `ray start --head` running there"):
+        cluster.check_reachable(f"127.0.0.1:{port}", timeout=2)
+    with pytest.raises(cluster.ConfigError, match="expected HOST:PORT"):
+        cluster.check_reachable("head:port")
+    with socket.socket() as listening:
+        listening.bind(("127.0.0.1", 0))
+        listening.listen()
+        cluster.check_reachable(f"ray://127.0.0.1:{listening.getsockname()[1]}", timeout=2)  # answers: Ray's turn
+    for address in (None, "auto", "local"):
+        cluster.check_reachable(address)

@@ -71,6 +71,7 @@ def ray_session(address: str | None = None) -> Iterator[Any]:
     if ray.is_initialized():
         yield ray
         return
+    check_reachable(address)
     with _sigterm_kept():  # ray.init installs a SIGTERM handler of its own and leaves it after shutdown
         try:
             ray.init(address=address)
@@ -82,6 +83,34 @@ def ray_session(address: str | None = None) -> Iterator[Any]:
             yield ray
         finally:
             ray.shutdown()
+
+
+#: Seconds to wait for a Ray head's port to answer before giving up (ray.init itself retries for minutes).
+CONNECT_TIMEOUT_S = 10.0
+
+
+def check_reachable(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """For a ``host:port`` (or ``ray://host:port``) address, refuse at once (``ConfigError``, one line) when the host
+    does not resolve or its port does not accept a connection within ``timeout`` s: ``ray.init`` would print retry
+    lines for minutes instead. Other addresses (``auto``, ``local``, ``None``) are Ray's to resolve."""
+    if not address or ":" not in address:
+        return
+    target = address.split("://", 1)[1] if "://" in address else address
+    host, _, port_text = target.rpartition(":")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f"--ray {address}: expected HOST:PORT (e.g. head:6379), got {address!r}") from None
+    try:
+        with socket.create_connection((host.strip("[]"), port), timeout=timeout):
+            pass
+    except socket.gaierror as exc:
+        raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster: host {host!r} does not resolve "
+                          f"({exc.strerror or exc})") from None
+    except OSError as exc:
+        why = "no answer within {:g} s".format(timeout) if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster: {host}:{port} {why} (is `ray start "
+                          "--head` running there, and the port open?)") from None
 
 
 @contextmanager
