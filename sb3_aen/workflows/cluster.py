@@ -108,7 +108,7 @@ def check_reachable(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> 
         raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster: host {host!r} does not resolve "
                           f"({exc.strerror or exc})") from None
     except OSError as exc:
-        why = "no answer within {:g} s".format(timeout) if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
         raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster: {host}:{port} {why} (is `ray start "
                           "--head` running there, and the port open?)") from None
 
