@@ -64,6 +64,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0 or float(text) != value:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def _positive_finite(text: str, what: str) -> float:
     """``text`` as a finite number > 0, or argparse's error naming ``what`` (e.g. "delta must be a number of metres")."""
     try:
@@ -422,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="new run folder (default <run>_ft<deltas>)")
     p.add_argument(
         "--refill-steps",
-        type=int,
+        type=_nonnegative_int,
         default=None,
         help="steps collected with the trained policy before gradient steps resume (default: learning_starts)",
     )

@@ -29,6 +29,7 @@ from typing import Any
 from sb3_aen.deploy import robots
 from sb3_aen.deploy.force import ForceCalibrationError
 from sb3_aen.deploy.controller import build_controller, replay_in_sim, sim_env_kwargs_for
+from sb3_aen.deploy.interpolator import tick_ratio
 from sb3_aen.deploy.kinematics import DEFAULT_GAP_DELTA, load_calibration
 from sb3_aen.deploy.manifest import MANIFEST_NAME, ManifestError
 from sb3_aen.deploy.outputs import DeployOutput
@@ -313,6 +314,7 @@ def _check_deploy_args(args: argparse.Namespace) -> None:
 def _sim_runs(args: argparse.Namespace, policy: Any, limits: Any) -> list[Any]:
     if policy != "scripted":
         policy = TeamPolicy(policy)  # load once; validates the manifest before the simulator starts
+        _check_commands_every_arm(policy, ["left", "right"])
     runs = [replay_in_sim(policy, label="20 Hz interpolated" if not args.no_interp else "zero-order hold",
                           control_rate_hz=args.rate, interpolate=not args.no_interp, limits=limits,
                           policy_steps=args.policy_steps, realtime=args.realtime)]
@@ -382,7 +384,7 @@ def _parse_hosts(items: list[str]) -> dict[str, str]:
         hosts[arm] = ip
     by_ip: dict[str, list[str]] = {}
     for arm, ip in hosts.items():
-        by_ip.setdefault(ip.lower(), []).append(arm)
+        by_ip.setdefault(robots.host_key(ip), []).append(arm)
     for ip, arms in by_ip.items():
         if len(arms) > 1:
             raise CliError(f"--ur gives arms {' and '.join(arms)} the same IP {ip}: every arm has its own controller, "
@@ -417,9 +419,19 @@ def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, s
     return {"calibration": calibration, "shared_features": names, "gap_delta": float(delta)}
 
 
+def _check_commands_every_arm(policy: TeamPolicy, arms: list[str]) -> None:
+    idle = sorted(set(arms) - set(policy.layout.arms))
+    if idle:
+        raise CliError(f"{policy.folder}: the export commands {sorted(policy.layout.arms)} but the cell has {sorted(arms)}: "
+                       f"{', '.join(idle)} would be held still while its partner moves the shared part; export the whole "
+                       "team (`sb3-aen export RUN`)")
+
+
 def _deploy_ur(args: argparse.Namespace, policy: Any, limits: Any, output: DeployOutput) -> int:
     hosts = _parse_hosts(args.ur)
     policy = TeamPolicy(policy)  # validated, and its shared features known, before any arm is connected
+    _check_commands_every_arm(policy, list(hosts))
+    tick_ratio(policy.policy_rate_hz, args.rate)  # a --rate that is no multiple of the policy's: refused unconnected
     kwargs = _ur_backend_kwargs(args, policy, hosts)
     if limits.force_limit is not None:
         kwargs["force_sensing"] = True  # the rest reading is taken on connecting, before the first command

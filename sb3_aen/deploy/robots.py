@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import abc
 import importlib
+import ipaddress
 import math
+import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -249,6 +251,20 @@ class SimBackend(RobotBackend):
             close()
 
 
+def host_key(host: str) -> str:
+    """What two host strings are compared by: the IPv4/IPv6 address they denote (``10.0.0.01`` and ``10.0.0.1`` are
+    one controller, as the socket layer reads them), else the lower-cased name."""
+    text = str(host).strip().lower()
+    try:
+        return socket.inet_ntoa(socket.inet_aton(text))  # IPv4, as connect() parses it (leading zeros included)
+    except OSError:
+        pass
+    try:
+        return str(ipaddress.ip_address(text.strip("[]")))
+    except ValueError:
+        return text
+
+
 def _default_factory(module: str, cls: str) -> Callable[[str], Any]:
     # importlib directly, not sb3_aen.common.imports: the robot-side controller imports nothing from the rest of
     # sb3_aen (it runs on a host with numpy + onnxruntime + ur_rtde)
@@ -318,7 +334,7 @@ class URBackend(RobotBackend):
             raise ValueError("URBackend needs at least one arm: hosts={'left': '192.168.1.10', ...}")
         by_ip: dict[str, list[str]] = {}
         for arm, host in hosts.items():
-            by_ip.setdefault(str(host).strip().lower(), []).append(arm)
+            by_ip.setdefault(host_key(host), []).append(arm)
         shared_ip = {ip: arms for ip, arms in by_ip.items() if len(arms) > 1}
         if shared_ip:
             ip, arms = next(iter(shared_ip.items()))

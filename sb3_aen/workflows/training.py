@@ -10,6 +10,7 @@ Which learner an algorithm gets (a team of models, or one centralized model) is 
 from __future__ import annotations
 
 import copy
+import math
 import os
 import shutil
 import signal
@@ -454,6 +455,15 @@ def _check_force_limits(force_limits: Sequence[float | None] | None, stages: int
         raise ConfigError(f"--force-limit: {exc}") from None
 
 
+def _check_tightening(flag: str, limits: Sequence[float], unit: str, first: str) -> None:
+    """A fine-tune tightens: each stage's limit is at most the one before it (the first compared with ``first``)."""
+    for k in range(1, len(limits)):
+        if limits[k] > limits[k - 1]:
+            before = first if k == 1 else f"stage {k - 1}'s {limits[k - 1]:g} {unit}"
+            raise ConfigError(f"{flag}: stage {k}'s {limits[k]:g} {unit} is looser than {before}; a fine-tune tightens "
+                              "the limits (train a new run for a looser one)")
+
+
 def _check_finetune(
     run: RunInfo, deltas: Sequence[float], timesteps: int, noise: str, out_dir: str | os.PathLike | None, overwrite: bool,
     force_limits: list[float | None] | None = None,
@@ -464,6 +474,13 @@ def _check_finetune(
     deltas = [check_delta(d) for d in deltas]
     if run.env != "two_arm_lift":
         raise ConfigError(f"{run.path}: fine-tuning changes the two-arm lift's delta; this run is on the {run.env} env")
+    own = float((run.config.get("env_kwargs") or {}).get("delta", 0.02))
+    _check_tightening("--delta", [own, *deltas], "m", f"the run's own {own:g} m")
+    if force_limits is not None:
+        own_force = (run.config.get("env_kwargs") or {}).get("force_limit")
+        _check_tightening("--force-limit", [math.inf if f is None else f for f in
+                                            [own_force, *force_limits]], "N",
+                          "the run's own " + ("(none)" if own_force is None else f"{own_force:g} N"))
     if int(timesteps) != timesteps or timesteps < 1:
         raise ConfigError(f"--timesteps must be a positive integer, got {timesteps!r}")
     if noise not in FINETUNE_NOISE:
@@ -518,6 +535,9 @@ def finetune_run(
     run = read_run(run_dir)
     limits = _check_force_limits(force_limits, len(deltas) if deltas else 0)
     deltas, timesteps, out = _check_finetune(run, deltas, timesteps, noise, out_dir, overwrite, limits)
+    if refill_steps is not None and (isinstance(refill_steps, bool) or int(refill_steps) != refill_steps
+                                     or refill_steps < 0):
+        raise ConfigError(f"--refill-steps must be a whole number of steps >= 0, got {refill_steps!r}")
     raw = copy.deepcopy(run.config.get("hyperparams") or {})
     raw.setdefault("env_kwargs", {})
     # The run's config holds the final (tightest) limit, which evaluate/export/deploy then use; each stage
