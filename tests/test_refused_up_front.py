@@ -66,3 +66,9 @@ def test_an_export_edited_down_to_one_arm_is_refused(team_export, tmp_path, monk
     assert connected == []
     assert deploy_main(["deploy", str(export), "--sim", "--out", str(tmp_path / "o")]) == 2
     assert "right would be held still" in one_error_line(capsys) and not (tmp_path / "o").exists()
+
+
+def test_more_starts_than_the_bank_holds_are_refused(capsys):
+    """`evaluate --starts 260` used to judge starts 0-3 twice (start s is bank entry s % 256)."""
+    assert cli_main(["evaluate", str(ROOT / "checkpoints" / "aen_td3"), "--starts", "260"]) == 2
+    assert "--starts 260: the bank holds 256 perturbed starts; give at most 256" in one_error_line(capsys)

@@ -143,6 +143,30 @@ def test_start_bank_is_cached_on_disk(tmp_path, monkeypatch):
     for k in (0, 100, 255):
         np.testing.assert_array_equal(env.start_bank[k].qpos, again.start_bank[k].qpos)
     assert not list((tmp_path / "starts").glob(".*tmp*"))
+    # issue 28: a damaged, foreign or NaN cache file is rebuilt, never trusted (it used to raise BadZipFile, or load)
+    from sb3_aen.envs.two_arm_lift.starts import StartBank
+
+    (path,) = files
+    good = path.read_bytes()
+    with np.load(path) as f:
+        arrays = dict(f)
+    nan_bank = {**arrays, "qpos": arrays["qpos"].copy()}
+    nan_bank["qpos"][7, 0] = np.nan
+    foreign = {**arrays, "key": np.array(env.start_bank.key.replace("|0.5|", "|1.0|"))}  # another init_noise's
+    for what, write in (("truncated", lambda: path.write_bytes(good[: len(good) // 2])),
+                        ("bit-flipped", lambda: path.write_bytes(good[:300] + bytes([good[300] ^ 0xFF]) + good[301:])),
+                        ("NaN", lambda: np.savez(path, **nan_bank)), ("foreign", lambda: np.savez(path, **foreign))):
+        write()
+        assert env.start_bank._load(env.backend) is None, what
+    path.write_bytes(good[: len(good) // 2])
+    rebuilt = StartBank(env.backend, 0.5, env.start_bank.key.split("|", 3)[3])  # no exception: rebuilt and re-cached
+    np.testing.assert_array_equal(rebuilt[3].qpos, env.start_bank[3].qpos)
+    assert env.start_bank._load(env.backend) is not None
+
+
+def test_a_hopeless_init_noise_is_refused_after_a_few_draws():
+    with pytest.raises(ValueError, match=r"init_noise=1e\+06: none of 32 perturbed starts settled"):
+        parallel_env(physics="fast", init_noise=1e6)
 
 
 # -- domain randomization ------------------------------------------------------------------------------------

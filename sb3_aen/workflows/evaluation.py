@@ -227,6 +227,10 @@ def evaluate_run(
         raise ConfigError(f"--starts must be an integer >= 0, got {starts!r}")
     if starts and run.env != "two_arm_lift":
         raise ConfigError(f"--starts needs the two_arm_lift env (the {run.env} env draws its own starts)")
+    from sb3_aen.envs.two_arm_lift.starts import BANK_SIZE  # the env package: only for the lift's starts
+
+    if starts > BANK_SIZE:  # start s is bank entry s % BANK_SIZE: more would judge some starts twice
+        raise ConfigError(f"--starts {starts}: the bank holds {BANK_SIZE} perturbed starts; give at most {BANK_SIZE}")
     backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides, physics)
     env = make_eval_env(run, backend, kwargs)
     try:

@@ -42,7 +42,9 @@ BANK_SIZE = 256
 """Starts per bank; ``reset(seed=s)`` takes start ``s % BANK_SIZE``."""
 SETTLE_STEPS = 2
 MAX_SETTLE_DRIFT = 0.003  # m
-BANK_VERSION = 1  # bump when the construction changes: old cache files are then ignored
+BANK_VERSION = 2  # bump when the construction changes: old cache files are then ignored (2: files carry their key)
+#: Draws without one settled start after which the build gives up (no start can meet such an init_noise).
+HOPELESS_AFTER = 32
 
 
 def cache_dir() -> Path:
@@ -70,7 +72,8 @@ class StartBank:
 
     def __init__(self, backend, init_noise: float, key: str) -> None:
         self.init_noise = float(init_noise)
-        digest = hashlib.sha256(f"{BANK_VERSION}|{BANK_SIZE}|{init_noise!r}|{key}".encode()).hexdigest()[:16]
+        self.key = f"{BANK_VERSION}|{BANK_SIZE}|{init_noise!r}|{key}"
+        digest = hashlib.sha256(self.key.encode()).hexdigest()[:16]
         self.path = cache_dir() / "starts" / f"two_arm_lift_{digest}.npz"
         self.states = self._load(backend) or self._build(backend)
 
@@ -84,12 +87,18 @@ class StartBank:
     _FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart")
 
     def _load(self, backend) -> list[SimState] | None:
+        """The cached bank, or None (rebuilt) unless the file is whole, of this configuration and finite: a truncated
+        or bit-flipped file, another configuration's bank copied under this name, or NaN states are never used."""
         try:
-            with np.load(self.path) as f:
-                arrays = {k: f[k] for k in (*self._FIELDS, "time")}
-        except (OSError, KeyError, ValueError):
+            with np.load(self.path, allow_pickle=False) as f:
+                arrays = {k: f[k] for k in (*self._FIELDS, "time", "key")}
+        except Exception:  # any unreadable cache (BadZipFile, EOFError, a CRC error...) is rebuilt
+            return None
+        if str(arrays["key"]) != self.key:
             return None
         if arrays["qpos"].shape != (BANK_SIZE, backend.model.nq) or arrays["act"].shape[1] != backend.model.na:
+            return None
+        if not all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f"):
             return None
         return [
             SimState(**{k: arrays[k][i].copy() for k in self._FIELDS}, time=float(arrays["time"][i]))
@@ -101,7 +110,7 @@ class StartBank:
         arrays = {k: np.stack([getattr(s, k) for s in states]) for k in self._FIELDS}
         # written under a unique name and renamed: a concurrent reader never sees half a file
         with atomic_path(self.path) as tmp:
-            np.savez(tmp, **arrays, time=np.array([s.time for s in states]))
+            np.savez(tmp, **arrays, time=np.array([s.time for s in states]), key=np.array(self.key))
 
     # -- construction --------------------------------------------------------------------------------
     def _build(self, backend) -> list[SimState]:
@@ -110,6 +119,9 @@ class StartBank:
         attempts = 0
         while len(states) < BANK_SIZE:
             attempts += 1
+            if attempts > HOPELESS_AFTER and not states:
+                raise ValueError(f"init_noise={self.init_noise:g}: none of {HOPELESS_AFTER} perturbed starts settled into "
+                                 "a grasp; the perturbation is too large for any start (1.0 is the documented scale)")
             if attempts > 4 * BANK_SIZE:
                 raise RuntimeError(f"could not build perturbed starts at init_noise={self.init_noise} "
                                    f"({len(states)} of {BANK_SIZE} settled in {attempts - 1} attempts)")
