@@ -44,6 +44,8 @@ def fast_noisy_env():
         ({"randomize": {"mass": (0.8, float("inf"))}}, "must be finite"),
         ({"randomize": {"colour": (0.8, 1.2)}}, "unknown key 'colour'"),
         ({"randomize": {"mass": 1.2}}, "pair of scales"),
+        ({"randomize": {"mass": "12"}}, "pair of scales"),  # issue 28: read as (1, 2) before
+        ({"randomize": {"mass": (True, True)}}, "pair of scales"),  # issue 28: accepted as (1, 1) before
         ({"randomize": "heavy"}, "randomize must be a dict"),
         ({"backend": "robosuite", "physics": "fast"}, "robosuite backend runs physics='reference' only"),
         ({"backend": "robosuite", "init_noise": 0.5}, "need backend='mujoco'"),

@@ -194,10 +194,12 @@ def resolve_randomize(value: object) -> dict[str, tuple[float, float]]:
     for key, bounds in value.items():
         if key not in RANDOMIZABLE:
             raise ValueError(f"randomize: unknown key {key!r}; choose from {list(RANDOMIZABLE)}")
-        try:
-            low, high = (float(b) for b in bounds)
-        except (TypeError, ValueError):
-            raise ValueError(f"randomize[{key!r}] must be a (low, high) pair of scales, got {bounds!r}") from None
+        # a pair of numbers only: a string is a sequence too ("12" would read as (1, 2)), and True is an int
+        pair = isinstance(bounds, (list, tuple, np.ndarray)) and len(bounds) == 2 and all(
+            isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, (bool, np.bool_)) for b in bounds)
+        if not pair:
+            raise ValueError(f"randomize[{key!r}] must be a (low, high) pair of scales, got {bounds!r}")
+        low, high = (float(b) for b in bounds)
         if not (np.isfinite(low) and np.isfinite(high)):
             raise ValueError(f"randomize[{key!r}] must be finite, got {bounds!r}")
         if low > high:
