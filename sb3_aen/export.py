@@ -377,6 +377,30 @@ def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_
     raise ExportError(f"fields must be 'two_arm_lift', 'auto', a mapping or None, got {fields!r}")
 
 
+def _check_team_files(members: Mapping[str, Any]) -> None:
+    """Members that are the zips of a team checkpoint (``team/manifest.json`` beside them) must be the files its
+    manifest recorded for those agents: a swapped ``left.zip`` / ``right.zip`` would export each arm's policy onto
+    the other arm."""
+    from sb3_aen.multiagent import checkpoint as team_ckpt  # the team format's one reader
+
+    folders = {Path(src).parent for src in members.values() if isinstance(src, (str, os.PathLike))}
+    for folder in folders:
+        try:
+            manifest = team_ckpt.read_manifest(folder)
+        except (FileNotFoundError, ValueError):
+            continue  # not a team checkpoint folder
+        try:
+            team_ckpt.verify_team_files(folder, manifest)
+        except ValueError as exc:
+            raise ExportError(str(exc)) from None
+        files = {e["model"]: a for a, e in manifest.get("files", {}).items()}
+        for name, src in members.items():
+            if isinstance(src, (str, os.PathLike)) and Path(src).parent == folder:
+                owner = files.get(Path(src).name)
+                if owner is not None and owner != name:
+                    raise ExportError(f"{src} is agent {owner!r}'s model in {folder}/manifest.json, exported as {name!r}")
+
+
 def export_team(
     members: Mapping[str, Any],
     out_dir: str | Path,
@@ -422,6 +446,7 @@ def export_team(
         force_limit_n = validate_force_limit_n(force_limit_n)
     except ValueError as exc:
         raise ExportError(str(exc)) from None
+    _check_team_files(members)
     out, tmp = _atomic_folder(out_dir, overwrite, sources=[s for s in members.values() if isinstance(s, (str, Path))])
     try:
         loaded = {name: load_model(src, algo) for name, src in members.items()}

@@ -72,3 +72,28 @@ def test_more_starts_than_the_bank_holds_are_refused(capsys):
     """`evaluate --starts 260` used to judge starts 0-3 twice (start s is bank entry s % 256)."""
     assert cli_main(["evaluate", str(ROOT / "checkpoints" / "aen_td3"), "--starts", "260"]) == 2
     assert "--starts 260: the bank holds 256 perturbed starts; give at most 256" in one_error_line(capsys)
+
+
+def test_swapped_agent_zips_are_refused_on_load_and_export(tmp_path):
+    """A team whose two zips were swapped used to evaluate and export each agent's policy as the other's."""
+    import os
+
+    from sb3_aen.export import ExportError, export_team
+    from sb3_aen.multiagent import checkpoint as team_ckpt
+    from sb3_aen.workflows import train_run
+
+    small = {"learning_starts": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [8]}}
+    run = train_run("aen_td3", 0, 40, tmp_path / "r", env="cooperative", model_kwargs=small, eval_freq=0)
+    team = run / "team"
+    manifest = team_ckpt.read_manifest(team)
+    assert all(len(e["sha256"]) == 64 for e in manifest["files"].values())
+    team_ckpt.verify_team_files(team)  # as saved: fine
+    a, b = (team / manifest["files"][x]["model"] for x in manifest["agents"])
+    os.rename(a, tmp_path / "x.zip")
+    os.rename(b, a)
+    os.rename(tmp_path / "x.zip", b)
+    with pytest.raises(ValueError, match=r"is not agent 'agent_0''s model the manifest recorded: it is agent 'agent_1''s"):
+        team_ckpt.load_team(team, load_replay_buffers=False)
+    with pytest.raises(ExportError, match="swapped files"):
+        export_team({"agent_0": a, "agent_1": b}, tmp_path / "exp", parity_samples=0)
+    assert not (tmp_path / "exp").exists()

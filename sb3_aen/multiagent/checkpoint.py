@@ -17,6 +17,7 @@ half-written: it is either the previous complete checkpoint or the new one.
 from __future__ import annotations
 
 import importlib
+import hashlib
 import json
 import os
 import platform
@@ -121,6 +122,9 @@ def save_team(
             stems.add(stem)
             entry = {"model": f"{stem}.zip"}
             model.save(tmp / entry["model"])
+            # which file is whose: two agents' zips look alike (same spaces, same layout), so a swap or an edit of one
+            # is only caught by its digest (verify_team_files)
+            entry["sha256"] = _sha256(tmp / entry["model"])
             if include_replay_buffers:
                 entry["replay_buffer"] = f"{stem}_replay_buffer.pkl"
                 model.save_replay_buffer(tmp / entry["replay_buffer"])
@@ -152,6 +156,33 @@ def save_team(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verify_team_files(path: str | os.PathLike, manifest: Mapping[str, Any] | None = None) -> None:
+    """Raise ``ValueError`` unless each agent's zip is the file the manifest recorded for that agent (its SHA-256):
+    swapped ``left.zip`` / ``right.zip`` would otherwise load, evaluate and export as the other arm's policy.
+    Manifests written before the digests were recorded are not checked."""
+    path = Path(path)
+    manifest = manifest if manifest is not None else read_manifest(path)
+    digests = {a: e["sha256"] for a, e in manifest.get("files", {}).items() if e.get("sha256")}
+    by_digest = {d: a for a, d in digests.items()}
+    for agent, digest in digests.items():
+        file = path / manifest["files"][agent]["model"]
+        if not file.is_file():
+            raise ValueError(f"{file}: the model of agent {agent!r} is missing")
+        actual = _sha256(file)
+        if actual != digest:
+            other = by_digest.get(actual)
+            why = f"it is agent {other!r}'s model (swapped files?)" if other else "changed after the team was saved"
+            raise ValueError(f"{file} is not agent {agent!r}'s model the manifest recorded: {why}")
 
 
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
@@ -201,6 +232,7 @@ def load_team(
             f"the env's agents {env_agents} do not match the checkpoint's {manifest['agents']}: "
             f"missing from env {missing}, not in checkpoint {extra}"
         )
+    verify_team_files(path, manifest)
     models = {}
     for agent in manifest["agents"]:
         algo = import_qualname(manifest["algorithms"][agent])
