@@ -124,8 +124,8 @@ def _train(args: argparse.Namespace) -> int:
             n_envs=args.n_envs,
             hyperparams=args.hyperparams,
             overrides=args.set,
-            eval_freq=args.eval_freq,
-            eval_episodes=args.eval_episodes,
+            eval_freq=5000 if args.eval_freq is None else args.eval_freq,
+            eval_episodes=args.eval_episodes or 1,
             progress_bar=args.progress_bar,
             overwrite=args.overwrite,
             verbose=args.verbose,
@@ -162,8 +162,8 @@ def _finetune(args: argparse.Namespace) -> int:
         out_dir=args.out,
         refill_steps=args.refill_steps,
         noise=args.noise,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
+        eval_freq=5000 if args.eval_freq is None else args.eval_freq,
+        eval_episodes=args.eval_episodes or 1,
         progress_bar=args.progress_bar,
         overwrite=args.overwrite,
         verbose=args.verbose,
@@ -294,8 +294,8 @@ def _seeds(args: argparse.Namespace) -> int:
         env=args.env,
         hyperparams=args.hyperparams,
         overrides=args.set,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
+        eval_freq=5000 if args.eval_freq is None else args.eval_freq,
+        eval_episodes=args.eval_episodes or 1,
     )
     print(format_seeds_table(summary))
     print(f"written: {Path(args.out) / ('seeds_' + summary['algo'] + '.json')}")
@@ -325,15 +325,16 @@ def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--eval-freq",
         type=int,
-        default=5000,
+        default=None,
         metavar="STEPS",
-        help="noise-free evaluation every STEPS steps, logged to evaluations.csv/json (default 5000)",
+        help="noise-free evaluation every STEPS steps, logged to evaluations.csv/json (default 5000; --resume: the "
+             "run's own)",
     )
     p.add_argument(
         "--eval-episodes",
         type=_positive_int,
-        default=1,
-        help="episodes per evaluation (default 1: the two-arm lift is deterministic)",
+        default=None,
+        help="episodes per evaluation (default 1: the two-arm lift is deterministic; --resume: the run's own)",
     )
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder (once the new run completes)")

@@ -461,6 +461,27 @@ def test_seeds_resume_continues_a_killed_run_with_a_valid_checkpoint(tmp_path, m
     assert info.manifest.get("resumed_from") == 40 and info.num_timesteps == 80
 
 
+def test_a_resume_keeps_the_runs_evaluation_schedule(tmp_path, monkeypatch):
+    """Issue 28: `train --resume` used the command's default --eval-freq (5000) instead of the run's."""
+    from sb3_aen.workflows import training
+    from sb3_aen.workflows.training import TrainingStopped, resume_run
+
+    real = training._callbacks
+
+    def with_signal(*args, **kwargs):
+        cbs, evaluator = real(*args, **kwargs)
+        return [*cbs, _SignalAt(40, signal.SIGTERM)], evaluator
+
+    monkeypatch.setattr(training, "_callbacks", with_signal)
+    with pytest.raises(TrainingStopped):
+        train_run("td3", 0, 80, tmp_path / "r", eval_freq=20, **COOP)
+    monkeypatch.setattr(training, "_callbacks", real)
+    assert read_run(tmp_path / "r").manifest["eval_freq"] == 20
+    resume_run(tmp_path / "r")
+    steps = [int(r["timesteps"]) for r in read_csv(tmp_path / "r" / "evaluations.csv")]
+    assert steps == [20, 40, 60, 80]
+
+
 def test_module_constants_are_consistent():
     assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "aen_sac", "td3"}
     assert cfgmod.BACKENDS == ("mujoco", "robosuite")

@@ -288,9 +288,13 @@ def _finish(run_dir: Path, manifest: dict[str, Any], learner: Learner, evaluator
     learner.close()
 
 
-def _stage_marks(final: Path, work: Path, snapshot_freq: int) -> dict[str, Any]:
-    """Manifest entries a resumed run must know: the run an --overwrite replaces once complete, the snapshots."""
+def _stage_marks(final: Path, work: Path, snapshot_freq: int, eval_freq: int | None = None,
+                 eval_episodes: int | None = None) -> dict[str, Any]:
+    """Manifest entries a resumed run must know: the run an --overwrite replaces once complete, the snapshots, and
+    its evaluation schedule (a resume keeps evaluating as the run did, not at a command's default)."""
     marks: dict[str, Any] = {}
+    if eval_freq is not None:
+        marks.update(eval_freq=int(eval_freq), eval_episodes=int(eval_episodes or 1))
     if work != final:
         marks["replaces"] = str(final.resolve())
     if snapshot_freq:
@@ -375,7 +379,7 @@ def train_run(
     learner.set_tensorboard(work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
-    manifest.update(_stage_marks(final, work, snapshot_freq))
+    manifest.update(_stage_marks(final, work, snapshot_freq, eval_freq, eval_episodes))
     _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
     callbacks, evaluator = _callbacks(work, learner.kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
@@ -638,7 +642,8 @@ def finetune_run(
     return commit_run_dir(final, work)
 
 
-def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq: int = 5000, eval_episodes: int = 1) -> Path:
+def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq: int | None = None,
+               eval_episodes: int | None = None) -> Path:
     """Continue an interrupted run (status ``interrupted``, or ``running`` after a kill) to its requested timesteps,
     with its replay buffer. A checkpoint save that was cut short is repaired first (before the checkpoint is read:
     a team save killed between its two renames leaves no ``team/`` until then). One process at a time: a run
@@ -647,8 +652,11 @@ def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq
         return _resume_run(run_dir, progress_bar, eval_freq, eval_episodes)
 
 
-def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int, eval_episodes: int) -> Path:
+def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int | None, eval_episodes: int | None) -> Path:
     run = read_run(run_dir, require_model=False)
+    # the run's own schedule unless the caller gives one (runs from before it was recorded: the old default)
+    eval_freq = int(run.manifest.get("eval_freq", 5000)) if eval_freq is None else eval_freq
+    eval_episodes = int(run.manifest.get("eval_episodes", 1)) if eval_episodes is None else eval_episodes
     if run.status == "complete":
         raise RunError(f"{run.path} is complete ({run.num_timesteps} steps); nothing to resume (fine-tune it instead)")
     if "parent" in run.manifest:
