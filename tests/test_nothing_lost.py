@@ -264,3 +264,22 @@ def test_a_runs_own_history_a_text_file_and_foreign_folders_are_never_replaced(t
     trained = train_run("td3", 0, 60, tmp_path / "trained", env="cooperative", model_kwargs=SMALL, eval_freq=0)
     assert main(["plot", str(trained), "--out", str(figures), "--overwrite"]) == 0  # an earlier figure: replaced
     assert not (figures / "learning_curves.png").read_bytes().endswith(b"a user's figure")
+
+
+def test_resuming_an_overwrite_whose_target_became_something_else_is_refused_up_front(tmp_path):
+    """Issue 28: it used to train to the end, then fail and leave the finished run hidden in .r.partial-*."""
+    from sb3_aen.workflows.training import resume_run
+
+    run = train_run("td3", 0, 40, tmp_path / "run", env="cooperative", model_kwargs=SMALL, eval_freq=0)
+    partial = tmp_path / ".r.partial-9"
+    shutil.copytree(run, partial)
+    target = tmp_path / "r"
+    target.mkdir()
+    (target / "manifest.json").write_text(json.dumps({"format": "sb3-aen-policy"}))  # an export took its place
+    manifest = json.loads((partial / "run.json").read_text())
+    manifest.update(status="interrupted", timesteps=manifest["num_timesteps"] + 10, replaces=str(target.resolve()))
+    (partial / "run.json").write_text(json.dumps(manifest))
+    before = snapshot(target), snapshot(partial)
+    with pytest.raises(RunError, match=r"this interrupted --overwrite run is kept in .*\.r\.partial-9"):
+        resume_run(partial)
+    assert (snapshot(target), {k: v for k, v in snapshot(partial).items() if k != ".lock"}) == before

@@ -663,6 +663,7 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
         raise RunError(
             f"{run.path} is an interrupted fine-tune; rerun `sb3-aen finetune` from its parent {run.manifest['parent']}"
         )
+    _check_replaced_place(run)
     repairs = prepare_resume(run.path, run.kind)
     run = read_run(run.path)  # now with its checkpoint
     raw = run.config.get("hyperparams") or {}
@@ -692,6 +693,20 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     replaces = manifest.pop("replaces", None)
     _finish(run.path, manifest, learner, evaluator, t0)
     return _take_replaced_place(run.path, replaces) if replaces else run.path
+
+
+def _check_replaced_place(run: RunInfo) -> None:
+    """Before resuming an interrupted ``--overwrite``: the folder it will replace must still be a run (checked again
+    at the end); refused now rather than after training, when the finished run would stay hidden in its partial."""
+    replaces = run.manifest.get("replaces")
+    target = Path(replaces) if replaces else None
+    if target is None or not (target.exists() and any(target.iterdir())):
+        return
+    try:
+        check_replaceable(target, "run", protect=[])
+    except RunError as exc:
+        raise RunError(f"{exc}; this interrupted --overwrite run is kept in {run.path} (move it, or the folder in its "
+                       "way, before resuming)") from None
 
 
 def _take_replaced_place(run_dir: Path, replaces: str) -> Path:
