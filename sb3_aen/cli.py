@@ -596,12 +596,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
-        print(f"{PROG}: {exc or 'interrupted'}", file=sys.stderr)
+        # a bare Ctrl-C carries no text: say what happened rather than print "sb3-aen: "
+        print(f"{PROG}: {str(exc).strip() or 'interrupted (Ctrl-C)'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except (ConfigError, FileNotFoundError, NotADirectoryError, FileExistsError) as exc:
         return _fail(_one_line(exc))
     except ValueError as exc:  # bad input detected deeper down (env, SB3): still one line
         return _fail(_one_line(exc))
+    except OSError as exc:  # a read-only or full destination, a permission: the file and the reason, not a traceback
+        return _fail(_os_error(exc))
+
+
+def _os_error(exc: OSError) -> str:
+    where = exc.filename if exc.filename is not None else ""
+    why = exc.strerror or _one_line(exc)
+    return f"cannot write or read {where}: {why}" if where else why
 
 
 def _one_line(exc: BaseException) -> str:

@@ -37,6 +37,10 @@ def make_single_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, 
     env = check_env(env)
     kwargs = {**dict(env_kwargs or {}), **extra}
     if env == "two_arm_lift":
+        if kwargs.get("render_mode") not in (None, "rgb_array"):
+            # gym.make would wrap an rgb_array env in HumanRendering for "human" (a pygame window, pygame missing)
+            raise ConfigError(f"bad env_kwargs for the two_arm_lift env: render_mode must be None or 'rgb_array', got "
+                              f"{kwargs['render_mode']!r} (`sb3-aen video` writes what the camera sees)")
         try:
             return gym.make(TWO_ARM_LIFT_ID, backend=check_backend(backend), **kwargs)
         except ValueError as exc:

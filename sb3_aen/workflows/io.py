@@ -7,6 +7,7 @@ import io
 import json
 import math
 import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,8 +56,12 @@ def atomic_write_yaml(path: str | os.PathLike, data: Any) -> Path:
 
 
 def read_json(path: str | os.PathLike) -> Any:
+    """The JSON in ``path``; a damaged file raises ``ValueError`` naming it (not json's bare "Expecting value")."""
     with open(path) as f:
-        return json.load(f)
+        try:
+            return json.load(f)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc})") from None
 
 
 class CsvLog:
@@ -144,7 +149,22 @@ def check_output_file(path: str | os.PathLike, overwrite: bool, suffixes: tuple[
             raise ConfigError(f"{path} already exists; pass --overwrite to replace it")
         if not path.is_file() or (looks_right is not None and not looks_right(path)):
             raise ConfigError(f"{path} is not an earlier {what}; --overwrite only replaces one. Choose another name")
+    probe_writable(path)
     return path
+
+
+def probe_writable(path: str | os.PathLike) -> None:
+    """Refuse (``ConfigError``) a destination whose folder cannot take a new file, before minutes of work (an
+    evaluation, a rendering) would be lost on the final write. Probes the nearest existing folder with a temporary
+    file, removed at once: permissions alone do not tell (root, read-only mounts)."""
+    folder = Path(path).absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {folder} does not take new files ({exc.strerror or exc})") from None
 
 
 def is_evaluation_json(path: str | os.PathLike) -> bool:

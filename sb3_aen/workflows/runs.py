@@ -134,7 +134,7 @@ def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:  #
     try:
         manifest = read_json(manifest_file)
     except ValueError as exc:
-        raise RunError(f"{manifest_file}: not valid JSON ({exc})") from None
+        raise RunError(str(exc)) from None  # read_json names the file
     if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
         raise RunError(
             f"{manifest_file}: not an sb3-aen run manifest "
@@ -159,11 +159,28 @@ def read_run(path: str | os.PathLike, require_model: bool = True) -> RunInfo:  #
     try:
         config = read_json(config_file)
     except ValueError as exc:
-        raise RunError(f"{config_file}: not valid JSON ({exc})") from None
+        raise RunError(str(exc)) from None
+    _check_types(manifest_file, manifest, config_file, config)
     info = RunInfo(path=path, manifest=manifest, config=config)
     if require_model:
         check_model_files(info)
     return info
+
+
+def _check_types(manifest_file: Path, manifest: dict, config_file: Path, config: Any) -> None:
+    """The fields every command reads, of the types they are read as: a damaged folder is named in one line, not
+    found out by an ``AttributeError`` three calls later."""
+    if not isinstance(config, dict):
+        raise RunError(f"{config_file}: expected a JSON object (the run's resolved config), got {type(config).__name__}")
+    for key in ("env_kwargs", "hyperparams", "model_kwargs"):
+        if config.get(key) is not None and not isinstance(config[key], dict):
+            raise RunError(f"{config_file}: {key!r} must be an object, got {config[key]!r}")
+    if not isinstance(manifest["model"], str) or not manifest["model"]:
+        raise RunError(f"{manifest_file}: 'model' must be the checkpoint's file name, got {manifest['model']!r}")
+    for key in ("num_timesteps", "timesteps"):
+        value = manifest.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
+            raise RunError(f"{manifest_file}: {key!r} must be a whole number of steps, got {value!r}")
 
 
 def check_model_files(info: RunInfo) -> None:
@@ -173,7 +190,15 @@ def check_model_files(info: RunInfo) -> None:
         if not team_manifest.is_file():
             status = f" (status: {info.status})" if info.status != "complete" else ""
             raise RunError(f"{info.path}: the team checkpoint {TEAM_DIR}/manifest.json is missing{status}")
-        files = read_json(team_manifest).get("files", {})
+        try:
+            team = read_json(team_manifest)
+        except ValueError as exc:
+            raise RunError(str(exc)) from None
+        files = team.get("files") if isinstance(team, dict) else None
+        if not isinstance(files, dict) or not all(isinstance(e, dict) and isinstance(e.get("model"), str)
+                                                   for e in files.values()):
+            raise RunError(f"{team_manifest}: not a team manifest (expected an object with 'files': agent -> "
+                           f"{{'model': ...}}); the checkpoint is damaged: copy it again")
         missing = [entry["model"] for entry in files.values() if not (model / entry["model"]).is_file()]
         if missing or not files:
             raise RunError(f"{info.path}: the team checkpoint is missing {', '.join(missing) or 'its agent zips'}")
