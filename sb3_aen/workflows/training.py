@@ -384,9 +384,10 @@ def train_run(
     write_manifest(work, manifest)
     callbacks, evaluator = _callbacks(work, learner.kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
     stages = [_Stage(timesteps, callbacks, reset=True)]
-    _run_stages(learner, work, manifest, stages, eval_env, progress_bar, replaces=final if work != final else None)
-    learner.save(work)
-    _finish(work, manifest, learner, evaluator, t0)
+    with run_lock(work):  # from its first file on, no other process resumes, restarts or deletes this run
+        _run_stages(learner, work, manifest, stages, eval_env, progress_bar, replaces=final if work != final else None)
+        learner.save(work)
+        _finish(work, manifest, learner, evaluator, t0)
     return commit_run_dir(final, work)
 
 
@@ -636,9 +637,10 @@ def finetune_run(
         )
         for delta, force_limit in zip(deltas, stage_limits, strict=True)
     ]
-    _run_stages(learner, work, manifest, stages, eval_env, progress_bar)
-    learner.save(work)
-    _finish(work, manifest, learner, evaluator, t0)
+    with run_lock(work):
+        _run_stages(learner, work, manifest, stages, eval_env, progress_bar)
+        learner.save(work)
+        _finish(work, manifest, learner, evaluator, t0)
     return commit_run_dir(final, work)
 
 
