@@ -146,7 +146,7 @@ def test_sigkill_of_the_seeds_driver_at_random_moments_keeps_every_seed(tmp_path
     for _ in range(2):
         driver = subprocess.Popen([*argv, "--resume"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                   start_new_session=True)
-        _wait(lambda: all(_rows(out / f"td3_seed{s}" / "episodes.csv") > 3 for s in (0, 1)) or driver.poll() is not None,
+        _wait(lambda d=driver: all(_rows(out / f"td3_seed{s}" / "episodes.csv") > 3 for s in (0, 1)) or d.poll() is not None,
               180, "both seeds training")
         time.sleep(float(rng.uniform(0.5, 3.0)))
         driver.kill()
