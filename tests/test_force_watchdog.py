@@ -357,3 +357,23 @@ def test_shipped_team_replays_never_trip_a_30n_limit(team, tmp_path, capsys):
     row = json.loads((tmp_path / "sim" / "summary.json").read_text())["runs"][0]
     print(f"{team}: peak handle force {row['peak_force_n']} N at 20 Hz")
     assert row["success"] and not row["controller_safe_stop"] and row["peak_force_n"] < 30.0
+
+
+def test_a_force_reading_that_stops_refreshing_stops_the_loop():
+    """A backend whose joint readings stay fresh while its force readings freeze: stopped once 0.15 s old."""
+
+    class FrozenForce(KinematicBackend):
+        measures_force = True
+
+        def read_state(self):
+            state = super().read_state()
+            state.force = {"left": 5.0, "right": 5.0}
+            state.force_stamps = {"left": min(state.timestamp, 0.2), "right": state.timestamp}  # left freezes at 0.2 s
+            return state
+
+    backend = FrozenForce({"left": np.zeros(6), "right": np.zeros(6)}, virtual_time=True)
+    loop, _ = build_controller(lambda s: np.zeros(6), backend, limits=SafetyLimits(force_limit=30.0, gripper_delta=None),
+                               layout=lift_layout(), policy_rate_hz=4.0)
+    rep = loop.run(max_ticks=40)
+    assert rep.safe_stopped and rep.end_reason.startswith("safety_force_stale: arm 'left': no new force reading for")
+    assert 5 <= rep.ticks <= 8  # 0.2 s of fresh readings, then 0.15 s of frozen ones (3 ticks of 50 ms)
