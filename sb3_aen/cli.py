@@ -418,7 +418,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue a trained run under tighter safety limits (delta schedule)",
         description="The tightened-delta stage of the paper: continue RUN's checkpoint for --timesteps steps "
         "at each --delta in turn (default 0.015 then 0.01 m, 200000 steps each), changing delta on the live "
-        "env. Writes a new run folder (default RUN_ft<deltas>) with each stage's checkpoint under stages/.",
+        "env. Writes a new run folder (default RUN_ft<deltas>) with each stage's checkpoint under stages/ "
+        "(a run folder at that stage's limits: evaluate, export and share take it).",
     )
     p.add_argument("run", help="a run folder written by `sb3-aen train`")
     p.add_argument(

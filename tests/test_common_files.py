@@ -128,6 +128,26 @@ def test_a_crash_between_the_two_renames_leaves_the_old_and_the_new_folder_compl
     assert is_complete(final, "new") and leftovers(tmp_path) == [] and any("restored team/" in n for n in notes)
 
 
+def test_a_fine_tune_stage_cut_between_its_renames_is_restored_though_its_name_has_dots(tmp_path, monkeypatch):
+    # stages/delta_0.015_force_30/ is swapped in like a snapshot; its dots must not hide it from the repair
+    from sb3_aen.workflows.checkpoints import repair_checkpoint
+
+    make_folder(tmp_path / "team", "team")
+    final = tmp_path / "stages" / "delta_0.015_force_30"
+    for folder, content in ((final, "old"), (temp_folder(final), "new")):
+        folder.mkdir(exist_ok=True)
+        (folder / "data.txt").write_text(content)
+        (folder / "run.json").write_text("{}")  # a run folder's mark of a complete copy
+    crash_at_rename(monkeypatch, 2)
+    with pytest.raises(Crash):
+        replace_folder(next((tmp_path / "stages").glob(".*.tmp-*")), final)
+    monkeypatch.undo()
+    assert not final.exists()
+    notes = repair_checkpoint(tmp_path, "team")
+    assert (final / "data.txt").read_text() == "new" and leftovers(tmp_path / "stages") == []
+    assert any(n.startswith("stages/: restored delta_0.015_force_30/") for n in notes), notes
+
+
 @pytest.mark.parametrize("at", [1, 2])
 def test_a_crash_at_either_rename_never_leaves_a_half_folder(tmp_path, monkeypatch, at):
     final = make_folder(tmp_path / "out", "old")

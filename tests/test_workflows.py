@@ -268,6 +268,13 @@ def test_finetune_tightens_delta_stage_by_stage(runs, tmp_path):
     assert run.manifest["parent"] == str(runs["td3"]) and run.num_timesteps == 30 + 24
     assert [s["delta"] for s in run.manifest["stages"]] == [0.015, 0.01]
     assert (out / "stages" / "delta_0.015" / "model.zip").is_file()
+    # each stage is a run folder of its own, at its own limit: evaluate judges a stage as it was at its end
+    stage = read_run(out / "stages" / "delta_0.015")
+    assert stage.status == "complete" and stage.num_timesteps == 30 + 12 and stage.env_kwargs["delta"] == 0.015
+    assert stage.manifest["stage_of_run"] is True and "stages" not in stage.manifest
+    assert read_run(out / "stages" / "delta_0.01").num_timesteps == run.num_timesteps
+    assert evaluate_run(out / "stages" / "delta_0.015", out="")["episodes"] == 1
+    assert not list((out / "stages").glob(".*"))  # no half-built stage folder left beside them
     deltas = {float(r["delta"]) for r in read_csv(out / "episodes.csv")}
     assert deltas <= {0.015, 0.01} and 0.01 in deltas
     assert run.env_kwargs["delta"] == 0.01  # evaluate/export use the final limit
@@ -285,6 +292,9 @@ def test_finetune_with_force_limits_sets_them_stage_by_stage(runs, tmp_path):
     assert [(s["delta"], s["force_limit"]) for s in run.manifest["stages"]] == [(0.015, 1000.0), (0.01, 1e-3)]
     assert run.manifest["force_limits"] == [1000.0, 1e-3] and run.env_kwargs["force_limit"] == 1e-3
     assert (out / "stages" / "delta_0.01_force_0.001" / "team" / "manifest.json").is_file()
+    first = read_run(out / "stages" / "delta_0.015_force_1000")
+    assert (first.env_kwargs["delta"], first.env_kwargs["force_limit"]) == (0.015, 1000.0)
+    assert first.config["hyperparams"]["env_kwargs"]["force_limit"] == 1000.0
     rows = read_csv(out / "episodes.csv")
     # the second stage's 1 mN limit ends every one of its episodes on the first step, as a force stop
     late = [r for r in rows if float(r["delta"]) == 0.01]

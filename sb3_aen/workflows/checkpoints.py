@@ -28,6 +28,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -42,6 +43,7 @@ from sb3_aen.workflows.runs import (
     MODEL_ZIP,
     RUN_MANIFEST,
     SNAPSHOTS_DIR,
+    STAGES_DIR,
     TEAM_DIR,
     RunError,
 )
@@ -90,18 +92,22 @@ def _complete(run_dir: Path, record: dict[str, Any]) -> None:
         (run_dir / PENDING_JSON).unlink()
 
 
+_SWAP_NAME = re.compile(r"^\.(.+)\.(?:tmp|old)-[^.]*$")
+
+
 def repair_checkpoint(run_dir: Path, kind: str) -> list[str]:
     """Bring ``run_dir``'s checkpoint to a consistent state before a resume; returns what was done (or
     raises :class:`RunError` when the files on disk do not belong together). ``best/`` and the snapshots are
     swapped in as whole folders too: a save of one cut short is completed or discarded the same way."""
     notes = _repair_swapped(run_dir, TEAM_DIR, TEAM_MANIFEST) if kind == "team" else _repair_single(run_dir)
     notes += _repair_swapped(run_dir, BEST_DIR, RUN_MANIFEST)
-    snapshots = run_dir / SNAPSHOTS_DIR
-    if snapshots.is_dir():
-        names = {p.name.split(".")[1] for p in snapshots.glob(".*.tmp-*")} | \
-                {p.name.split(".")[1] for p in snapshots.glob(".*.old-*")}
-        for name in sorted(names):
-            notes += [f"{SNAPSHOTS_DIR}/: {n}" for n in _repair_swapped(snapshots, name, RUN_MANIFEST)]
+    for sub in (SNAPSHOTS_DIR, STAGES_DIR):  # folders of run folders (snapshots, a fine-tune's stages)
+        parent = run_dir / sub
+        if parent.is_dir():
+            # ".<name>.tmp-XXXX" / ".<name>.old-XXXX"; a stage's name has dots of its own (delta_0.015)
+            names = {m.group(1) for p in parent.iterdir() if (m := _SWAP_NAME.match(p.name))}
+            for name in sorted(names):
+                notes += [f"{sub}/: {n}" for n in _repair_swapped(parent, name, RUN_MANIFEST)]
     return notes
 
 

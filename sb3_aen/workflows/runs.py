@@ -37,6 +37,7 @@ MODEL_ZIP = "model.zip"
 TEAM_DIR = "team"
 BEST_DIR = "best"  # the checkpoint of the best noise-free evaluation: best/model.zip or best/team/
 SNAPSHOTS_DIR = "snapshots"  # snapshots/<steps>/: checkpoints along the way (train --snapshot-freq), run folders
+STAGES_DIR = "stages"  # stages/<delta_d[_force_f]>/: a fine-tune's checkpoint at the end of each stage, run folders
 EPISODES_CSV = "episodes.csv"
 EVALUATIONS_CSV = "evaluations.csv"
 EVALUATIONS_JSON = "evaluations.json"

@@ -62,6 +62,7 @@ from sb3_aen.workflows.runs import (
     EVALUATIONS_JSON,
     RUN_MANIFEST,
     SNAPSHOTS_DIR,
+    STAGES_DIR,
     TB_DIR,
     RunError,
     RunInfo,
@@ -155,6 +156,24 @@ def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None =
 
 # what a run's manifest says about the whole run, not about its best checkpoint
 _NOT_OF_BEST = ("wall_s", "finished_at", "first_success_timesteps", "final_evaluation", "best_evaluation")
+
+
+def write_stage_run_files(folder: Path, run_dir: Path, stage: Mapping[str, Any]) -> None:
+    """Make ``folder`` (holding one fine-tune stage's checkpoint) a run folder of its own: the fine-tune's config
+    with the stage's delta and force limit (the run's config holds the last stage's), and a complete manifest.
+    ``sb3-aen evaluate RUN/stages/<stage>`` then judges the stage at its own limits, and export/share take it."""
+    config = copy.deepcopy(read_json(run_dir / CONFIG_JSON))
+    kwargs_of = [config.setdefault("env_kwargs", {}), config.setdefault("hyperparams", {}).setdefault("env_kwargs", {})]
+    for kwargs in kwargs_of:
+        kwargs["delta"] = stage["delta"]
+        if "force_limit" in stage:
+            kwargs["force_limit"] = stage["force_limit"]
+    atomic_write_json(folder / CONFIG_JSON, config)
+    atomic_write_yaml(folder / CONFIG_YAML, {config["env_id"]: config["hyperparams"]})
+    manifest = {k: v for k, v in read_json(run_dir / RUN_MANIFEST).items() if k not in (*_NOT_OF_BEST, "stages")}
+    manifest.update(num_timesteps=int(stage["num_timesteps"]), status="complete", stage_of_run=True,
+                    final_evaluation=stage.get("evaluation"))
+    write_manifest(folder, manifest)  # last: the mark of a complete copy
 
 
 def _callbacks(
@@ -526,7 +545,8 @@ def finetune_run(
     ``deltas[1]``, ... (the paper: 200,000 at 0.015, then at 0.01), with the delta changed on the live env by
     :class:`~sb3_aen.callbacks.DeltaScheduleCallback`. The result is a new run folder (default
     ``<run>_ft<d1>-<d2>``) whose checkpoint is the last stage's; each stage's checkpoint is kept under
-    ``stages/delta_<d>/``. The first ``refill_steps`` (default: the run's ``learning_starts``) only collect
+    ``stages/delta_<d>/`` as a run folder of its own at that stage's limits (``sb3-aen evaluate RUN/stages/<stage>``
+    judges it). The first ``refill_steps`` (default: the run's ``learning_starts``) only collect
     data with the trained policy, since the checkpoint has no replay buffer.
 
     :param noise: ``"scaled"`` (default): each stage's exploration noise is the run's, scaled by delta / the run's
@@ -610,7 +630,6 @@ def finetune_run(
     def end_of_stage(delta: float, force_limit: float | None, limited: bool) -> Callable[[], None]:
         def save_stage() -> None:
             name = f"delta_{delta:g}" + (f"_force_{'none' if force_limit is None else f'{force_limit:g}'}" if limited else "")
-            learner.save(work / "stages" / name)
             stage = {
                 "delta": delta,
                 "num_timesteps": learner.num_timesteps,
@@ -618,6 +637,15 @@ def finetune_run(
             }
             if limited:
                 stage["force_limit"] = force_limit
+            folder = work / STAGES_DIR / name
+            tmp = temp_folder(folder)  # built beside it and swapped in whole, like best/ and the snapshots
+            try:
+                learner.save(tmp)
+                write_stage_run_files(tmp, work, stage)
+                replace_folder(tmp, folder)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
             manifest["stages"].append(stage)
             write_manifest(work, manifest)
 
