@@ -256,6 +256,29 @@ def test_the_local_path_does_not_import_ray():
     assert result.stdout.strip() == "False"
 
 
+def test_a_connected_driver_still_refuses_another_address(ray_head):
+    """A driver already connected (here: the module's Ray head) used to run the seeds on that cluster whatever
+    --ray named; the named address is checked, and one that is not the connected cluster is refused."""
+    import socket
+
+    with pytest.raises(cluster.ConfigError, match="nosuchhost.invalid' does not resolve"):
+        with cluster.ray_session("nosuchhost.invalid:6379"):
+            pass
+    with socket.socket() as listening:  # answers, but is not the cluster this driver is connected to
+        listening.bind(("127.0.0.1", 0))
+        listening.listen()
+        other = f"127.0.0.1:{listening.getsockname()[1]}"
+        with pytest.raises(cluster.ConfigError, match=rf"--ray {other}: this process is already connected to the Ray cluster at"):
+            with cluster.ray_session(other):
+                pass
+    for same in (ray_head, None, "auto"):
+        with cluster.ray_session(same) as ray:
+            assert ray.is_initialized()
+    import ray as ray_module
+
+    assert ray_module.is_initialized()  # the session left the module's connection as it found it
+
+
 def test_an_unreachable_head_is_refused_at_once_in_one_line(tmp_path, capsys):
     """Issue 28 item 11: `seeds --ray nosuchhost:6379` used to hang past 120 s printing Ray's retry lines."""
     import socket

@@ -279,7 +279,10 @@ def test_resuming_an_overwrite_whose_target_became_something_else_is_refused_up_
     manifest = json.loads((partial / "run.json").read_text())
     manifest.update(status="interrupted", timesteps=manifest["num_timesteps"] + 10, replaces=str(target.resolve()))
     (partial / "run.json").write_text(json.dumps(manifest))
-    before = snapshot(target), snapshot(partial)
+    def files_of_the_run() -> dict[str, bytes]:  # the lock file is the training process's, not the run's data
+        return {k: v for k, v in snapshot(partial).items() if k != ".lock"}
+
+    before = snapshot(target), files_of_the_run()
     with pytest.raises(RunError, match=r"this interrupted --overwrite run is kept in .*\.r\.partial-9"):
         resume_run(partial)
-    assert (snapshot(target), {k: v for k, v in snapshot(partial).items() if k != ".lock"}) == before
+    assert (snapshot(target), files_of_the_run()) == before

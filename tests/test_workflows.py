@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 
 import numpy as np
@@ -498,6 +499,27 @@ def test_module_constants_are_consistent():
 
 
 # -- sharing a run ---------------------------------------------------------------------------------------------------
+def test_share_restamps_the_team_digests_and_refuses_a_swapped_team(runs, tmp_path):
+    """The copy's zips are rewritten (tensorboard_log cleared), so its manifest records their new digests; a source
+    whose zips are not the ones its manifest recorded is refused, not laundered into a copy that would load."""
+    from sb3_aen.multiagent.checkpoint import sha256_of
+    from sb3_aen.workflows.share import share_run
+
+    out = share_run(runs["team"], tmp_path / "copy")
+    files = json.loads((out / "team" / "manifest.json").read_text())["files"]
+    assert all(e["sha256"] == sha256_of(out / "team" / e["model"]) for e in files.values())
+    assert read_run(out).manifest["shared_copy"] is True
+    swapped = tmp_path / "swapped"
+    shutil.copytree(runs["team"], swapped)
+    left, right = swapped / "team" / "left.zip", swapped / "team" / "right.zip"
+    left_bytes = left.read_bytes()
+    left.write_bytes(right.read_bytes())
+    right.write_bytes(left_bytes)
+    with pytest.raises(RunError, match="swapped"):
+        share_run(swapped, tmp_path / "copy2")
+    assert not (tmp_path / "copy2").exists()
+
+
 def test_share_run_drops_buffers_and_machine_paths_and_still_evaluates(runs, tmp_path):
     import zipfile
 

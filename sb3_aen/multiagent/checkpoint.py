@@ -124,7 +124,7 @@ def save_team(
             model.save(tmp / entry["model"])
             # which file is whose: two agents' zips look alike (same spaces, same layout), so a swap or an edit of one
             # is only caught by its digest (verify_team_files)
-            entry["sha256"] = _sha256(tmp / entry["model"])
+            entry["sha256"] = sha256_of(tmp / entry["model"])
             if include_replay_buffers:
                 entry["replay_buffer"] = f"{stem}_replay_buffer.pkl"
                 model.save_replay_buffer(tmp / entry["replay_buffer"])
@@ -158,7 +158,8 @@ def save_team(
     return path
 
 
-def _sha256(path: Path) -> str:
+def sha256_of(path: Path) -> str:
+    """The SHA-256 (hex) of a file, the digest the team manifest records per zip."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -178,7 +179,7 @@ def verify_team_files(path: str | os.PathLike, manifest: Mapping[str, Any] | Non
         file = path / manifest["files"][agent]["model"]
         if not file.is_file():
             raise ValueError(f"{file}: the model of agent {agent!r} is missing")
-        actual = _sha256(file)
+        actual = sha256_of(file)
         if actual != digest:
             other = by_digest.get(actual)
             why = f"it is agent {other!r}'s model (swapped files?)" if other else "changed after the team was saved"

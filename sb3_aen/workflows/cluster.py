@@ -69,6 +69,10 @@ def ray_session(address: str | None = None) -> Iterator[Any]:
     connected; otherwise the connection is closed on the way out."""
     ray = import_ray()
     if ray.is_initialized():
+        # an address the caller names is still checked: a driver connected elsewhere must not run the seeds on
+        # its own cluster when --ray names another (that used to pass silently, on whatever Ray was connected to)
+        check_reachable(address)
+        _check_same_cluster(ray, address)
         yield ray
         return
     check_reachable(address)
@@ -111,6 +115,25 @@ def check_reachable(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> 
         why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
         raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster: {host}:{port} {why} (is `ray start "
                           "--head` running there, and the port open?)") from None
+
+
+def _check_same_cluster(ray: Any, address: str | None) -> None:
+    """Refuse a ``host:port`` that is not the GCS address of the cluster this driver is already connected to
+    (``ray://`` client addresses name a different port of the head and are not compared)."""
+    if not address or ":" not in address or "://" in address:
+        return
+    connected = str(ray.get_runtime_context().gcs_address)
+
+    def endpoint(text: str) -> tuple[str, str]:
+        host, _, port = text.rpartition(":")
+        try:
+            return socket.gethostbyname(host.strip("[]")), port
+        except OSError:
+            return host, port
+
+    if endpoint(address) != endpoint(connected):
+        raise ConfigError(f"--ray {address}: this process is already connected to the Ray cluster at {connected}; "
+                          "call ray.shutdown() first, or name that address")
 
 
 @contextmanager

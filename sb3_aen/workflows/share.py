@@ -23,6 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.common.files import replace_folder, temp_folder
+from sb3_aen.multiagent.checkpoint import MANIFEST as TEAM_MANIFEST
+from sb3_aen.multiagent.checkpoint import MANIFEST_FORMAT as TEAM_FORMAT
+from sb3_aen.multiagent.checkpoint import read_manifest as read_team_manifest
+from sb3_aen.multiagent.checkpoint import sha256_of, verify_team_files
 from sb3_aen.workflows.config import hyperparams_dir
 from sb3_aen.workflows.io import read_json
 from sb3_aen.workflows.locks import LOCK_NAME
@@ -63,6 +67,25 @@ def _clear_tensorboard_log(src: Path, dst: Path) -> None:
                     data["tensorboard_log"] = None
                 payload = json.dumps(data, indent=4).encode()
             zout.writestr(item, payload)
+
+
+def _restamp_team_digests(src: Path, copy: Path) -> None:
+    """The copy's zips differ from the source's (``tensorboard_log`` cleared), so each team manifest of the copy
+    (``team/``, ``best/team/``, the snapshots' and stages') records their new SHA-256, after checking the source's
+    zips are the ones its manifest recorded: share never stamps a swapped or edited zip as the team's own."""
+    for team_manifest in sorted(copy.rglob(TEAM_MANIFEST)):
+        manifest = json.loads(team_manifest.read_text())
+        if manifest.get("format") != TEAM_FORMAT:
+            continue
+        source_team = src / team_manifest.parent.relative_to(copy)
+        try:
+            verify_team_files(source_team, read_team_manifest(source_team))
+        except ValueError as exc:
+            raise RunError(f"{src}: {exc}") from None
+        for entry in (manifest.get("files") or {}).values():
+            if isinstance(entry, dict) and entry.get("sha256"):
+                entry["sha256"] = sha256_of(team_manifest.parent / entry["model"])
+        team_manifest.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
 def _copy_one(path: Path, target: Path, checkout: Path) -> None:
@@ -114,6 +137,7 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
     try:
         for path in sorted(src.rglob("*")):
             _copy_one(path, tmp / path.relative_to(src), checkout)
+        _restamp_team_digests(src, tmp)
         manifest = read_json(tmp / RUN_MANIFEST)
         manifest["shared_copy"] = True  # the marker share --overwrite checks before replacing a folder
         write_manifest(tmp, manifest)
