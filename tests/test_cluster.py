@@ -12,6 +12,7 @@ import io
 import json
 import os
 import shutil
+import re
 import signal
 import subprocess
 import sys
@@ -261,14 +262,15 @@ def test_a_connected_driver_still_refuses_another_address(ray_head):
     --ray named; the named address is checked, and one that is not the connected cluster is refused."""
     import socket
 
-    with pytest.raises(cluster.ConfigError, match="nosuchhost.invalid' does not resolve"):
+    with pytest.raises(cluster.ConfigError, match=r"nosuchhost\.invalid' does not resolve"):
         with cluster.ray_session("nosuchhost.invalid:6379"):
             pass
     with socket.socket() as listening:  # answers, but is not the cluster this driver is connected to
         listening.bind(("127.0.0.1", 0))
         listening.listen()
         other = f"127.0.0.1:{listening.getsockname()[1]}"
-        with pytest.raises(cluster.ConfigError, match=rf"--ray {other}: this process is already connected to the Ray cluster at"):
+        connected_elsewhere = rf"--ray {re.escape(other)}: this process is already connected to the Ray cluster at"
+        with pytest.raises(cluster.ConfigError, match=connected_elsewhere):
             with cluster.ray_session(other):
                 pass
     for same in (ray_head, None, "auto"):
