@@ -1,13 +1,14 @@
 """The policy side of an AEN algorithm: the Action Estimation Network e(s^{-i}) and critics on (x, a^i, a^o).
 
-:class:`AENPolicyMixin` goes in front of an SB3 actor-critic policy (``TD3Policy``, ``SACPolicy``) whose
-``_build`` creates the actor and the critics through ``make_actor`` / ``make_critic``; it adds the AEN, its
-target and its optimizer, and widens the critics' action input to (a^i, a^o).
+:class:`AENPolicyMixin` goes in front of an SB3 actor-critic policy (``TD3Policy``, ``SACPolicy``, sb3-contrib's
+``TQCPolicy`` and ``CrossQPolicy``) whose ``_build`` creates the actor and the critics through ``make_actor`` /
+``make_critic``; it adds the AEN, its target (where the algorithm has target networks) and its optimizer, and
+widens the critics' action input to (a^i, a^o).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -101,6 +102,9 @@ class AENPolicyMixin:
     actor_view: str
     aen: ActionEstimator | None
     aen_target: ActionEstimator | None
+    #: whether the algorithm keeps a target AEN e' (False for CrossQ, which has no target networks: its TD
+    #: target reads the online networks, so it reads the online AEN too)
+    has_aen_target: ClassVar[bool] = True
 
     def _init_aen_policy(
         self,
@@ -135,14 +139,16 @@ class AENPolicyMixin:
             self.aen, self.aen_target = None, None
             return
         self.aen = self.make_aen()
-        self.aen_target = self.make_aen()
-        self.aen_target.load_state_dict(self.aen.state_dict())
+        self.aen_target = self.make_aen() if self.has_aen_target else None
+        if self.aen_target is not None:
+            self.aen_target.load_state_dict(self.aen.state_dict())
         self.aen.optimizer = self.optimizer_class(  # type: ignore[attr-defined]
             self.aen.parameters(),
             lr=lr_schedule(1),  # type: ignore[call-arg]
             **self.optimizer_kwargs,  # type: ignore[attr-defined]
         )
-        self.aen_target.set_training_mode(False)
+        if self.aen_target is not None:
+            self.aen_target.set_training_mode(False)
 
     def actor_indices(self) -> np.ndarray:
         """Which entries of x the actor reads: s^i (``actor_view="own"``) or all of x (``"local"``)."""
@@ -154,23 +160,30 @@ class AENPolicyMixin:
         """The actor's features: s^i, or the whole observation x (see :data:`ACTOR_VIEWS`)."""
         return SliceExtractor(self.observation_space, self.actor_indices())  # type: ignore[attr-defined]
 
-    def make_aen(self) -> ActionEstimator:
+    def aen_kwargs(self) -> dict[str, Any]:
+        """The AEN's constructor arguments: the actor's structure on s^{-i}, sized to the partners' action."""
         extractor = SliceExtractor(self.observation_space, self.observation_layout.partner_indices)  # type: ignore[attr-defined]
         base = {k: v for k, v in self.actor_kwargs.items() if k in _AEN_KWARGS}  # type: ignore[attr-defined]
         kwargs = self._update_features_extractor(base, extractor)  # type: ignore[attr-defined]
         kwargs["action_space"] = self.partner_action_space
         if self.aen_net_arch is not None:
             kwargs["net_arch"] = list(self.aen_net_arch)
-        return ActionEstimator(**kwargs).to(self.device)  # type: ignore[attr-defined]
+        return kwargs
 
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+    def make_aen(self) -> ActionEstimator:
+        return ActionEstimator(**self.aen_kwargs()).to(self.device)  # type: ignore[attr-defined]
+
+    def aen_critic_kwargs(self, features_extractor: BaseFeaturesExtractor | None = None) -> dict[str, Any]:
+        """The SB3 policy's critic arguments with the critics' "action" input widened to (a^i, a^o)."""
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
         if not self.independent:
-            # The critic's "action" input is the concatenation (a^i, a^o).
             own = self.action_space  # type: ignore[attr-defined]
             low = np.concatenate([-np.ones(own.shape), -np.ones(self.partner_action_space.shape)]).astype(np.float32)
             critic_kwargs["action_space"] = spaces.Box(low=low, high=-low, dtype=np.float32)
-        return ContinuousCritic(**critic_kwargs).to(self.device)  # type: ignore[attr-defined]
+        return critic_kwargs
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        return ContinuousCritic(**self.aen_critic_kwargs(features_extractor)).to(self.device)  # type: ignore[attr-defined]
 
     # -- helpers used by the algorithm ----------------------------------------------------------------
     def critic_input(self, actions: th.Tensor, partner_actions: th.Tensor | None) -> th.Tensor:

@@ -1,0 +1,345 @@
+"""AEN-TQC: TQC whose quantile critics value (x, a^i, a^o), with a^o the Action Estimation Network's guess of a^{-i}.
+
+The AEN enters as in AEN-SAC (:mod:`sb3_aen.aen_sac`): the estimate made at collection time is stored with each
+transition, the critics are trained on it, the TD target uses the target AEN on x', and the AEN ascends the
+critics with the buffer's own action. Everything else is sb3-contrib's TQC: N critics of M quantiles each, a
+target made of the pooled next-state quantiles less the k largest per critic, the quantile Huber loss, a
+squashed-Gaussian actor on s^i and a learned (or fixed) entropy coefficient.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.common.utils import quantile_huber_loss
+from sb3_contrib.tqc.tqc import TQC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+
+from sb3_aen.aen_tqc.policies import AENTQCPolicy, MlpPolicy
+from sb3_aen.common.aen_mixin import AENMixin
+from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.exploration import ExplorationOptionsMixin
+from sb3_aen.common.fast_update import SoftUpdate
+from sb3_aen.common.layout import ObservationLayout
+
+SelfAENTQC = TypeVar("SelfAENTQC", bound="AENTQC")
+
+
+def _mean_value(quantiles: th.Tensor) -> th.Tensor:
+    """TQC's actor value: the mean over critics and quantiles, (batch, N, M) -> (batch, 1)."""
+    return quantiles.mean(dim=2).mean(dim=1, keepdim=True)
+
+
+class AENTQC(AENMixin, ExplorationOptionsMixin, TQC):
+    """AEN-TQC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
+
+    Per gradient step, with Z_j the N critics of M quantiles, k = ``top_quantiles_to_drop_per_net``, alpha the
+    entropy coefficient and a^o the stored estimate:
+
+    - critics: quantile Huber loss of Z_j(x, a^i, a^o) against the target set ``y = r + gamma (1 - done)
+      (z' - alpha log pi(a'|s'^i))``, z' the N (M - k) smallest of the pooled quantiles Z'_j(x', a',
+      clip(e'(s'^{-i}), -1, 1)), ``a' ~ pi(.|s'^i)`` (:meth:`td_target`);
+    - actor: ``mean(alpha log pi(a|s^i) - mean_{j,m} Z_jm(x, a, a^o))``, ``a ~ pi(.|s^i)`` (TQC's);
+    - AEN: ``-mean(truncated mean of Z(x, a^i, e(s^{-i})))``: the AEN ascends the mean of the N (M - k) smallest
+      pooled quantiles, the pessimistic value TQC's target is built on, as AEN-SAC's AEN ascends the minimum of
+      SAC's twin critics. The AEN is deterministic: no entropy term. The observed objectives (``aen_objective``)
+      work as in AEN-TD3.
+    - alpha: SAC's ``-mean(log alpha (log pi + target_entropy))`` when ``ent_coef="auto"``.
+
+    :param policy: ``"MlpPolicy"`` or an :class:`AENTQCPolicy` subclass.
+    :param env: the agent's view (a gymnasium env or VecEnv whose observation is x and action is a^i).
+    :param observation_layout: :class:`ObservationLayout` or its dict form (which entries of x are s^i, s^{-i}
+        and shared features). Saved in the zip.
+    :param partner_action_space: gymnasium Box of the partners' actions (concatenated in partner order).
+    :param independent: ``True``: no AEN, critics on (x, a^i) only (independent TQC, the ablation).
+    :param aen_objective: ``"q"`` (default), ``"observed"`` or ``"q+observed"``, as in :class:`~sb3_aen.AENTD3`.
+    :param partner_action_observation: for the observed objectives, ``dict(indices=[...], dt=...)``.
+    :param actor_view: ``"own"`` (s^i, default) or ``"local"`` (all of x), as in :class:`~sb3_aen.AENTD3`.
+    :param critic_partner_action: ``"estimate"`` (default) or ``"observed"``, as in :class:`~sb3_aen.AENTD3`.
+    :param warmup_action_std: Gaussian warm-up actions (see :mod:`sb3_aen.common.exploration`).
+    :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
+    :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
+        ``mean Z - alpha log pi`` is then divided by its batch mean magnitude, as TD3+BC does with Q_1.
+    :param learning_rate: Adam learning rate for actor, AEN, critics and entropy coefficient.
+    :param buffer_size: replay buffer size.
+    :param learning_starts: steps of warm-up actions before learning starts.
+    :param batch_size: minibatch size.
+    :param tau: soft update rate of the target critics and the target AEN.
+    :param gamma: discount factor.
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``).
+    :param gradient_steps: gradient steps per rollout (-1: as many as env steps collected).
+    :param action_noise: extra exploration noise (TQC usually needs none).
+    :param replay_buffer_class: must be :class:`~sb3_aen.common.buffers.AENReplayBuffer` or a subclass (default).
+    :param replay_buffer_kwargs: extra arguments for the replay buffer.
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant.
+    :param ent_coef: entropy coefficient alpha, ``"auto"`` / ``"auto_<init>"`` to learn it, or a float.
+    :param target_update_interval: soft-update the targets every this many gradient steps.
+    :param target_entropy: target entropy when learning alpha (``"auto"``: -dim(a^i)).
+    :param top_quantiles_to_drop_per_net: k, the largest quantiles per critic left out of the target.
+    :param use_sde: generalized State Dependent Exploration instead of action noise.
+    :param sde_sample_freq: resample the gSDE noise every n steps (-1: only at rollout start).
+    :param use_sde_at_warmup: use gSDE instead of the warm-up actions before learning starts.
+    :param stats_window_size: episodes averaged in the rollout logs.
+    :param tensorboard_log: TensorBoard log folder (None: none).
+    :param policy_kwargs: extra policy arguments (``net_arch``, ``aen_net_arch``, ``n_quantiles``, ``n_critics``...).
+    :param verbose: 0 none, 1 info, 2 debug.
+    :param seed: random seed.
+    :param device: torch device.
+    :param _init_setup_model: build the networks now (``load`` passes False).
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    INDEPENDENT_LABEL = "independent TQC"
+    policy: AENTQCPolicy
+
+    def __init__(
+        self,
+        policy: str | type[AENTQCPolicy],
+        env: GymEnv | str | None,
+        observation_layout: ObservationLayout | dict[str, Any] | None = None,
+        partner_action_space: spaces.Box | None = None,
+        independent: bool = False,
+        aen_objective: str = "q",
+        partner_action_observation: dict[str, Any] | None = None,
+        actor_view: str = "own",
+        critic_partner_action: str = "estimate",
+        warmup_action_std: float | None = None,
+        actor_init_scale: float | None = None,
+        actor_bc_weight: float | None = None,
+        learning_rate: float | Schedule = 3e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        ent_coef: str | float = "auto",
+        target_update_interval: int = 1,
+        target_entropy: str | float = "auto",
+        top_quantiles_to_drop_per_net: int = 2,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        use_sde_at_warmup: bool = False,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=self._aen_replay_buffer_class(replay_buffer_class),
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            ent_coef=ent_coef,
+            target_update_interval=target_update_interval,
+            target_entropy=target_entropy,
+            top_quantiles_to_drop_per_net=top_quantiles_to_drop_per_net,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            use_sde_at_warmup=use_sde_at_warmup,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self._init_aen(
+            observation_layout, partner_action_space, independent, aen_objective, partner_action_observation, actor_view,
+            critic_partner_action,
+        )
+        self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()  # AENMixin -> TQC (buffer, policy, entropy coefficient)
+        n_kept = self.critic.quantiles_total - self.top_quantiles_to_drop_per_net * self.critic.n_critics
+        if n_kept < 1:
+            raise ValueError(
+                f"top_quantiles_to_drop_per_net={self.top_quantiles_to_drop_per_net} drops every quantile of the "
+                f"{self.critic.n_critics} critics of {self.critic.n_quantiles}: keep at least one"
+            )
+        self._apply_actor_init_scale()
+
+    @property
+    def n_target_quantiles(self) -> int:
+        """N (M - k): how many of the pooled, sorted quantiles the target (and the AEN's value) keeps."""
+        return self.critic.quantiles_total - self.top_quantiles_to_drop_per_net * self.critic.n_critics
+
+    # -- training -------------------------------------------------------------------------------------
+    def _truncated(self, quantiles: th.Tensor) -> th.Tensor:
+        """The N (M - k) smallest of each row's pooled quantiles, (batch, N, M) -> (batch, N (M - k))."""
+        pooled, _ = th.sort(quantiles.reshape(quantiles.shape[0], -1))
+        return pooled[:, : self.n_target_quantiles]
+
+    def td_target(self, batch: AENReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
+        """y = r + gamma (1 - done) (z' - alpha log pi(a'|s'^i)), z' the truncated Z'(x', a', clip(e'(s'^{-i}))).
+
+        Returns one row of N (M - k) target quantiles per transition. a' ~ pi(.|s'^i) is drawn from torch's RNG
+        (the online actor, as in TQC: there is no target actor).
+        """
+        with th.no_grad():
+            x_next = batch.next_observations
+            next_actions, next_log_prob = self.actor.action_log_prob(x_next)
+            next_partner = None if self.aen_target is None else self.aen_target(x_next).clamp(-1, 1)
+            next_quantiles = self._truncated(self.critic_target(x_next, self.policy.critic_input(next_actions, next_partner)))
+            next_quantiles = next_quantiles - ent_coef * next_log_prob.reshape(-1, 1)
+            return batch.rewards + (1 - batch.dones) * self.gamma * next_quantiles
+
+    def _actor_and_aen_losses(
+        self,
+        batch: AENReplayBufferSamples,
+        partner_actions: th.Tensor | None,
+        actions_pi: th.Tensor,
+        log_prob: th.Tensor,
+        ent_coef: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """Actor: TQC's loss with a^o_stored in the critics. AEN: ascend the truncated mean of Z(x, a^i, e(s^{-i})).
+
+        Both go through one critic call on the stacked batch [x; x], with the critics' weights frozen.
+        """
+        x = batch.observations
+        n = x.shape[0]
+        self.critic.requires_grad_(False)
+        try:
+            if self.aen is None:
+                q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, None)))
+                return self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions), None
+            estimate = self.aen(x)
+            if self._aen_uses_q:
+                quantiles = self.critic(
+                    th.cat([x, x]),
+                    th.cat(
+                        [
+                            self.policy.critic_input(actions_pi, partner_actions),
+                            self.policy.critic_input(batch.actions, estimate),
+                        ]
+                    ),
+                )
+                q_pi = _mean_value(quantiles[:n])
+                aen_loss = -self._truncated(quantiles[n:]).mean()
+            else:
+                q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, partner_actions)))
+                aen_loss = th.zeros((), device=x.device)
+        finally:
+            self.critic.requires_grad_(True)
+        actor_loss = self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions)
+        return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
+
+    def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:
+        """alpha for this step; with a learned alpha, one step of SAC's temperature loss (logged in ``losses``)."""
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            return self.ent_coef_tensor
+        ent_coef = th.exp(self.log_ent_coef.detach())
+        # TQC keeps an "auto" target entropy as a numpy float32
+        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()  # type: ignore[arg-type]
+        losses.append(ent_coef_loss.item())
+        self.ent_coef_optimizer.zero_grad()
+        ent_coef_loss.backward()
+        self.ent_coef_optimizer.step()
+        return ent_coef
+
+    def _target_networks(self) -> SoftUpdate:
+        aen_params, aen_stats = self._aen_target_pairs()
+        return SoftUpdate(
+            [(self.critic.parameters(), self.critic_target.parameters()), *aen_params],
+            [(self.batch_norm_stats, self.batch_norm_stats_target), *aen_stats],
+        )
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+
+        ent_coef_losses: list[float] = []
+        ent_coefs, critic_losses, actor_losses, aen_losses = [], [], [], []
+        for gradient_step in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            critic_partner, partner_actions = self._update_partner_actions(batch)
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            ent_coef = self._entropy_coefficient(log_prob, ent_coef_losses)
+            ent_coefs.append(ent_coef.item())
+
+            # (batch, N (M - k)) -> (batch, 1, N (M - k)): every critic's quantiles against the whole target set
+            target_quantiles = self.td_target(batch, ent_coef).unsqueeze(1)
+            current_quantiles = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
+            critic_loss = quantile_huber_loss(current_quantiles, target_quantiles, sum_over_quantiles=False)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            if aen_loss is not None:
+                aen_losses.append(aen_loss.item())
+                self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
+                (actor_loss + aen_loss).backward()  # independent graphs: one backward for both
+                self.aen.optimizer.step()  # type: ignore[union-attr]
+            else:
+                actor_loss.backward()
+            self.actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                # Z'_j and e' <- tau (online) + (1 - tau) (target)
+                self._soft_update_targets()
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if ent_coef_losses:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+        if aen_losses:
+            self.logger.record("train/aen_loss", np.mean(aen_losses))
+
+    def learn(
+        self: SelfAENTQC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "AENTQC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAENTQC:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
