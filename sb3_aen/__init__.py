@@ -1,4 +1,4 @@
-"""sb3-aen: AEN-TD3 and AEN-SAC for Stable-Baselines3.
+"""sb3-aen: AEN-TD3, AEN-SAC, AEN-TQC and AEN-CrossQ for Stable-Baselines3 (the last two on sb3-contrib).
 
 Importing the package registers the gymnasium ids (``sb3_aen/TwoArmLift-v0``). The learners are loaded
 lazily so that ``sb3_aen.deploy`` (the robot-side controller) can be imported without torch or SB3.
@@ -21,15 +21,39 @@ _LAZY = {
     "AENTD3Policy": "sb3_aen.aen_td3",
     "AENSAC": "sb3_aen.aen_sac",
     "AENSACPolicy": "sb3_aen.aen_sac",
+    "AENTQC": "sb3_aen.aen_tqc",  # sb3-contrib (the contrib extra), imported only when named
+    "AENTQCPolicy": "sb3_aen.aen_tqc",
+    "AENCrossQ": "sb3_aen.aen_crossq",
+    "AENCrossQPolicy": "sb3_aen.aen_crossq",
     "ObservationLayout": "sb3_aen.aen_td3.layout",
     "Coordinator": "sb3_aen.multiagent",
     "TD3": "sb3_aen.td3",
 }
 
-__all__ = ["AENSAC", "AENTD3", "TD3", "AENSACPolicy", "AENTD3Policy", "Coordinator", "ObservationLayout", "__version__"]
+__all__ = [
+    "AENSAC",
+    "AENTD3",
+    "AENTQC",
+    "TD3",
+    "AENCrossQ",
+    "AENCrossQPolicy",
+    "AENSACPolicy",
+    "AENTD3Policy",
+    "AENTQCPolicy",
+    "Coordinator",
+    "ObservationLayout",
+    "__version__",
+]
 
 
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
+        try:
+            module = importlib.import_module(_LAZY[name])
+        except ModuleNotFoundError as exc:
+            if exc.name != "sb3_contrib":
+                raise
+            raise ImportError(f"sb3_aen.{name} needs sb3_contrib, which is not installed: pip install 'sb3-aen[contrib]'",
+                              name="sb3_contrib") from None
+        return getattr(module, name)
     raise AttributeError(f"module 'sb3_aen' has no attribute {name!r}")

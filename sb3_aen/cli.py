@@ -589,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sb3-aen`` console script; returns the exit status."""
+    from sb3_aen.registry import MissingExtraError
     from sb3_aen.workflows.config import ConfigError
 
     parser = build_parser()
@@ -600,6 +601,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: {str(exc).strip() or 'interrupted (Ctrl-C)'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except (ConfigError, FileNotFoundError, NotADirectoryError, FileExistsError) as exc:
+        return _fail(_one_line(exc))
+    except MissingExtraError as exc:  # --algo aen_tqc without sb3-contrib: what to install
         return _fail(_one_line(exc))
     except ValueError as exc:  # bad input detected deeper down (env, SB3): still one line
         return _fail(_one_line(exc))

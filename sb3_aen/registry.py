@@ -5,7 +5,9 @@ Adding an algorithm is one :class:`AlgorithmSpec` here plus its own files (its c
 ``"module:attribute"`` strings and imported on demand, so reading the table imports neither torch nor SB3.
 
 Adding AEN-SAC was: the ``aen_sac`` line below, ``sb3_aen/aen_sac/`` (class and policy) and
-``sb3_aen/presets/aen_sac.yml``.
+``sb3_aen/presets/aen_sac.yml``. An algorithm built on an optional package names the pip extra that brings it
+(``extra="contrib"`` for sb3-contrib's TQC and CrossQ): without it, :meth:`AlgorithmSpec.load` raises
+:class:`MissingExtraError` saying what to install.
 """
 
 from __future__ import annotations
@@ -16,6 +18,12 @@ from typing import Any
 from sb3_aen.common.imports import import_object  # public here too: registry.import_object(spec.cls)
 
 TEAM, SINGLE = "team", "single"
+# The top-level packages each pip extra of sb3-aen brings (setup.cfg's extras_require).
+EXTRA_PACKAGES: dict[str, tuple[str, ...]] = {"contrib": ("sb3_contrib",)}
+
+
+class MissingExtraError(ImportError):
+    """An algorithm needs an optional package that is not installed; the message names the pip extra."""
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,7 @@ class AlgorithmSpec:
     :param zoo_cls: ``"module:Class"`` registered into rl-zoo3 (default: ``cls`` for a single algorithm,
         :func:`sb3_aen.zoo.team_facade.team_facade` of ``team_name`` for a team one; see
         :func:`sb3_aen.zoo.registration.zoo_class`: the zoo layer reads this table, never the other way round).
+    :param extra: the pip extra of sb3-aen the class needs (a key of :data:`EXTRA_PACKAGES`), or None.
     """
 
     name: str
@@ -43,10 +52,22 @@ class AlgorithmSpec:
     team_name: str | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)
     zoo_cls: str | None = None
+    extra: str | None = None
 
     def load(self) -> type:
-        """The algorithm class."""
-        return import_object(self.cls)
+        """The algorithm class.
+
+        :raises MissingExtraError: the package of the entry's ``extra`` is not installed (one line: what to install).
+        """
+        try:
+            return import_object(self.cls)
+        except ModuleNotFoundError as exc:
+            missing = (exc.name or "").split(".")[0]
+            if self.extra is None or missing not in EXTRA_PACKAGES.get(self.extra, ()):
+                raise
+            raise MissingExtraError(
+                f"{self.label} needs {missing}, which is not installed: pip install 'sb3-aen[{self.extra}]'", name=missing
+            ) from None
 
 
 REGISTRY: tuple[AlgorithmSpec, ...] = (
@@ -55,6 +76,11 @@ REGISTRY: tuple[AlgorithmSpec, ...] = (
     AlgorithmSpec("itd3", "sb3_aen.aen_td3:AENTD3", TEAM, "itd3.yml", "ITD3", team_name="ITD3",
                   kwargs={"independent": True}, zoo_cls="sb3_aen.zoo.team_facade:ITD3Team"),
     AlgorithmSpec("aen_sac", "sb3_aen.aen_sac:AENSAC", TEAM, "aen_sac.yml", "AEN-SAC", team_name="AENSAC"),
+    # on sb3-contrib's TQC and CrossQ: the contrib extra
+    AlgorithmSpec("aen_tqc", "sb3_aen.aen_tqc:AENTQC", TEAM, "aen_tqc.yml", "AEN-TQC", team_name="AENTQC",
+                  extra="contrib"),
+    AlgorithmSpec("aen_crossq", "sb3_aen.aen_crossq:AENCrossQ", TEAM, "aen_crossq.yml", "AEN-CrossQ",
+                  team_name="AENCrossQ", extra="contrib"),
     # SB3's TD3 plus warmup_action_std / actor_init_scale (exactly SB3's TD3 without them): the centralized baseline
     AlgorithmSpec("td3", "sb3_aen.td3:TD3", SINGLE, "td3.yml", "TD3 (centralized)"),
 )  # fmt: skip
@@ -71,5 +97,5 @@ def get(name: str) -> AlgorithmSpec:
 
 
 def team_algorithms() -> dict[str, AlgorithmSpec]:
-    """``{make_team name: entry}`` of the team algorithms (``AENTD3``, ``ITD3``, ``AENSAC``)."""
+    """``{make_team name: entry}`` of the team algorithms (``AENTD3``, ``ITD3``, ``AENSAC``, ``AENTQC``, ``AENCrossQ``)."""
     return {spec.team_name: spec for spec in REGISTRY if spec.kind == TEAM and spec.team_name}

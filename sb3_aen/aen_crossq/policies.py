@@ -24,6 +24,9 @@ from sb3_aen.common.layout import ObservationLayout
 
 __all__ = ["AENCrossQPolicy", "BatchRenormActionEstimator", "MlpPolicy"]
 
+# CrossQ's actor arguments that the AEN takes too
+_BATCH_NORM_KWARGS = ("batch_norm", "batch_norm_momentum", "batch_norm_eps", "renorm_warmup_steps")
+
 
 class BatchRenormActionEstimator(ActionEstimator):
     """The AEN of CrossQ: the deterministic tanh MLP of :class:`ActionEstimator` with CrossQ's actor's Batch Renorm.
@@ -170,7 +173,8 @@ class AENCrossQPolicy(AENPolicyMixin, CrossQPolicy):
         return Actor(**actor_kwargs).to(self.device)
 
     def make_aen(self) -> BatchRenormActionEstimator:
-        return BatchRenormActionEstimator(**self.aen_kwargs(), **self.batch_norm_params).to(self.device)
+        batch_norm = {k: v for k, v in self.actor_kwargs.items() if k in _BATCH_NORM_KWARGS}
+        return BatchRenormActionEstimator(**self.aen_kwargs(), **batch_norm).to(self.device)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CrossQCritic:  # type: ignore[override]
         return CrossQCritic(**self.aen_critic_kwargs(features_extractor)).to(self.device)

@@ -16,9 +16,11 @@ from sb3_aen.multiagent.views import make_views
 
 # Algorithm names a user may pass as a string; the value is "module:attribute" (imported lazily so that
 # optional packages such as sb3_contrib are only needed when named). sb3-aen's own algorithms (AENTD3, ITD3,
-# AENSAC) come from sb3_aen.registry, with the constructor arguments their name implies.
+# AENSAC, AENTQC, AENCrossQ) come from sb3_aen.registry, with the constructor arguments their name implies
+# (the independent-TD3 ablation of the paper is AENTD3 without the AEN); names are matched case-insensitively.
+_TEAM_SPECS: dict[str, registry.AlgorithmSpec] = {name.upper(): spec for name, spec in registry.team_algorithms().items()}
 ALGORITHMS: dict[str, str] = {
-    **{name: spec.cls for name, spec in registry.team_algorithms().items() if not spec.kwargs},
+    **{name: spec.cls for name, spec in _TEAM_SPECS.items() if not spec.kwargs},
     "TD3": "stable_baselines3:TD3",
     "SAC": "stable_baselines3:SAC",
     "DDPG": "stable_baselines3:DDPG",
@@ -27,33 +29,35 @@ ALGORITHMS: dict[str, str] = {
     "PPO": "stable_baselines3:PPO",
     "A2C": "stable_baselines3:A2C",
 }
-# Names that are a registered class plus constructor arguments: the independent-TD3 ablation of the paper
-# is AENTD3 without the AEN.
-_PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
-    name: (spec.cls, dict(spec.kwargs)) for name, spec in registry.team_algorithms().items() if spec.kwargs
-}
+# pip extras of sb3-aen that bring an optional package
+_EXTRA_OF_PACKAGE = {"sb3_contrib": "contrib"}
 
 
 def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
-    """Turn ``"AENTD3"``, ``"ITD3"``, ``"TD3"``, ``"SAC"``, ``"TQC"``... or a class into (class, preset kwargs)."""
+    """Turn ``"AENTD3"``, ``"ITD3"``, ``"AENTQC"``, ``"TD3"``, ``"SAC"``, ``"TQC"``... or a class into (class, preset kwargs).
+
+    :raises ImportError: the algorithm's package is not installed (the message names the pip extra that brings it).
+    """
     if isinstance(algo, type):
         return algo, {}
     if not isinstance(algo, str):
         raise TypeError(f"algo must be an SB3 algorithm class or its name, got {algo!r}")
     key = algo.upper()
-    preset: dict[str, Any] = {}
-    if key in _PRESETS:
-        target, preset = _PRESETS[key][0], dict(_PRESETS[key][1])
-    elif key in ALGORITHMS:
-        target = ALGORITHMS[key]
-    else:
-        raise ValueError(f"unknown algorithm {algo!r}; known: {sorted(ALGORITHMS) + sorted(_PRESETS)}, or pass a class")
+    if key in _TEAM_SPECS:  # registry.MissingExtraError names the extra when sb3_contrib is missing
+        spec = _TEAM_SPECS[key]
+        return spec.load(), dict(spec.kwargs)
+    if key not in ALGORITHMS:
+        known = sorted({*ALGORITHMS, *(spec.team_name or name for name, spec in _TEAM_SPECS.items())})
+        raise ValueError(f"unknown algorithm {algo!r}; known: {known}, or pass a class")
+    target = ALGORITHMS[key]
     module = target.partition(":")[0]
     try:
         cls = import_object(target)
     except ImportError as exc:
-        raise ImportError(f"algorithm {algo!r} needs the package {module!r}: pip install {module.replace('_', '-')}") from exc
-    return cls, preset
+        extra = _EXTRA_OF_PACKAGE.get(module)
+        how = f"pip install 'sb3-aen[{extra}]'" if extra else f"pip install {module.replace('_', '-')}"
+        raise ImportError(f"algorithm {algo!r} needs the package {module!r}: {how}") from exc
+    return cls, {}
 
 
 def _accepts(cls: type, name: str) -> bool:
@@ -79,7 +83,8 @@ def make_team(
         team.learn(5_000)
 
     :param env: a PettingZoo ``ParallelEnv`` with flat Box spaces.
-    :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"AENSAC"``, ``"TD3"``, ``"SAC"``, ...).
+    :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"AENSAC"``, ``"AENTQC"``,
+        ``"AENCrossQ"``, ``"TD3"``, ``"SAC"``, ...).
     :param policy: the policy passed to each model.
     :param seed: agent k's model gets ``seed + k`` (different exploration streams); the env's first
         reset gets ``seed``. ``None``: unseeded.

@@ -1,0 +1,48 @@
+# AEN-CrossQ (decentralized team, one model per arm; sb3-aen train --algo aen_crossq; needs sb3-aen[contrib])
+# rl-zoo3 format, keyed by env id. Read by sb3_aen.workflows.config.load_hyperparams; --set key=value overrides.
+# sb3-contrib's CrossQ with the AEN of AEN-TD3 (sb3_aen.AENCrossQ): no target networks (so no tau), Batch Renorm in
+# actor, AEN and critics, actor and AEN updated every 3rd critic step, Adam betas (0.5, 0.999), CrossQ's learning
+# rate 1e-3. The settings are aen_sac.yml's where the two share a setting (buffer, batch, gamma, warm-up); the
+# critics are wider than the actor as in CrossQ (which uses 1024-unit critics and 256-unit actors), here at half
+# that, a CPU-friendly size. Not tuned: no AEN-CrossQ lift study has been run with them yet.
+sb3_aen/TwoArmLift-v0:
+  n_timesteps: 150000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  batch_size: 256
+  gamma: 0.99
+  ent_coef: 'auto'
+  policy_delay: 3
+  learning_starts: 2000
+  warmup_action_std: 0.1
+  # as for AEN-TD3 and AEN-SAC: the warm-up acts the scripted lift, and a behaviour-cloning term keeps the actor
+  # near the buffer's actions (on the soft value min_j Q_j - alpha log pi, see sb3_aen.AENCrossQ)
+  warmup_policy: 'scripted'
+  actor_bc_weight: 0.4
+  actor_init_scale: 0.01
+  train_freq: 1
+  gradient_steps: 1
+  # each arm's actor reads its whole observation x, as in aen_td3.yml (issue 25's screen, measured on AEN-TD3 and
+  # ITD3; AEN-CrossQ takes the same default untested on the lift). 'own' is the paper's literal pi(s^i).
+  actor_view: 'local'
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[512, 512]))"
+  env_kwargs:
+    shared_features: 'height,tilt,gap'
+
+# The fast cooperative bar-lift (sb3_aen.envs.cooperative): aen_sac.yml's entry, CrossQ's own settings at their defaults.
+sb3_aen/CooperativeLift-v0:
+  n_timesteps: 5000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  batch_size: 128
+  gamma: 0.95
+  ent_coef: 'auto'
+  policy_delay: 3
+  learning_starts: 500
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], qf=[256, 256]))"
+  env_kwargs:
+    shared_features: true
