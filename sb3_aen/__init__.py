@@ -51,7 +51,7 @@ def __getattr__(name: str) -> Any:
         try:
             module = importlib.import_module(_LAZY[name])
         except ModuleNotFoundError as exc:
-            if exc.name != "sb3_contrib":
+            if (exc.name or "").split(".")[0] != "sb3_contrib":
                 raise
             raise ImportError(f"sb3_aen.{name} needs sb3_contrib, which is not installed: pip install 'sb3-aen[contrib]'",
                               name="sb3_contrib") from None

@@ -23,6 +23,8 @@ LAYERS: dict[str, int] = {
     "td3": 2,
     "aen_td3": 2,
     "aen_sac": 2,
+    "aen_tqc": 2,  # on sb3-contrib's TQC
+    "aen_crossq": 2,  # on sb3-contrib's CrossQ
     "multiagent": 3,  # the Coordinator, per-agent views, make_team
     "deploy": 4,  # the standalone 20 Hz controller (numpy + onnxruntime at run time)
     "export": 5,  # checkpoint -> ONNX + deployment manifest

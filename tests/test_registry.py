@@ -53,7 +53,7 @@ def test_zoo_registers_aen_sac_as_a_team_facade():
 
     algos = zoo_algorithms()
     # every registry entry under its own name, but td3 (rl-zoo3's own name): ours is centralized_td3
-    assert ZOO_ALGOS == ("aen_td3", "itd3", "aen_sac", "centralized_td3") == tuple(algos)
+    assert ZOO_ALGOS == ("aen_td3", "itd3", "aen_sac", "aen_tqc", "aen_crossq", "centralized_td3") == tuple(algos)
     assert [spec_of(name) for name in ZOO_ALGOS] == list(registry.REGISTRY) and spec_of("td3") is None
     assert issubclass(algos["aen_sac"], AENTeam) and algos["aen_sac"].algorithm == "AENSAC"
     assert algos["aen_sac"] is team_facade("AENSAC") and algos["aen_td3"] is AENTeam
@@ -97,6 +97,85 @@ def test_aen_sac_trains_on_the_lift_through_the_cli_and_exports(tmp_path):
         inp = session.get_inputs()[0]
         action = session.run(None, {inp.name: np.zeros((1, inp.shape[1]), dtype=np.float32)})[0]
         assert action.shape[0] == 1 and np.all(np.abs(action) <= 1.0 + 1e-6)
+
+
+# -- the algorithms on sb3-contrib (the contrib extra) -------------------------------------------------------
+CONTRIB = ("aen_tqc", "aen_crossq")
+
+
+@pytest.mark.parametrize("algo", CONTRIB)
+def test_contrib_algorithm_trains_on_the_lift_through_the_cli_and_exports(tmp_path, algo):
+    """``sb3-aen train --algo aen_tqc|aen_crossq`` on the two-arm lift's fast physics, then ``sb3-aen export`` of the
+    run folder: an ONNX actor per arm that onnxruntime runs and that matches ``predict`` of the run's zip."""
+    pytest.importorskip("sb3_contrib")
+    import onnxruntime as ort
+
+    from sb3_aen.cli import main
+    from sb3_aen.export import algorithm_of_zip
+    from sb3_aen.workflows.runs import read_run
+
+    cls = registry.get(algo).load()
+    run = tmp_path / algo
+    rc = main(["train", "--algo", algo, "--env", "two_arm_lift", "--timesteps", "40", "--seed", "0",
+               "--out", str(run), "--eval-freq", "40", "--set", "learning_starts=20", "batch_size=16",
+               "policy_kwargs=dict(net_arch=[16])", "env_kwargs.physics=fast", "env_kwargs.horizon=20"])  # fmt: skip
+    assert rc == 0
+    info = read_run(run)
+    assert info.algo == algo and info.status == "complete" and info.num_timesteps == 40
+    assert main(["export", str(run), "--out", str(tmp_path / "exported")]) == 0
+    onnx_files = sorted((tmp_path / "exported").rglob("*.onnx"))
+    assert [f.stem for f in onnx_files] == ["left", "right"], onnx_files
+    rng = np.random.default_rng(0)
+    for f in onnx_files:
+        member = run / "team" / f"{f.stem}.zip"
+        assert algorithm_of_zip(member) is cls
+        model = cls.load(member, device="cpu")
+        assert model.has_aen and model.num_timesteps == 40
+        session = ort.InferenceSession(str(f), providers=["CPUExecutionProvider"])
+        obs = rng.uniform(-1, 1, size=(32, *model.observation_space.shape)).astype(np.float32)
+        got = session.run(None, {session.get_inputs()[0].name: obs})[0]
+        np.testing.assert_allclose(got, model.predict(obs, deterministic=True)[0], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("algo", CONTRIB)
+def test_contrib_presets_resolve_for_both_envs(algo):
+    pytest.importorskip("sb3_contrib")
+    for env in ("cooperative", "two_arm_lift"):
+        cfg = cfgmod.load_hyperparams(algo, env)
+        own = "top_quantiles_to_drop_per_net" if algo == "aen_tqc" else "policy_delay"
+        assert cfg.model_kwargs["ent_coef"] == "auto" and own in cfg.model_kwargs
+        assert ("tau" in cfg.model_kwargs) == (algo == "aen_tqc")  # CrossQ has no target networks
+
+
+def test_without_sb3_contrib_the_contrib_algorithms_say_which_extra_to_install(tmp_path, monkeypatch, capsys):
+    """``sys.modules[name] = None`` is how Python marks a module as not importable: the real import machinery then
+    raises ModuleNotFoundError, as on an install without sb3-contrib. The other algorithms keep working."""
+    import sys
+
+    import sb3_aen
+    from sb3_aen.cli import main
+
+    for name in [m for m in sys.modules if m == "sb3_contrib" or m.startswith(("sb3_contrib.", "sb3_aen.aen_tqc",
+                                                                                  "sb3_aen.aen_crossq"))]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "sb3_contrib", None)
+    hint = r"pip install 'sb3-aen\[contrib\]'"
+    for name, label in (("aen_tqc", "AEN-TQC"), ("aen_crossq", "AEN-CrossQ")):
+        with pytest.raises(registry.MissingExtraError, match=rf"^{label} needs sb3_contrib, .*{hint}$"):
+            registry.get(name).load()
+    with pytest.raises(ImportError, match=hint):
+        make_team(parallel_env(), "AENTQC")
+    with pytest.raises(ImportError, match=hint):
+        resolve_algorithm("TQC")
+    with pytest.raises(ImportError, match=hint):
+        sb3_aen.AENCrossQ  # noqa: B018
+    capsys.readouterr()
+    run = tmp_path / "run"
+    assert main(["train", "--algo", "aen_crossq", "--env", "cooperative", "--timesteps", "10", "--out", str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith("AEN-CrossQ needs sb3_contrib, which is not installed: " + hint.replace("\\", ""))
+    assert not run.exists()  # refused before anything is written
+    assert resolve_algorithm("AENSAC") == (AENSAC, {})  # the rest of the table does without it
 
 
 # -- the presets are package data ----------------------------------------------------------------------------

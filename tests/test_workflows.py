@@ -483,7 +483,7 @@ def test_a_resume_keeps_the_runs_evaluation_schedule(tmp_path, monkeypatch):
 
 
 def test_module_constants_are_consistent():
-    assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "aen_sac", "td3"}
+    assert set(cfgmod.ALGOS) == {"aen_td3", "itd3", "aen_sac", "aen_tqc", "aen_crossq", "td3"}
     assert cfgmod.BACKENDS == ("mujoco", "robosuite")
 
 
