@@ -82,6 +82,24 @@ def test_register_puts_algorithms_samplers_converters_and_env_ids_into_rl_zoo3()
     assert COOPERATIVE_LIFT_ID in gym.registry and "sb3_aen/TwoArmLift-v0" in gym.registry
 
 
+def test_aen_crossq_gets_the_search_space_without_tau():
+    """CrossQ has no target networks (no ``tau``): its sampler and converter leave it out; AEN-TQC keeps it."""
+    pytest.importorskip("sb3_contrib")
+    from rl_zoo3 import hyperparams_opt
+
+    sb3_aen.zoo.register()
+    sampler, converter = hyperparams_opt.HYPERPARAMS_SAMPLER, hyperparams_opt.HYPERPARAMS_CONVERTER
+    assert sampler["aen_tqc"] is sample_aen_td3_params and converter["aen_tqc"] is convert_aen_td3_params
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    trial = study.ask()
+    sampled = sampler["aen_crossq"](trial, n_actions=2, n_envs=1, additional_args={})
+    assert "tau" in trial.params and "tau" not in sampled and "tau" not in converter["aen_crossq"](trial.params)
+    assert sampled.keys() == sample_aen_td3_params(trial, n_actions=2, n_envs=1, additional_args={}).keys() - {"tau"}
+    first = sampler["aen_crossq"], converter["aen_crossq"]
+    sb3_aen.zoo.register()  # still idempotent: the same objects, so the second call finds no clash
+    assert (sampler["aen_crossq"], converter["aen_crossq"]) == first
+
+
 def test_register_only_adds_to_rl_zoo3s_tables(monkeypatch):
     """rl-zoo3's own entries (its td3 included) are the same objects after register(); ours only add keys."""
     from rl_zoo3 import hyperparams_opt, utils

@@ -1,8 +1,8 @@
 """rl-baselines3-zoo plugin: train, tune and evaluate AEN-TD3 teams and the TD3 baseline with rl-zoo3.
 
 ``python -m sb3_aen.zoo train --algo aen_td3 --env sb3_aen/TwoArmLift-v0`` is rl-zoo3's own ``train`` after
-:func:`register` added ``aen_td3``, ``itd3``, ``aen_sac`` and ``centralized_td3`` (our TD3 baseline) to its
-algorithm, sampler and converter tables (adding only: rl-zoo3's own ``td3`` stays SB3's). A script can do the
+:func:`register` added ``aen_td3``, ``itd3``, ``aen_sac``, ``aen_tqc``, ``aen_crossq`` and ``centralized_td3`` (our TD3
+baseline) to its algorithm, sampler and converter tables (adding only: rl-zoo3's own ``td3`` stays SB3's). A script can do the
 same::
 
     import sb3_aen.zoo

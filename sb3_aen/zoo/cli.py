@@ -5,7 +5,8 @@ Commands: ``train`` (rl-zoo3's ``train``: training, ``-optimize``, ``--trial-id`
 
 Differences from ``python -m rl_zoo3.cli``, all additive:
 
-- ``--algo aen_td3`` / ``itd3`` / ``aen_sac`` / ``centralized_td3`` are ours (see :mod:`sb3_aen.zoo.registration`);
+- ``--algo aen_td3`` / ``itd3`` / ``aen_sac`` / ``aen_tqc`` / ``aen_crossq`` / ``centralized_td3`` are ours (see
+  :mod:`sb3_aen.zoo.registration`);
   every rl-zoo3 algorithm, ``td3`` included, is rl-zoo3's own;
 - without ``--conf-file``, ``train`` of one of ours reads our preset ``sb3_aen/presets/<algo>.yml`` (for
   ``centralized_td3`` only when it has an entry for ``--env``; otherwise rl-zoo3's own ``td3.yml``, whose
@@ -30,8 +31,9 @@ from sb3_aen.zoo.registration import ZOO_NAMES, register, spec_of, zoo_name
 USAGE = """usage: python -m sb3_aen.zoo {train,enjoy,plot_train,plot_from_file,all_plots} [rl-zoo3 options]
 
   train   rl-zoo3's train (also -optimize, --storage, --study-name, --trial-id) with the algorithms
-          aen_td3 (AEN-TD3 team), itd3 (independent-TD3 team), aen_sac (AEN-SAC team) and
-          centralized_td3 (sb3-aen's centralized TD3 baseline) added to rl-zoo3's own
+          aen_td3 (AEN-TD3 team), itd3 (independent-TD3 team), aen_sac (AEN-SAC team), aen_tqc
+          (AEN-TQC team), aen_crossq (AEN-CrossQ team) and centralized_td3 (sb3-aen's centralized TD3
+          baseline) added to rl-zoo3's own
   enjoy   rl-zoo3's enjoy: load a trained zip from the log folder and run it, printing episode returns
 
 Run `python -m sb3_aen.zoo train --help` for the options. See docs/zoo.md.

@@ -24,6 +24,7 @@ net_arch           64x64, 128x128, 256x256, 400x300     paper: 128x128 (AEN-TD3)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -103,4 +104,20 @@ def sample_aen_td3_params(trial: optuna.Trial, n_actions: int, n_envs: int, addi
     return out
 
 
-__all__ = ["NET_ARCHS", "WARMUP_ACTION_STDS", "convert_aen_td3_params", "sample_aen_td3_params"]
+def without_keys(func: Callable[..., dict[str, Any]], keys: Iterable[str]) -> Callable[..., dict[str, Any]]:
+    """``func`` (the sampler or the converter) less the hyperparameters ``keys``, for an algorithm that does not take
+    them (AEN-CrossQ has no target networks, so no ``tau``); the search space and ``trial.params`` stay the same."""
+    dropped = tuple(keys)
+
+    def wrapped(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        out = func(*args, **kwargs)
+        for key in dropped:
+            out.pop(key, None)
+        return out
+
+    wrapped.__name__ = wrapped.__qualname__ = f"{func.__name__}_without_{'_'.join(dropped)}"
+    wrapped.__doc__ = func.__doc__
+    return wrapped
+
+
+__all__ = ["NET_ARCHS", "WARMUP_ACTION_STDS", "convert_aen_td3_params", "sample_aen_td3_params", "without_keys"]

@@ -12,12 +12,14 @@ TD3 plus ``warmup_action_std`` / ``actor_init_scale`` / ``actor_bc_weight``, tun
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import sb3_aen.zoo.envs  # noqa: F401  (registers sb3_aen/CooperativeLift-v0; sb3_aen/TwoArmLift-v0 comes with sb3_aen)
 from sb3_aen import registry
-from sb3_aen.zoo.hyperparams_opt import convert_aen_td3_params, sample_aen_td3_params
+from sb3_aen.zoo.hyperparams_opt import convert_aen_td3_params, sample_aen_td3_params, without_keys
 from sb3_aen.zoo.team_facade import team_facade
 
 #: sb3-aen names (:mod:`sb3_aen.registry`, ``sb3-aen train --algo``) that are rl-zoo3's own names too -> the name
@@ -68,9 +70,32 @@ def _check_free(table: Mapping[str, Any], entries: Mapping[str, Any], table_name
         )
 
 
+def _not_taken() -> dict[str, tuple[str, ...]]:
+    """``{rl-zoo3 name: hyperparameters of our search space its class does not take}``, where there are any."""
+    out = {}
+    for spec in registry.REGISTRY:
+        try:
+            params = inspect.signature(spec.load().__init__).parameters
+        except registry.MissingExtraError:  # its facade says what to install when it is trained
+            continue
+        missing = tuple(key for key in ("tau",) if key not in params)
+        if missing:
+            out[zoo_name(spec.name)] = missing
+    return out
+
+
+@functools.cache  # register() is idempotent: the same wrapped objects every time
+def _narrowed() -> dict[str, tuple[Callable[..., Any], Callable[..., Any]]]:
+    return {
+        name: (without_keys(sample_aen_td3_params, keys), without_keys(convert_aen_td3_params, keys))
+        for name, keys in _not_taken().items()
+    }
+
+
 def register() -> None:
-    """Add the algorithms of :mod:`sb3_aen.registry` (:data:`ZOO_ALGOS`: ``aen_td3``, ``itd3``, ``aen_sac``,
-    ``centralized_td3``) to rl-zoo3's ``ALGOS``, with our sampler and converter, and register our gymnasium ids.
+    """Add the algorithms of :mod:`sb3_aen.registry` (:data:`ZOO_ALGOS`: ``aen_td3``, ``itd3``, ``aen_sac``, ``aen_tqc``,
+    ``aen_crossq``, ``centralized_td3``) to rl-zoo3's ``ALGOS``, with our sampler and converter,
+    and register our gymnasium ids.
 
     Idempotent. Never replaces an rl-zoo3 entry: a name already there with another object (a newer rl-zoo3, or
     another plugin) raises ``RuntimeError`` before any table is changed.
@@ -80,6 +105,8 @@ def register() -> None:
     algos = zoo_algorithms()
     sampler: dict[str, Callable[..., Any]] = dict.fromkeys(algos, sample_aen_td3_params)
     converter: dict[str, Callable[..., Any]] = dict.fromkeys(algos, convert_aen_td3_params)
+    for name, (sample, convert) in _narrowed().items():  # one search space for all; an algorithm without tau gets none
+        sampler[name], converter[name] = sample, convert
     tables = (
         (utils.ALGOS, algos, "ALGOS"),
         (hyperparams_opt.HYPERPARAMS_SAMPLER, sampler, "HYPERPARAMS_SAMPLER"),
