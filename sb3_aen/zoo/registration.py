@@ -70,15 +70,29 @@ def _check_free(table: Mapping[str, Any], entries: Mapping[str, Any], table_name
         )
 
 
+def _takes(cls: type, name: str) -> bool:
+    """Whether ``cls(...)`` accepts the keyword ``name`` (following ``**kwargs`` up the classes it passes them to)."""
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        params = inspect.signature(init).parameters
+        if name in params:
+            return True
+        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+            return False
+    return False
+
+
 def _not_taken() -> dict[str, tuple[str, ...]]:
     """``{rl-zoo3 name: hyperparameters of our search space its class does not take}``, where there are any."""
     out = {}
     for spec in registry.REGISTRY:
         try:
-            params = inspect.signature(spec.load().__init__).parameters
+            cls = spec.load()
         except registry.MissingExtraError:  # its facade says what to install when it is trained
             continue
-        missing = tuple(key for key in ("tau",) if key not in params)
+        missing = tuple(key for key in ("tau",) if not _takes(cls, key))
         if missing:
             out[zoo_name(spec.name)] = missing
     return out
