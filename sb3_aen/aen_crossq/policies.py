@@ -98,8 +98,8 @@ class AENCrossQPolicy(AENPolicyMixin, CrossQPolicy):
     :param partner_action_space: Box of the partners' actions a^{-i} (concatenated in partner order).
     :param independent: ablation: no AEN, critics on (x, a^i) only (independent CrossQ).
     :param net_arch: hidden layers; a list for all networks or ``dict(pi=..., qf=...)`` (default
-        ``dict(pi=[128, 128], qf=[512, 512])``: AEN-TD3's actor and CrossQ's wide critics, at half CrossQ's
-        256 / 1024).
+        ``dict(pi=[128, 128], qf=[256, 256])``: AEN-TD3's actor and critics twice as wide, as CrossQ's are, at a
+        quarter of CrossQ's 256 / 1024 for CPU training).
     :param aen_net_arch: hidden layers of the AEN; defaults to the actor's.
     :param batch_norm: Batch Renorm in actor, AEN and critics (CrossQ's default).
     :param batch_norm_momentum: rate of the running statistics.
@@ -149,7 +149,7 @@ class AENCrossQPolicy(AENPolicyMixin, CrossQPolicy):
             observation_space,
             action_space,
             lr_schedule,
-            net_arch={"pi": [128, 128], "qf": [512, 512]} if net_arch is None else net_arch,
+            net_arch={"pi": [128, 128], "qf": [256, 256]} if net_arch is None else net_arch,
             activation_fn=activation_fn,
             batch_norm=batch_norm,
             batch_norm_momentum=batch_norm_momentum,

@@ -3,8 +3,9 @@
 # sb3-contrib's CrossQ with the AEN of AEN-TD3 (sb3_aen.AENCrossQ): no target networks (so no tau), Batch Renorm in
 # actor, AEN and critics, actor and AEN updated every 3rd critic step, Adam betas (0.5, 0.999), CrossQ's learning
 # rate 1e-3. The settings are aen_sac.yml's where the two share a setting (buffer, batch, gamma, warm-up); the
-# critics are wider than the actor as in CrossQ (which uses 1024-unit critics and 256-unit actors), here at half
-# that, a CPU-friendly size. Not tuned: no AEN-CrossQ lift study has been run with them yet.
+# critics are wider than the actor, as in CrossQ (1024-unit critics, 256-unit actors), here 256 against 128 for a CPU:
+# one gradient step on the lift agent's sizes, batch 256, one thread took 24 ms with 256-unit critics, 52 ms with
+# 512 (AEN-SAC's: 9.5 ms; measured for issue 29). Not tuned: no AEN-CrossQ lift study has been run with them yet.
 sb3_aen/TwoArmLift-v0:
   n_timesteps: 150000
   policy: 'MlpPolicy'
@@ -26,7 +27,7 @@ sb3_aen/TwoArmLift-v0:
   # each arm's actor reads its whole observation x, as in aen_td3.yml (issue 25's screen, measured on AEN-TD3 and
   # ITD3; AEN-CrossQ takes the same default untested on the lift). 'own' is the paper's literal pi(s^i).
   actor_view: 'local'
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[512, 512]))"
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[256, 256]))"
   env_kwargs:
     shared_features: 'height,tilt,gap'
 
