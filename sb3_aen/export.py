@@ -122,7 +122,9 @@ def algorithm_of_zip(path: str | Path) -> Any:
     module = data.get("policy_class", {}).get("__module__", "")
     table = _algos_by_policy_module()
     if module not in table:
-        ours = ", ".join(dict.fromkeys(spec.load().__name__ for spec in registry.REGISTRY if spec.kind == registry.TEAM))
+        # the class names as the registry spells them: naming AENTQC must not need sb3-contrib installed
+        team = [spec.cls.rpartition(":")[2] for spec in registry.REGISTRY if spec.kind == registry.TEAM]
+        ours = ", ".join(dict.fromkeys(team))
         raise ExportError(
             f"{path}: policy from '{module}' is not exportable (supported: TD3, DDPG, SAC, TQC, {ours}); "
             "pass algo= to load it with a specific class")

@@ -176,6 +176,13 @@ def test_without_sb3_contrib_the_contrib_algorithms_say_which_extra_to_install(t
     assert "\n" not in err and err.endswith("AEN-CrossQ needs sb3_contrib, which is not installed: " + hint.replace("\\", ""))
     assert not run.exists()  # refused before anything is written
     assert resolve_algorithm("AENSAC") == (AENSAC, {})  # the rest of the table does without it
+    from sb3_aen.export import ExportError, algorithm_of_zip
+
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as zf:  # a checkpoint of a policy export does not know
+        zf.writestr("data", '{"policy_class": {"__module__": "stable_baselines3.ppo.policies"}}')
+    with pytest.raises(ExportError, match=r"supported: TD3, DDPG, SAC, TQC, AENTD3, AENSAC, AENTQC, AENCrossQ\)"):
+        algorithm_of_zip(other)
 
 
 # -- the presets are package data ----------------------------------------------------------------------------
