@@ -26,11 +26,15 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED
+from sb3_aen.registry import REGISTRY, TEAM
 from sb3_aen.workflows.io import read_csv, read_json
 from sb3_aen.workflows.runs import RunError, read_run
 from sb3_aen.workflows.seeds import parse_seeds, run_seeds, run_summary, seed_dir, seed_result
 
-LABELS = {"td3": "TD3 (centralized)", "aen_td3": "AEN-TD3", "itd3": "ITD3"}
+# every algorithm of the registry (issue 29: AEN-SAC, AEN-TQC, AEN-CrossQ beside the study's three)
+LABELS = {spec.name: spec.label for spec in REGISTRY}
+#: the team algorithms with an AEN (the AEN-error column); ITD3 and the centralized TD3 have none
+WITH_AEN = {spec.name for spec in REGISTRY if spec.kind == TEAM and not spec.kwargs.get("independent")}
 
 
 def _study_dirs(out: Path, algo: str, tag: str) -> Path:
@@ -211,7 +215,7 @@ def seed_row(out: Path, algo: str, seed: int, tag: str) -> dict[str, Any]:
     # keeping the lift while training: the periodic noise-free evaluations of the run's second half that lift
     late = [e for e in evals if int(e["timesteps"]) > r["steps"] / 2]
     r["late_lifts"], r["late_evals"] = sum(float(e.get("success") or 0) >= 0.5 for e in late), len(late)
-    r["aen_error"] = aen_error(run_dir) if r["trained"] and algo == "aen_td3" else None
+    r["aen_error"] = aen_error(run_dir) if r["trained"] and algo in WITH_AEN else None
     return r
 
 

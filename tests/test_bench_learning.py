@@ -57,6 +57,21 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
         bench.main(args)  # without --resume a finished study is not overwritten
 
 
+def test_the_study_takes_every_registry_algorithm(bench, tmp_path):
+    """Issue 29's rows (AEN-TQC, AEN-CrossQ beside AEN-SAC) come out of the same study machinery, with the AEN's
+    error column for each algorithm that has an AEN."""
+    bench.main(["--algos", "aen_tqc", "aen_crossq", "--seeds", "0", "--jobs", "1", "--timesteps", "50", "--eval-freq",
+                "25", "--out", str(tmp_path), "--set", *TINY])
+    data = json.loads((tmp_path / "learning_table.json").read_text())
+    seeds = {row["algo"]: row for row in data["seeds"]}
+    assert {a: (r["status"], r["steps"]) for a, r in seeds.items()} == {"aen_tqc": ("complete", 50),
+                                                                        "aen_crossq": ("complete", 50)}
+    assert all(r["aen_error"] is not None and r["aen_error"] >= 0.0 for r in seeds.values())
+    text = (tmp_path / "learning_table.md").read_text()
+    assert "| AEN-TQC | 0 | complete | 50 |" in text and "| AEN-CrossQ | 0 | complete | 50 |" in text
+    assert bench.WITH_AEN >= {"aen_td3", "aen_sac", "aen_tqc", "aen_crossq"} and not bench.WITH_AEN & {"itd3", "td3"}
+
+
 def test_the_tables_rebuild_from_the_committed_record_without_the_weights(bench, tmp_path):
     """collect_study_logs.sh copies runs without their weights; the report rebuilt from that record gives the same
     rows (judgements and AEN errors are kept next to the logs), and --runs-only leaves the record's tables alone."""
