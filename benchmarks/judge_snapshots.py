@@ -18,6 +18,7 @@ algorithm and budget: seeds lifting at the nominal start and seeds holding the l
 
     python benchmarks/judge_snapshots.py --out ../sb3_aen_study4 --algos aen_td3 td3 itd3 --seeds 0-9
     python benchmarks/judge_snapshots.py --out ../sb3_aen_study4 --algos aen_td3 td3 --seeds 0-2 --tag paper
+    python benchmarks/judge_snapshots.py --out ../sb3_aen_study5 --algos aen_td3 --tag local --budgets 10000 20000
 """
 
 from __future__ import annotations
@@ -75,13 +76,16 @@ def judge(checkpoint: Path, physics: str, starts: int, hold: float) -> dict[str,
 
 
 def judge_study(out: Path, algos: list[str], seeds: list[int], tag: str, physics: str, starts: int,
-                hold: float) -> dict[str, dict[int, dict[int, dict[str, Any]]]]:
-    """``{algo: {seed: {steps: cell}}}`` for every seed folder present, printing a line per checkpoint judged."""
+                hold: float, budgets: set[int] | None = None) -> dict[str, dict[int, dict[int, dict[str, Any]]]]:
+    """``{algo: {seed: {steps: cell}}}`` for every seed folder present (only the checkpoints at ``budgets``, when
+    given), printing a line per checkpoint judged."""
     cells: dict[str, dict[int, dict[int, dict[str, Any]]]] = {}
     for algo in algos:
         for seed in seeds:
             run_dir = seed_dir(_study_dirs(out, algo, tag), algo, seed)
             for steps, checkpoint in checkpoints_of(run_dir).items():
+                if budgets is not None and steps not in budgets:
+                    continue
                 cell = judge(checkpoint, physics, starts, hold)
                 cells.setdefault(algo, {}).setdefault(seed, {})[steps] = cell
                 if cell["judged"]:
@@ -206,7 +210,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--hold", type=float, default=0.9,
                         help="share of the starts a checkpoint must lift to hold the lift (default 0.9: 18 of 20)")
     parser.add_argument("--need", type=int, default=8, help="seeds that must hold the lift (default 8, the target)")
+    parser.add_argument("--budgets", type=int, nargs="+", metavar="STEPS",
+                        help="judge only the checkpoints at these step counts (default: all), e.g. 10000 20000")
     args = parser.parse_args(argv)
+    if args.budgets and any(b <= 0 for b in args.budgets):
+        parser.error(f"--budgets must be step counts > 0, got {args.budgets}")
     if args.starts < 0:
         parser.error(f"--starts must be >= 0, got {args.starts}")
     if not 0.0 < args.hold <= 1.0:
@@ -214,7 +222,8 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     if not out.is_dir():
         parser.error(f"no study folder {out}")
-    cells = judge_study(out, args.algos, parse_seeds(args.seeds), args.tag, args.physics, args.starts, args.hold)
+    cells = judge_study(out, args.algos, parse_seeds(args.seeds), args.tag, args.physics, args.starts, args.hold,
+                        set(args.budgets) if args.budgets else None)
     if not cells:
         parser.error(f"no checkpoints of {', '.join(args.algos)} seeds {args.seeds} under {out}")
     suffix = f"_{args.tag}" if args.tag else ""

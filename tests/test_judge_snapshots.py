@@ -30,6 +30,10 @@ def test_every_snapshot_and_the_final_checkpoint_are_judged_once(judge_snapshots
     bench.main(["--algos", "td3", "--seeds", "0", "--jobs", "1", "--timesteps", "50", "--eval-freq", "25",
                 "--snapshot-freq", "25", "--out", str(tmp_path), "--set", *TINY])
     capsys.readouterr()
+    # --budgets: only the checkpoints at those step counts (the snapshot at 25 is left for the next call)
+    judge_snapshots.main(["--out", str(tmp_path), "--algos", "td3", "--seeds", "0", "--starts", "2", "--budgets", "50"])
+    assert "at 25 steps" not in capsys.readouterr().out
+    assert list(json.loads((tmp_path / "sample_efficiency.json").read_text())["cells"]["td3"]["0"]) == ["50"]
     judge_snapshots.main(["--out", str(tmp_path), "--algos", "td3", "--seeds", "0", "--starts", "2"])
     printed = capsys.readouterr().out
     assert "td3 seed 0 at 25 steps: no (nominal)" in printed
@@ -87,7 +91,8 @@ def test_smallest_budget_needs_that_many_seeds_at_one_budget(judge_snapshots):
     assert "**not reached** (at most 2 of 2, first at 30 steps)" in text
 
 
-@pytest.mark.parametrize("bad, message", [(["--starts", "-1"], "--starts"), (["--hold", "0"], "--hold")])
+@pytest.mark.parametrize("bad, message", [(["--starts", "-1"], "--starts"), (["--hold", "0"], "--hold"),
+                                          (["--budgets", "0"], "--budgets")])
 def test_bad_input_is_refused(judge_snapshots, tmp_path, capsys, bad, message):
     with pytest.raises(SystemExit):
         judge_snapshots.main(["--out", str(tmp_path), *bad])
