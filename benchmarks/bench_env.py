@@ -48,6 +48,7 @@ import platform
 import statistics
 import sys
 import time
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -217,25 +218,28 @@ def learning_clock(learning_starts: int):
     return LearningClock()
 
 
-def learning_rate(physics: str, grip: str, learning_starts: int, steps: int, seed: int = 0) -> dict[str, float]:
-    """Env steps/s of an AEN-TD3 team on ``physics`` / ``grip``: warm-up and learning, CPU and wall."""
+def learning_rate(physics: str, grip: str, learning_starts: int, steps: int, seed: int = 0,
+                  overrides: dict[str, Any] | None = None, untimed_steps: int = 0) -> dict[str, float]:
+    """Env steps/s of an AEN-TD3 team on ``physics`` / ``grip``: warm-up and learning, CPU and wall.
+    ``overrides``: more of the preset's hyperparameters (e.g. ``{"compile_update": True}``); ``untimed_steps``:
+    learning steps after the warm-up left out of the learning figures (where ``torch.compile`` compiles)."""
     import torch
 
     from sb3_aen.workflows.training import build_model, resolve_run_config
 
     torch.set_num_threads(1)
-    cfg = resolve_run_config("aen_td3", "two_arm_lift", overrides={"learning_starts": learning_starts},
+    cfg = resolve_run_config("aen_td3", "two_arm_lift", overrides={"learning_starts": learning_starts, **(overrides or {})},
                              env_kwargs={"physics": physics, "grip": grip})
     team, penv = build_model(cfg, "two_arm_lift", "mujoco", seed)
-    clock = learning_clock(learning_starts)
+    clock, timed = learning_clock(learning_starts), learning_clock(learning_starts + untimed_steps)
     cpu0, wall0 = time.process_time(), time.perf_counter()
-    team.learn(learning_starts + steps, callback=[clock])
+    team.learn(learning_starts + untimed_steps + steps, callback=[clock, timed])
     cpu1, wall1 = time.process_time(), time.perf_counter()
     penv.close()
-    cpu_mid, wall_mid = clock.at_start
+    (cpu_warm, wall_warm), (cpu_mid, wall_mid) = clock.at_start, timed.at_start
     return {
-        "warmup_cpu": learning_starts / (cpu_mid - cpu0),
-        "warmup_wall": learning_starts / (wall_mid - wall0),
+        "warmup_cpu": learning_starts / (cpu_warm - cpu0),
+        "warmup_wall": learning_starts / (wall_warm - wall0),
         "learn_cpu": steps / (cpu1 - cpu_mid),
         "learn_wall": steps / (wall1 - wall_mid),
         "total_cpu": cpu1 - cpu0,

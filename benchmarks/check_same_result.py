@@ -143,7 +143,13 @@ def _team_case(make_env: Callable[[], Any], algo: str, tmp: Path, **kwargs: Any)
                                 for a, s in team.specs.items()})
     path = team.save(tmp / "team", include_replay_buffers=True)
     manifest = json.loads((path / "manifest.json").read_text())
-    out["manifest"] = fingerprint({k: v for k, v in manifest.items() if k not in ("saved_at", "versions")})
+    # The members' zip digests are left out: SB3 writes the reprs of the policy and buffer classes' functions,
+    # memory addresses included, into each zip's "data", so a digest moves whenever the package's import graph
+    # changes (a new module) with the weights unchanged; the weights, buffers and predictions are hashed above.
+    manifest = {k: v for k, v in manifest.items() if k not in ("saved_at", "versions")}
+    manifest["files"] = {agent: {k: v for k, v in entry.items() if k != "sha256"}
+                         for agent, entry in manifest.get("files", {}).items()}
+    out["manifest"] = fingerprint(manifest)
     loaded = Coordinator.load(path, env=make_env())
     out["reloaded_predict"] = fingerprint(loaded.predict(obs, shared_obs=shared))
     out["reloaded_buffers"] = fingerprint({a: _buffer_arrays(m.replay_buffer) for a, m in loaded.models.items()})

@@ -15,16 +15,19 @@ from stable_baselines3 import TD3 as SB3TD3
 from torch.nn import functional as F
 
 from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
+from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, set_training_mode
 
 
-class TD3(FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
+class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
     """:class:`stable_baselines3.TD3` plus ``warmup_action_std``, ``actor_init_scale`` and ``actor_bc_weight``.
 
     :param warmup_action_std: warm-up actions from N(0, std) in the rescaled [-1, 1] action space (None: uniform).
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of the behaviour-cloning term on the actor (None: TD3's actor loss); see
         :mod:`sb3_aen.aen_td3.exploration`.
+    :param compile_update: each gradient step as one ``torch.compile``d program (the same math at float tolerance;
+        see :mod:`sb3_aen.common.compiled_update`). Saved in the zip.
     Every other parameter as in :class:`stable_baselines3.TD3`, except that ``policy_kwargs["net_arch"]``
     defaults to the paper's centralized baseline, [256, 256] (SB3's default is [400, 300]).
     """
@@ -35,6 +38,7 @@ class TD3(FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
+        compile_update: bool = False,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -42,12 +46,14 @@ class TD3(FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
         policy_kwargs.setdefault("net_arch", [256, 256])
         super().__init__(*args, policy_kwargs=policy_kwargs, _init_setup_model=False, **kwargs)
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        self._set_compile_update(compile_update)
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
         super()._setup_model()
         self._apply_actor_init_scale()
+        self._setup_compiled_update_check()
 
     def _target_networks(self) -> SoftUpdate:
         return SoftUpdate(
@@ -61,6 +67,8 @@ class TD3(FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
         # SB3's TD3.train (2.9) with one change of loss: the actor's is _actor_objective (-Q_1 unless the BC term is
         # on). And fewer calls, same arithmetic: the critic frozen for the actor's backward (SB3 lets it collect a
         # gradient that its next zero_grad drops), one flat mode switch, all polyak updates at once.
+        if self.compile_update:
+            return self._compiled_train(gradient_steps, batch_size, [self.actor.optimizer, self.critic.optimizer])
         set_training_mode(self.policy, [self.actor, self.critic], True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []

@@ -21,6 +21,7 @@ from torch.nn import functional as F
 from sb3_aen.aen_td3.policies import AENTD3Policy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import SoftUpdate
 from sb3_aen.common.layout import ObservationLayout
@@ -28,7 +29,7 @@ from sb3_aen.common.layout import ObservationLayout
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
 
 
-class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
+class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
     """AEN-TD3 for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     The agent observes x = (s^i, s^{-i} [, shared]) and acts a^i; it never sees a^{-i}. Its Action
@@ -63,6 +64,9 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term that keeps the actor near the buffer's actions
         (TD3+BC's regulariser; None: the paper's actor loss). See :mod:`sb3_aen.aen_td3.exploration`.
+    :param compile_update: run each gradient step as one ``torch.compile``d program (the same math at float
+        tolerance, ~0.6x the CPU time of a step; the first steps compile for about a minute; needs a C++
+        compiler). Saved in the zip. See :mod:`sb3_aen.common.compiled_update` for what it covers.
     :param learning_rate: Adam learning rate for actor, AEN and critics (a float or a schedule).
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of uniform-random actions before learning starts.
@@ -105,6 +109,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
+        compile_update: bool = False,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -162,6 +167,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
             critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        self._set_compile_update(compile_update)
         if _init_setup_model:
             self._setup_model()
 
@@ -169,6 +175,7 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._apply_actor_init_scale()
+        self._setup_compiled_update_check()
 
     # -- training: Algorithm 1 ------------------------------------------------------------------------
     def td_target(self, batch: AENReplayBufferSamples) -> th.Tensor:
@@ -233,8 +240,10 @@ class AENTD3(AENMixin, ExplorationOptionsMixin, TD3):
         )
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
+        if self.compile_update:
+            return self._compiled_train(gradient_steps, batch_size, optimizers)
+        self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)
 
         critic_losses, actor_losses, aen_losses = [], [], []

@@ -23,6 +23,15 @@ import torch as th
 from stable_baselines3.common.noise import ActionNoise
 
 
+
+def actor_objective(q1: th.Tensor, actions: th.Tensor, buffer_actions: th.Tensor, bc_weight: float | None) -> th.Tensor:
+    """-mean Q_1(x, pi(x)); with a behaviour-cloning weight, TD3+BC's -mean Q_1 / mean |Q_1| + w MSE(pi(x), a)."""
+    if not bc_weight:
+        return -q1.mean()
+    scale = q1.abs().mean().detach().clamp_min(1e-6)
+    return -q1.mean() / scale + bc_weight * th.nn.functional.mse_loss(actions, buffer_actions)
+
+
 class ExplorationOptionsMixin:
     """Adds ``warmup_action_std``, ``actor_init_scale`` and ``actor_bc_weight`` to an SB3 off-policy algorithm.
 
@@ -66,11 +75,7 @@ class ExplorationOptionsMixin:
 
     def _actor_objective(self, q1: th.Tensor, actions: th.Tensor, buffer_actions: th.Tensor) -> th.Tensor:
         """The actor's loss from Q_1(x, pi(x)) (``q1``), with the behaviour-cloning term when it is on."""
-        weight = self.actor_bc_weight
-        if not weight:
-            return -q1.mean()
-        scale = q1.abs().mean().detach().clamp_min(1e-6)
-        return -q1.mean() / scale + weight * th.nn.functional.mse_loss(actions, buffer_actions)
+        return actor_objective(q1, actions, buffer_actions, self.actor_bc_weight)
 
     def _apply_actor_init_scale(self) -> None:
         if getattr(self, "actor_init_scale", None) is None or getattr(self, "_actor_init_scaled", False):

@@ -1,0 +1,369 @@
+"""The whole TD3-family gradient step as one compiled program (issue 26), opt in with ``compile_update=True``.
+
+Eager PyTorch pays a fixed cost per operation (dispatch, autograd bookkeeping, allocation); at the lift's sizes
+(128-unit layers, batch 256, one CPU thread) that is about half of a gradient step, and fewer Python calls cannot
+reach it (docs/benchmarks_update.md). SBX gets its 0.4x of SB3's step by running the update as one XLA program;
+this module does the same in PyTorch: one gradient step (TD target, critics' loss and gradient, Adam; every
+``policy_delay``-th step the actor's and the AEN's losses, gradients, Adam steps and the soft update of every
+target network) is written as a pure function of the learner's tensors (``torch.func.grad`` over
+``torch.func.functional_call`` of the learner's own networks, Adam written out as torch's multi-tensor Adam
+does it), compiled once by ``torch.compile`` (inductor), and its results copied back into the learner's
+parameters and optimizer states. So the learner stays an ordinary SB3 model: ``predict``, ``save``, ``load``,
+an eager ``train`` and a later ``compile_update=False`` all see the same weights and Adam moments.
+
+What stays outside the program, in the eager order: the replay sample and the target-policy noise (drawn from
+torch's RNG right after the sample, as the eager ``td_target`` does), Adam's step counts and bias corrections
+(Python floats, as torch computes them), the logger.
+
+Same math, other rounding: inductor fuses element-wise operations (and may contract multiply-adds), so the
+weights agree with eager training at float tolerance, not bit for bit; ``benchmarks/check_same_result.py``
+and ``tests/test_compiled_update.py`` measure how far. The first two calls compile (about a minute of one core
+on the development VM; inductor caches the kernels on disk, so later processes on the same machine start
+faster). It needs a C++ compiler (inductor builds its CPU kernels with one).
+
+Covered: ``sb3_aen.TD3``, ``AENTD3`` and ``ITD3`` (``independent=True``) with Adam (no weight decay, amsgrad or
+maximize), MLP networks without batch norm, the paper's AEN objective (``aen_objective="q"``) and critics on the
+stored estimate (``critic_partner_action="estimate"``), the behaviour-cloning term, either ``actor_view``.
+Anything else is refused by name when the option is set (:func:`compile_update_problem`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from typing import Any, NamedTuple
+
+import torch as th
+from torch import nn
+from torch.func import functional_call, grad
+from torch.nn import functional as F
+
+from sb3_aen.common.exploration import actor_objective
+
+NETWORKS = ("critic", "critic_target", "actor", "actor_target", "aen", "aen_target")
+OPTIMIZED = ("critic", "actor", "aen")
+
+
+def compile_update_problem(model: Any) -> str | None:
+    """Why ``model``'s configuration is outside the compiled step (``None``: it is covered)."""
+    if getattr(model, "aen", None) is not None:
+        if getattr(model, "aen_objective", "q") != "q":
+            return f"aen_objective={model.aen_objective!r} (the compiled step covers the paper's 'q')"
+        if getattr(model, "critic_partner_action", "estimate") != "estimate":
+            return f"critic_partner_action={model.critic_partner_action!r} (the compiled step covers 'estimate')"
+    for key in ("critic_batch_norm_stats", "actor_batch_norm_stats"):
+        if getattr(model, key, None):
+            return "batch-normalised networks"
+    return _optimizer_problem(model)
+
+
+def _optimizer_problem(model: Any) -> str | None:
+    for key in OPTIMIZED:
+        net = getattr(model, key, None)
+        if net is None:
+            continue
+        optimizer = net.optimizer
+        if type(optimizer) is not th.optim.Adam:
+            return f"{key} optimizer {type(optimizer).__name__} (the compiled step writes out Adam)"
+        for group in optimizer.param_groups:
+            for option in ("weight_decay", "amsgrad", "maximize", "capturable", "differentiable"):
+                if group.get(option):
+                    return f"Adam with {option}={group[option]!r} in the {key} optimizer"
+    return None
+
+
+def compiler_problem() -> str | None:
+    """Why torch.compile cannot build CPU kernels here (``None``: a C++ compiler is on the PATH)."""
+    if any(shutil.which(name) for name in ("g++", "c++", "clang++")):
+        return None
+    if os.environ.get("CXX") and shutil.which(os.environ["CXX"]):
+        return None
+    return "no C++ compiler (g++, c++ or clang++) on the PATH: torch.compile's inductor builds its CPU kernels with one"
+
+
+class _Q1(nn.Module):
+    """``critic.q1_forward`` as a module's ``forward``, so ``functional_call`` can run it on given weights."""
+
+    def __init__(self, critic: nn.Module) -> None:
+        super().__init__()
+        self.critic = critic
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.critic.q1_forward(obs, actions)
+
+
+class StepConfig(NamedTuple):
+    """Everything of a learner the step reads that is not a tensor. Plain values: the compiled program is shared
+    by every learner of a process (keyed on these values and the tensors' shapes), not compiled per object."""
+
+    has_aen: bool  # AEN-TD3: the critics take (a^i, a^o), the AEN trains; ITD3 and TD3: a^i only
+    tau: float
+    noise_clip: float
+    bc_weight: float | None
+    adam: tuple[tuple[str, float, float, float], ...]  # (network, beta1, beta2, eps) per optimizer
+    names: tuple[tuple[str, tuple[str, ...]], ...]  # (network, its parameter names)
+
+
+def _call(nets: dict[str, nn.Module], config: StepConfig, key: str, params: list[th.Tensor], *args: th.Tensor) -> Any:
+    names = dict(config.names)[key]
+    return functional_call(nets[key], dict(zip(names, params, strict=True)), args)
+
+
+def _adam(config: StepConfig, key: str, params, grads, m, v, scalars):
+    """torch's multi-tensor Adam without weight decay, per tensor: lerp; mul, addcmul; sqrt, div, add eps; addcdiv."""
+    _, beta1, beta2, eps = next(entry for entry in config.adam if entry[0] == key)
+    neg_step_size, bc2_sqrt = scalars[0], scalars[1]
+    new_p, new_m, new_v = [], [], []
+    for p, g, mi, vi in zip(params, grads, m, v, strict=True):
+        mi = mi.lerp(g, 1 - beta1)
+        vi = th.addcmul(vi * beta2, g, g, value=1 - beta2)
+        denom = vi.sqrt() / bc2_sqrt + eps
+        new_p.append(p + neg_step_size * (mi / denom))
+        new_m.append(mi)
+        new_v.append(vi)
+    return new_p, new_m, new_v
+
+
+def _step(nets: dict[str, nn.Module], config: StepConfig, s: dict[str, list[th.Tensor]], batch: tuple[th.Tensor, ...],
+          scalars: dict[str, th.Tensor], delayed: bool) -> tuple[dict[str, list[th.Tensor]], list[th.Tensor]]:
+    """One gradient step of Algorithm 1 on the tensors ``s``: returns the new values of those it changes, and the
+    losses. The eager ``train`` line by line (``AENTD3.train``, ``sb3_aen.TD3.train``)."""
+    obs, actions, partner, rewards, next_obs, dones, noise, discounts = batch
+    aen = config.has_aen
+
+    def critic_input(own: th.Tensor, other: th.Tensor) -> th.Tensor:  # the policies' critic_input
+        return th.cat([own, other], dim=1) if aen else own
+
+    # y = r + gamma (1 - done) min_j Q'_j(x', clip(pi'(x') + clip(eps~), -1, 1), clip(e'(x'), -1, 1))
+    noise = noise.clamp(-config.noise_clip, config.noise_clip)
+    next_actions = (_call(nets, config, "actor_target", s["actor_target"], next_obs) + noise).clamp(-1, 1)
+    next_partner = _call(nets, config, "aen_target", s["aen_target"], next_obs).clamp(-1, 1) if aen else next_actions
+    next_q = th.cat(_call(nets, config, "critic_target", s["critic_target"], next_obs,
+                          critic_input(next_actions, next_partner)), dim=1)
+    next_q, _ = th.min(next_q, dim=1, keepdim=True)
+    target_q = rewards + (1 - dones) * discounts * next_q
+    stored = critic_input(actions, partner)
+
+    def critic_loss(params):  # sum_j MSE(Q_j(x, a^i, a^o_stored), y)
+        loss = sum(F.mse_loss(q, target_q) for q in _call(nets, config, "critic", params, obs, stored))
+        return loss, loss
+
+    grads, c_loss = grad(critic_loss, has_aux=True)(s["critic"])
+    new: dict[str, list[th.Tensor]] = {}
+    new["critic"], new["critic_m"], new["critic_v"] = _adam(config, "critic", s["critic"], grads, s["critic_m"],
+                                                            s["critic_v"], scalars["critic"])
+    if not delayed:
+        return new, [c_loss]
+    # the actor and the AEN ascend Q_1 of the critic after its step; the critic's weights are constants here
+    q1_params = {"critic." + n: p for n, p in zip(dict(config.names)["critic"], new["critic"], strict=True)}
+    n = obs.shape[0]
+
+    def actor_and_aen_loss(params):
+        own = _call(nets, config, "actor", params[0], obs)
+        if not aen:
+            q1 = functional_call(nets["q1"], q1_params, (obs, critic_input(own, own)))
+            a_loss = actor_objective(q1, own, actions, config.bc_weight)
+            return a_loss, (a_loss, a_loss)
+        estimate = _call(nets, config, "aen", params[1], obs)
+        q1 = functional_call(nets["q1"], q1_params, (th.cat([obs, obs]), th.cat(
+            [critic_input(own, partner), critic_input(actions, estimate)])))
+        a_loss, e_loss = actor_objective(q1[:n], own, actions, config.bc_weight), -q1[n:].mean()
+        # one backward for both, as the eager step: neither loss depends on the other's network
+        return a_loss + e_loss, (a_loss, e_loss)
+
+    trained = ("actor", "aen") if aen else ("actor",)
+    grads, (a_loss, e_loss) = grad(actor_and_aen_loss, has_aux=True)(tuple(s[key] for key in trained))
+    for k, key in enumerate(trained):
+        new[key], new[key + "_m"], new[key + "_v"] = _adam(config, key, s[key], grads[k], s[key + "_m"],
+                                                           s[key + "_v"], scalars[key])
+    # SB3's polyak update, per tensor: target.mul_(1 - tau); target.add_(online, alpha=tau)
+    for key in ("critic", *trained):
+        new[key + "_target"] = [th.add(t * (1 - config.tau), o, alpha=config.tau)
+                                for t, o in zip(s[key + "_target"], new[key], strict=True)]
+    return new, [c_loss, a_loss, e_loss] if aen else [c_loss, a_loss]
+
+
+def _apply(nets, config, s, batch, scalars, delayed: bool) -> list[th.Tensor]:
+    new, losses = _step(nets, config, s, batch, scalars, delayed)
+    for key, values in new.items():  # in the compiled program: mutations of its inputs
+        for tensor, value in zip(s[key], values, strict=True):
+            tensor.copy_(value)
+    return losses
+
+
+_compiled_apply: Any = None
+
+
+def _compiled() -> Any:
+    """The one compiled ``_apply`` of this process (built on first use: importing sb3_aen compiles nothing)."""
+    global _compiled_apply
+    if _compiled_apply is None:
+        _compiled_apply = th.compile(_apply, fullgraph=True, dynamic=False)
+    return _compiled_apply
+
+
+class CompiledTD3Update:
+    """``model.train(gradient_steps, batch_size)`` for a TD3-family learner, each step one call of a pure function.
+
+    :param model: ``sb3_aen.TD3``, ``AENTD3`` or ``ITD3`` (see the module's "Covered").
+    :param compiled: ``False`` runs the same pure function eagerly (the control the tests compare with eager
+        training; slower than the normal ``train``).
+    """
+
+    def __init__(self, model: Any, compiled: bool = True) -> None:
+        problem = compile_update_problem(model)
+        if problem is not None:
+            raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
+        self.model = model
+        self.compiled = compiled
+        self.critic = model.critic
+        keys = [key for key in NETWORKS if getattr(model, key, None) is not None]
+        self.nets: dict[str, nn.Module] = {key: getattr(model, key) for key in keys}
+        self.nets["q1"] = _Q1(model.critic)
+        self.run = _compiled() if compiled else _apply
+        self._names = tuple((key, tuple(n for n, _ in net.named_parameters())) for key, net in self.nets.items()
+                            if key != "q1")
+        self._cache: tuple[Any, ...] | None = None
+
+    def config(self) -> StepConfig:
+        m = self.model
+        return StepConfig(
+            has_aen=getattr(m, "aen", None) is not None,
+            tau=float(m.tau), noise_clip=float(m.target_noise_clip), bc_weight=getattr(m, "actor_bc_weight", None),
+            adam=tuple((key, *map(float, getattr(m, key).optimizer.param_groups[0]["betas"]),
+                        float(getattr(m, key).optimizer.param_groups[0]["eps"])) for key in OPTIMIZED if key in self.nets),
+            names=self._names,
+        )
+
+    # -- the model's tensors ---------------------------------------------------------------------------------
+    def _optimizer_state(self, key: str) -> tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor], dict]:
+        """(exp_avg, exp_avg_sq, step) per parameter of ``key``'s Adam, created as a fresh torch Adam does."""
+        optimizer = getattr(self.model, key).optimizer
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        for p in params:
+            state = optimizer.state[p]
+            if not state:
+                state["step"] = th.tensor(0.0)
+                state["exp_avg"] = th.zeros_like(p, memory_format=th.preserve_format)
+                state["exp_avg_sq"] = th.zeros_like(p, memory_format=th.preserve_format)
+        states = [optimizer.state[p] for p in params]
+        return [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [s["step"] for s in states], \
+            optimizer.param_groups[0]
+
+    def _identity(self) -> list[Any]:
+        """What must not have changed for the gathered tensors to be the model's: each network's first parameter
+        (the object and its storage) and each optimizer's first moment tensors (``load_state_dict`` replaces them)."""
+        out: list[Any] = []
+        for key, net in self.nets.items():
+            if key != "q1":
+                first = next(net.parameters())
+                out += [first, first.data_ptr()]
+        for key in OPTIMIZED:
+            if key in self.nets:
+                optimizer = getattr(self.model, key).optimizer
+                state = optimizer.state.get(optimizer.param_groups[0]["params"][0], {})
+                out += [state.get("exp_avg"), state.get("exp_avg_sq"), state.get("step")]
+        return out
+
+    def _tensors(self) -> tuple[dict[str, list[th.Tensor]], dict[str, tuple[list[th.Tensor], dict]]]:
+        """The tensors the step reads and writes (detached aliases of the parameters, Adam's moments), gathered
+        again whenever ``load_state_dict`` or ``set_parameters`` replaced some (cheap to check, not to gather)."""
+        identity = self._identity()
+        if self._cache is not None and len(identity) == len(self._cache[0]) and all(
+                a is b if not isinstance(a, int) else a == b for a, b in zip(identity, self._cache[0], strict=True)):
+            return self._cache[1], self._cache[2]
+        state, adam = self._gather()
+        self._cache = (self._identity(), state, adam)
+        return state, adam
+
+    def _gather(self) -> tuple[dict[str, list[th.Tensor]], dict[str, tuple[list[th.Tensor], dict]]]:
+        state = {key: [p.detach() for p in net.parameters()] for key, net in self.nets.items() if key != "q1"}
+        adam: dict[str, tuple[list[th.Tensor], dict]] = {}
+        for key in OPTIMIZED:
+            if key in self.nets:
+                m, v, steps, group = self._optimizer_state(key)
+                state[key + "_m"], state[key + "_v"] = m, v
+                adam[key] = (steps, group)
+        return state, adam
+
+    @staticmethod
+    def _adam_scalars(steps: list[th.Tensor], group: dict) -> th.Tensor:
+        """Advance Adam's step counts; (-lr / bias_correction1, sqrt(bias_correction2)) in Python floats, as torch's
+        Adam computes them, passed as a tensor so a new step count never recompiles."""
+        th._foreach_add_(steps, 1.0)
+        step = float(steps[0])
+        beta1, beta2 = group["betas"]
+        return th.tensor([-group["lr"] / (1 - beta1**step), math.sqrt(1 - beta2**step)])
+
+    # -- SB3's train --------------------------------------------------------------------------------------------
+    def train(self, gradient_steps: int, batch_size: int) -> dict[str, list[float]]:
+        """``gradient_steps`` steps; returns the losses per step (``critic``, ``actor``, ``aen``) for the logger."""
+        model = self.model
+        config = self.config()
+        state, adam = self._tensors()
+        losses: dict[str, list[th.Tensor]] = {"critic": [], "actor": [], "aen": []}
+        with th.no_grad():
+            for _ in range(gradient_steps):
+                model._n_updates += 1
+                delayed = model._n_updates % model.policy_delay == 0
+                sample = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
+                # drawn here, right after the sample, as the eager td_target draws it
+                noise = sample.actions.clone().normal_(0, model.target_policy_noise)
+                discounts = getattr(sample, "discounts", None)
+                batch = (sample.observations, sample.actions, getattr(sample, "partner_actions", sample.actions),
+                         sample.rewards, sample.next_observations, sample.dones, noise,
+                         discounts if discounts is not None else th.tensor(model.gamma))
+                optimized = ("critic", "actor", "aen") if delayed else ("critic",)
+                scalars = {key: self._adam_scalars(*adam[key]) for key in optimized if key in adam}
+                for key, value in zip(("critic", "actor", "aen"), self.run(self.nets, config, state, batch, scalars,
+                                                                          delayed), strict=False):
+                    losses[key].append(value)
+        return {key: [float(v) for v in values] for key, values in losses.items()}
+
+
+class CompiledUpdateMixin:
+    """``compile_update``: a learner option (saved in the zip; older zips load it as ``False``) that runs ``train``
+    through :class:`CompiledTD3Update`. The learner's ``train`` calls :meth:`_compiled_train` when it is on."""
+
+    compile_update: bool = False
+
+    def _set_compile_update(self, compile_update: bool) -> None:
+        if not isinstance(compile_update, bool):
+            raise TypeError(f"compile_update must be True or False, got {compile_update!r}")
+        self.compile_update = compile_update
+        if compile_update:
+            problem = compiler_problem()
+            if problem is not None:
+                raise RuntimeError(f"compile_update=True: {problem}; use compile_update=False")
+
+    def _setup_compiled_update_check(self) -> None:
+        """After ``_setup_model``: refuse a configuration the compiled step does not cover, up front."""
+        if self.compile_update:
+            problem = compile_update_problem(self)
+            if problem is not None:
+                raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
+
+    def _compiled_train(self, gradient_steps: int, batch_size: int, optimizers: list[th.optim.Optimizer]) -> None:
+        self.policy.set_training_mode(True)  # type: ignore[attr-defined]
+        self._update_learning_rate(optimizers)  # type: ignore[attr-defined]
+        update = self.__dict__.get("_compiled_update")
+        if update is None or update.model is not self or update.compiled is not True or \
+                update.critic is not self.critic:  # type: ignore[attr-defined]
+            problem = compiler_problem()
+            if problem is not None:
+                raise RuntimeError(f"compile_update=True: {problem}; set compile_update=False to train eagerly")
+            update = self.__dict__["_compiled_update"] = CompiledTD3Update(self)
+        losses = update.train(gradient_steps, batch_size)
+        logger = self.logger  # type: ignore[attr-defined]
+        logger.record("train/n_updates", self._n_updates, exclude="tensorboard")  # type: ignore[attr-defined]
+        logger.record("train/critic_loss", float(sum(losses["critic"]) / len(losses["critic"])))
+        for key in ("actor", "aen"):
+            if losses[key]:
+                logger.record(f"train/{key}_loss", float(sum(losses[key]) / len(losses[key])))
+
+    def _excluded_save_params(self) -> list[str]:
+        # off (the default), the option stays out of the zip, so zips are byte for byte what they were before it
+        # existed; loading one gives the class default, False
+        off = [] if self.compile_update else ["compile_update"]
+        return [*super()._excluded_save_params(), "_compiled_update", *off]  # type: ignore[misc]
