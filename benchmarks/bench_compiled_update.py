@@ -10,6 +10,8 @@ Two tables, each variant interleaved with its eager twin so drift of the machine
 - **team learning loop** (env steps/s, CPU): an AEN-TD3 team from the committed preset on the fast physics
   (``bench_env.py --learning``'s ``learning_rate``), ``--learning-steps`` steps after a 200-step warm-up, the
   first 20 learning steps untimed for both (the compiled team compiles in its first two) (``--rounds`` rounds);
+- **a fused team** (``--fused-team``): both agents' steps as one ``torch.func.vmap``ped compiled program against
+  the two agents' compiled steps;
 - **a short study** (``--study-seeds``): AEN-TD3 teams on the cooperative env (``bench_coop_learning.py``'s
   hyperparameters, ``--study-steps`` joint steps), eager, compiled and eager with Adam ``fused=True`` (a change
   of rounding only: the control) from the same seed: the final evaluation return of each (10 fixed episodes)
@@ -104,6 +106,104 @@ def gradient_steps(learners: list[str], steps: int, repeats: int, check_steps: i
     return rows
 
 
+def _team_of_two(batch_size: int, net_arch: list[int], compile_update: bool) -> list[Any]:
+    """Two AEN-TD3 agents; the second's weights moved off the first's (a fixed draw), so they differ."""
+    models = [build("aen_td3", net_arch, batch_size, compile_update) for _ in range(2)]
+    g = th.Generator().manual_seed(7)
+    with th.no_grad():
+        for online, target in (("critic", "critic_target"), ("actor", "actor_target"), ("aen", "aen_target")):
+            for p in getattr(models[1], online).parameters():
+                p.add_(0.01 * th.randn(p.shape, generator=g))
+            getattr(models[1], target).load_state_dict(getattr(models[1], online).state_dict())
+    return models
+
+
+def compile_program(fn):
+    """``torch.compile`` as the library compiles its step (a name the driver's test replaces)."""
+    return th.compile(fn, fullgraph=True, dynamic=False)
+
+
+def _team_inputs(models: list[Any], updates: list[Any], adams: list[dict], batch_size: int) -> tuple[Any, ...]:
+    """One fused step's inputs: each agent's minibatch and noise (agent 0 first, as two eager steps draw them) and
+    its Adam scalars, stacked along a leading agent axis; and whether this is a delayed (actor and AEN) step."""
+    parts, scalars, delayed = [], [], False
+    for model, update, adam in zip(models, updates, adams, strict=True):
+        model._n_updates += 1
+        sample = model.replay_buffer.sample(batch_size)
+        noise = sample.actions.clone().normal_(0, model.target_policy_noise)
+        parts.append((sample.observations, sample.actions, sample.partner_actions, sample.rewards,
+                      sample.next_observations, sample.dones, noise, th.tensor(model.gamma)))
+        delayed = model._n_updates % model.policy_delay == 0
+        keys = ("critic", "actor", "aen") if delayed else ("critic",)
+        scalars.append({key: update._adam_scalars(*adam[key]) for key in keys})
+    batch = tuple(th.stack(column) for column in zip(*parts, strict=True))
+    return batch, {key: th.stack([s[key] for s in scalars]) for key in scalars[0]}, delayed
+
+
+def fused_team(steps: int, repeats: int, check_steps: int, batch_size: int = 256,
+               net_arch: list[int] | None = None) -> dict[str, Any]:
+    """Issue 26's other opt-in candidate: both agents' steps as one program (``torch.func.vmap`` of the pure step
+    over the agents' stacked tensors, compiled), against the two agents' compiled steps one after the other. The
+    stacked tensors are the fused update's own copies (a benchmark: nothing is written back into the models)."""
+    from torch.func import vmap
+
+    from sb3_aen.common.compiled_update import CompiledTD3Update, _step
+
+    net_arch = net_arch or [128, 128]
+    separate, fused_models, eager = (_team_of_two(batch_size, net_arch, flag) for flag in (True, True, False))
+    updates = [CompiledTD3Update(m) for m in fused_models]
+    nets, config = updates[0].nets, updates[0].config()
+    gathered = [u._tensors() for u in updates]
+    stacked = {key: [th.stack([g[0][key][i] for g in gathered]) for i in range(len(gathered[0][0][key]))]
+               for key in gathered[0][0]}
+
+    def apply(s, batch, scalars, delayed):
+        new, losses = vmap(lambda si, bi, ci: _step(nets, config, si, bi, ci, delayed))(s, batch, scalars)
+        for key, values in new.items():
+            for tensor, value in zip(s[key], values, strict=True):
+                tensor.copy_(value)
+        return losses
+
+    program = compile_program(apply)
+
+    def fused_steps(k: int) -> None:
+        with th.no_grad():
+            for _ in range(k):
+                program(stacked, *_team_inputs(fused_models, updates, [g[1] for g in gathered], batch_size))
+
+    def alternate(models: list[Any], k: int) -> None:
+        for _ in range(k):
+            for model in models:
+                model.train(gradient_steps=1, batch_size=batch_size)
+
+    np.random.seed(1), th.manual_seed(1)
+    t0 = time.perf_counter()
+    fused_steps(2)
+    compile_s = time.perf_counter() - t0
+    fused_steps(check_steps - 2)
+    np.random.seed(1), th.manual_seed(1)
+    alternate(eager, check_steps)
+    names = [key for key in ("critic", "critic_target", "actor", "actor_target", "aen", "aen_target")]
+    diff = max(float((stacked[key][i][k] - p.detach()).abs().max()) for k, model in enumerate(eager) for key in names
+               for i, p in enumerate(getattr(model, key).parameters()))
+    alternate(separate, 2)  # the separate compiled steps compile (or load) here
+    times: dict[str, list[float]] = {"separate": [], "fused": []}
+    for _ in range(repeats):
+        t0 = time.process_time()
+        alternate(separate, steps)
+        times["separate"].append((time.process_time() - t0) / steps * 1e3)
+        t0 = time.process_time()
+        fused_steps(steps)
+        times["fused"].append((time.process_time() - t0) / steps * 1e3)
+    row = dict(separate_ms=statistics.median(times["separate"]), fused_ms=statistics.median(times["fused"]),
+               compile_s=compile_s, weight_diff=diff, check_steps=check_steps)
+    row["ratio"] = row["fused_ms"] / row["separate_ms"]
+    print(f"team of two: separate compiled steps {row['separate_ms']:.2f} ms, fused {row['fused_ms']:.2f} ms "
+          f"({row['ratio']:.2f}x), compile {compile_s:.1f} s, weights {diff:.1e} from eager after {check_steps} steps",
+          flush=True)
+    return row
+
+
 def team_loop(rounds: int, learning_steps: int) -> list[dict[str, Any]]:
     """Per round, the eager team then the compiled one: env steps/s (CPU) on the fast physics."""
     bench_env = _load("bench_env")
@@ -147,7 +247,7 @@ def short_study(seeds: list[int], steps: int) -> list[dict[str, Any]]:
 
 
 def tables(step_rows: list[dict[str, Any]], loop_rows: list[dict[str, Any]],
-           study_rows: list[dict[str, Any]] | None = None) -> str:
+           study_rows: list[dict[str, Any]] | None = None, fused_row: dict[str, Any] | None = None) -> str:
     out = []
     if step_rows:
         out += ["| gradient step (CPU ms) | eager | compile_update | compiled / eager | compile (s) | "
@@ -163,6 +263,13 @@ def tables(step_rows: list[dict[str, Any]], loop_rows: list[dict[str, Any]],
                 "|---|---:|---:|---:|",
                 f"| median of {len(eager)} rounds ({', '.join(f'{a:.1f} / {b:.1f}' for a, b in zip(eager, compiled))}) "
                 f"| {e:.1f} | {c:.1f} | {c / e:.2f}x |"]
+    if fused_row:
+        r = fused_row
+        out += ["", "| team of two AEN-TD3 agents, CPU ms per team step | both compiled, one after the other | one "
+                "vmapped compiled program | fused / separate | compile (s) | max weight diff vs eager |",
+                "|---|---:|---:|---:|---:|---:|",
+                f"| lift sizes | {r['separate_ms']:.2f} | {r['fused_ms']:.2f} | {r['ratio']:.2f}x | {r['compile_s']:.1f} | "
+                f"{r['weight_diff']:.1e} ({r['check_steps']} steps) |"]
     if study_rows:
         out += ["", "| AEN-TD3 team, cooperative env, seed | final return: eager | compile_update | eager, Adam "
                 "fused=True (rounding control) | max weight diff, compiled vs eager |", "|---|---:|---:|---:|---:|"]
@@ -184,6 +291,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--check-steps", type=int, default=50, help="steps before the weights are compared (>= 2)")
     parser.add_argument("--rounds", type=int, default=2, help="team-loop rounds (0: skip the loop)")
     parser.add_argument("--learning-steps", type=int, default=600, help="team-loop env steps timed per round")
+    parser.add_argument("--fused-team", action="store_true", help="also time one vmapped program for a team of two")
     parser.add_argument("--study-seeds", type=int, nargs="*", default=[0, 1, 2, 3, 4], help="short-study seeds (none: skip)")
     parser.add_argument("--study-steps", type=int, default=3000, help="joint steps per short-study team")
     args = parser.parse_args(argv)
@@ -200,8 +308,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"torch {th.__version__}, one thread", flush=True)
     step_rows = gradient_steps(args.learners, args.steps, args.repeats, args.check_steps)
     loop_rows = team_loop(args.rounds, args.learning_steps) if args.rounds else []
+    fused_row = fused_team(args.steps, args.repeats, args.check_steps) if args.fused_team else None
     study_rows = short_study(args.study_seeds, args.study_steps) if args.study_seeds else []
-    print(tables(step_rows, loop_rows, study_rows))
+    print(tables(step_rows, loop_rows, study_rows, fused_row))
 
 
 if __name__ == "__main__":

@@ -17,14 +17,17 @@ bench = load_benchmark("bench_compiled_update")
 @pytest.fixture
 def eager_program(monkeypatch):
     monkeypatch.setattr(compiled_update, "_compiled", lambda: compiled_update._apply)
+    monkeypatch.setattr(bench, "compile_program", lambda fn: fn)
 
 
 def test_the_three_tables(eager_program, capsys):
     bench.main(["--learners", "aen_td3", "itd3", "--steps", "2", "--repeats", "1", "--check-steps", "4",
-                "--rounds", "1", "--learning-steps", "3", "--study-seeds", "0", "--study-steps", "320"])
+                "--rounds", "1", "--learning-steps", "3", "--study-seeds", "0", "--study-steps", "320", "--fused-team"])
     text = capsys.readouterr().out
     assert "| AEN-TD3 | " in text and "| ITD3 | " in text and "| sb3_aen.TD3 |" not in text
     assert "team loop, fast physics" in text and "median of 1 rounds" in text
+    (fused,) = [line for line in text.splitlines() if line.startswith("| lift sizes | ")]
+    assert float(fused.split("|")[6].split()[0]) < 1e-5  # the vmapped step is both agents' eager steps
     (seed_row,) = [line for line in text.splitlines() if line.startswith("| 0 | ")]
     assert len(seed_row.split("|")) == 7  # seed, eager, compiled, fused control, weight difference
     # the pure step run eagerly is the eager train: the weight check of the step table says so
