@@ -145,3 +145,14 @@ def test_the_cli_option_reaches_every_agent_and_its_zip(tmp_path):
     del older.__dict__["compile_update"]  # what a zip written before the option holds
     older.save(tmp_path / "older.zip")
     assert sb3_aen.AENTD3.load(tmp_path / "older.zip").compile_update is False
+
+
+def test_zero_gradient_steps_log_no_loss(filled, monkeypatch):
+    """``train(0)`` (SB3 never calls it, a user may) does nothing and logs no mean of nothing."""
+    monkeypatch.setattr(compiled_update, "_compiled", lambda: compiled_update._apply)
+    model = copy.deepcopy(filled("AENTD3"))
+    model.compile_update = True
+    before = model._n_updates
+    model.train(gradient_steps=0, batch_size=32)
+    assert model._n_updates == before
+    assert "train/critic_loss" not in model.logger.name_to_value

@@ -357,8 +357,7 @@ class CompiledUpdateMixin:
         losses = update.train(gradient_steps, batch_size)
         logger = self.logger  # type: ignore[attr-defined]
         logger.record("train/n_updates", self._n_updates, exclude="tensorboard")  # type: ignore[attr-defined]
-        logger.record("train/critic_loss", float(sum(losses["critic"]) / len(losses["critic"])))
-        for key in ("actor", "aen"):
+        for key in ("critic", "actor", "aen"):  # none at gradient_steps=0
             if losses[key]:
                 logger.record(f"train/{key}_loss", float(sum(losses[key]) / len(losses[key])))
 
