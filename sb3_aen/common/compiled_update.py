@@ -58,6 +58,13 @@ def compile_update_problem(model: Any) -> str | None:
     return _optimizer_problem(model)
 
 
+def refuse_uncovered(model: Any) -> None:
+    """ValueError naming what of ``model``'s configuration the compiled step does not cover."""
+    problem = compile_update_problem(model)
+    if problem is not None:
+        raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
+
+
 def _optimizer_problem(model: Any) -> str | None:
     for key in OPTIMIZED:
         net = getattr(model, key, None)
@@ -212,9 +219,7 @@ class CompiledTD3Update:
     """
 
     def __init__(self, model: Any, compiled: bool = True) -> None:
-        problem = compile_update_problem(model)
-        if problem is not None:
-            raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
+        refuse_uncovered(model)
         self.model = model
         self.compiled = compiled
         self.critic = model.critic
@@ -340,9 +345,7 @@ class CompiledUpdateMixin:
     def _setup_compiled_update_check(self) -> None:
         """After ``_setup_model``: refuse a configuration the compiled step does not cover, up front."""
         if self.compile_update:
-            problem = compile_update_problem(self)
-            if problem is not None:
-                raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
+            refuse_uncovered(self)
 
     def _compiled_train(self, gradient_steps: int, batch_size: int, optimizers: list[th.optim.Optimizer]) -> None:
         self.policy.set_training_mode(True)  # type: ignore[attr-defined]
