@@ -7,6 +7,7 @@ lazily so that ``sb3_aen.deploy`` (the robot-side controller) can be imported wi
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from typing import Any
 
 from sb3_aen.version import __version__
@@ -30,20 +31,22 @@ _LAZY = {
     "TD3": "sb3_aen.td3",
 }
 
+_CONTRIB = ("AENCrossQ", "AENCrossQPolicy", "AENTQC", "AENTQCPolicy")  # need the contrib extra (sb3-contrib)
+
 __all__ = [
     "AENSAC",
     "AENTD3",
-    "AENTQC",
     "TD3",
-    "AENCrossQ",
-    "AENCrossQPolicy",
     "AENSACPolicy",
     "AENTD3Policy",
-    "AENTQCPolicy",
     "Coordinator",
     "ObservationLayout",
     "__version__",
 ]
+# ``from sb3_aen import *`` imports every name in __all__: without sb3-contrib the contrib algorithms would make
+# it fail, so they are listed only where they can be imported (named directly, they say which extra to install).
+if importlib.util.find_spec("sb3_contrib") is not None:
+    __all__ += _CONTRIB
 
 
 def __getattr__(name: str) -> Any:

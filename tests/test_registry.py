@@ -3,6 +3,7 @@ the zoo and export; AEN-SAC is reachable from all of them through its registry l
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import subprocess
 import sys
@@ -228,3 +229,20 @@ def test_a_built_wheel_ships_every_preset(tmp_path):
     for spec in registry.REGISTRY:
         assert f"sb3_aen/presets/{spec.preset}" in files, spec.preset
     assert {f"sb3_aen/presets/{name}" for name in presets.names()} <= files
+
+
+def test_star_import_works_with_and_without_sb3_contrib():
+    """``from sb3_aen import *`` imports every name in ``__all__``; without sb3-contrib it used to fail on AENTQC.
+    Fresh interpreters, since ``__all__`` is decided when sb3_aen is first imported."""
+    probe = ("import sys\n{block}from sb3_aen import *\nimport sb3_aen\n"
+             "print(sorted(n for n in sb3_aen.__all__ if n.startswith('AEN')), AENTD3.__name__, AENSAC.__name__)\n")
+    outs = []
+    for block in ("", "sys.modules['sb3_contrib'] = None\n"):
+        done = subprocess.run([sys.executable, "-c", probe.format(block=block)], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        outs.append(done.stdout.strip())
+    if importlib.util.find_spec("sb3_contrib") is not None:
+        assert outs[0].startswith("['AENCrossQ', 'AENCrossQPolicy', 'AENSAC', 'AENSACPolicy', 'AENTD3', 'AENTD3Policy', "
+                                  "'AENTQC', 'AENTQCPolicy']")
+    assert outs[1] == "['AENSAC', 'AENSACPolicy', 'AENTD3', 'AENTD3Policy'] AENTD3 AENSAC"
