@@ -11,6 +11,11 @@ is evaluated every ``--eval-every`` joint steps on ``--eval-episodes`` fixed eva
 gives mean +/- std over seeds of the final return and success rate, and the return at each checkpoint.
 
     python benchmarks/bench_coop_learning.py [--agents 2] [--steps 3000] [--seeds 0 1 2] [--eval-every 1000]
+
+``--set KEY=VALUE ...`` changes those hyperparameters for every method of the run (values read as ``sb3-aen train
+--set`` reads them), and the table names the change beside each method: one run per setting tried, e.g.
+
+    python benchmarks/bench_coop_learning.py --methods AEN-SAC --set ent_coef=auto_0.1
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_aen.envs.cooperative import parallel_env
 from sb3_aen.multiagent import CentralizedEnv, evaluate_team, make_team
+from sb3_aen.workflows.config import apply_overrides, parse_overrides
 
 HYPERPARAMS = dict(
     learning_starts=300,
@@ -53,10 +59,11 @@ def evaluate_central(model, env, n_episodes: int, seed: int) -> tuple[float, flo
 
 def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
     checkpoints = []
+    hyperparams = apply_overrides(HYPERPARAMS, args.overrides)
     if method == "central TD3":
         env = CentralizedEnv(parallel_env(n_agents=args.agents))
         noise = NormalActionNoise(np.zeros(args.agents), 0.2 * np.ones(args.agents))
-        model = TD3("MlpPolicy", env, seed=seed, action_noise=noise, device="cpu", **HYPERPARAMS)
+        model = TD3("MlpPolicy", env, seed=seed, action_noise=noise, device="cpu", **hyperparams)
         eval_env = CentralizedEnv(parallel_env(n_agents=args.agents))
         for k in range(args.steps // args.eval_every):
             model.learn(args.eval_every, reset_num_timesteps=(k == 0))
@@ -65,7 +72,7 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
         return checkpoints, ret, succ
     if method == "AEN-SAC":
         # SAC explores through its own entropy-tuned Gaussian policy: no action noise; otherwise the same settings
-        team = make_team(parallel_env(n_agents=args.agents), "AENSAC", seed=seed, device="cpu", **HYPERPARAMS)
+        team = make_team(parallel_env(n_agents=args.agents), "AENSAC", seed=seed, device="cpu", **hyperparams)
     else:
         team = make_team(
             parallel_env(n_agents=args.agents),
@@ -74,7 +81,7 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
             independent=(method == "ITD3"),
             action_noise=NormalActionNoise(np.zeros(1), 0.2 * np.ones(1)),
             device="cpu",
-            **HYPERPARAMS,
+            **hyperparams,
         )
     eval_env = parallel_env(n_agents=args.agents)
     for k in range(args.steps // args.eval_every):
@@ -94,7 +101,14 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["AEN-TD3", "ITD3", "central TD3"],
                         choices=["AEN-TD3", "AEN-SAC", "ITD3", "central TD3"])
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", dest="set_",
+                        help="override hyperparameters of every method, e.g. ent_coef=auto_0.1 learning_rate=3e-4")
     args = parser.parse_args()
+    try:
+        args.overrides = parse_overrides(args.set_)
+    except ValueError as exc:
+        parser.error(str(exc))
+    setting = ", ".join(f"{k}={v}" for k, v in args.overrides.items())
     th.set_num_threads(args.threads)
 
     rows = []
@@ -110,7 +124,8 @@ def main() -> None:
             print(f"{method} seed {seed}: returns {[round(c, 1) for c in curve]}, success {succ:.2f}, {secs[-1]:.0f}s",
                   flush=True)
         curves_arr = np.array(curves)
-        rows.append((method, curves_arr.mean(0), curves_arr.std(0), np.mean(finals), np.std(finals),
+        label = f"{method} ({setting})" if setting else method
+        rows.append((label, curves_arr.mean(0), curves_arr.std(0), np.mean(finals), np.std(finals),
                      np.mean(succs), np.std(succs), np.mean(secs), finals))
 
     marks = [args.eval_every * (k + 1) for k in range(args.steps // args.eval_every)]

@@ -1,0 +1,26 @@
+"""benchmarks/bench_algorithm_step.py: every team algorithm's gradient step timed on a real lift team, tiny budget."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.benchmark_modules import load_benchmark
+
+bench = load_benchmark("bench_algorithm_step")
+
+
+def test_the_table_times_a_real_lift_team(capsys):
+    algos = ["aen_td3", "itd3"] + (["aen_crossq"] if bench.importlib.util.find_spec("sb3_contrib") else [])
+    bench.main(["--algos", *algos, "--steps", "2", "--repeats", "2", "--fill", "260"])
+    rows = {line.split("|")[1].strip(): line.split("|") for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| ") and not line.startswith("| algorithm")}
+    assert set(rows) == {"AEN-TD3", "ITD3"} | ({"AEN-CrossQ"} if len(algos) == 3 else set())
+    assert rows["AEN-TD3"][5].strip() == "1.00"
+    for cells in rows.values():
+        team, per_agent = float(cells[2]), float(cells[4])
+        assert team > 0 and per_agent == pytest.approx(team / 2, abs=0.06)
+
+
+def test_a_fill_below_the_batch_is_refused():
+    with pytest.raises(SystemExit, match="fewer transitions than its batch"):
+        bench.main(["--algos", "itd3", "--steps", "1", "--repeats", "1", "--fill", "100"])
