@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.crossq.crossq import CrossQ
@@ -26,13 +25,14 @@ from torch.nn import functional as F
 from sb3_aen.aen_crossq.policies import AENCrossQPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.layout import ObservationLayout
 
 SelfAENCrossQ = TypeVar("SelfAENCrossQ", bound="AENCrossQ")
 
 
-class AENCrossQ(AENMixin, ExplorationOptionsMixin, CrossQ):
+class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, CrossQ):
     """AEN-CrossQ for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -271,7 +271,7 @@ class AENCrossQ(AENMixin, ExplorationOptionsMixin, CrossQ):
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()
-            ent_coef = self.ent_coef_tensor if self.log_ent_coef is None else th.exp(self.log_ent_coef.detach())
+            ent_coef = self._current_ent_coef()  # before the critic: CrossQ's joint forward needs it for y
             ent_coefs.append(ent_coef.item())
 
             current_q, target_q = self.critic_forward(batch, ent_coef, critic_partner)
@@ -288,34 +288,13 @@ class AENCrossQ(AENMixin, ExplorationOptionsMixin, CrossQ):
             actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
             self.actor.set_bn_training_mode(False)
             log_prob = log_prob.reshape(-1, 1)
-            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-                ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()  # type: ignore[arg-type]
-                ent_coef_losses.append(ent_coef_loss.item())
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
-                self.ent_coef_optimizer.step()
+            self._step_ent_coef(log_prob, ent_coef_losses)  # on the actor's steps only, as CrossQ does
 
             actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
-            actor_losses.append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            if aen_loss is not None:
-                aen_losses.append(aen_loss.item())
-                self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
-                (actor_loss + aen_loss).backward()  # independent graphs: one backward for both
-                self.aen.optimizer.step()  # type: ignore[union-attr]
-            else:
-                actor_loss.backward()
-            self.actor.optimizer.step()
+            self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
 
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if actor_losses:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        if ent_coef_losses:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
-        if aen_losses:
-            self.logger.record("train/aen_loss", np.mean(aen_losses))
+        self._record_train_losses(ent_coef=ent_coefs, critic_loss=critic_losses, actor_loss=actor_losses,
+                                  ent_coef_loss=ent_coef_losses, aen_loss=aen_losses)
 
     def learn(
         self: SelfAENCrossQ,

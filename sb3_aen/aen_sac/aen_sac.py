@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -24,6 +23,7 @@ from torch.nn import functional as F
 from sb3_aen.aen_sac.policies import AENSACPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import SoftUpdate
 from sb3_aen.common.layout import ObservationLayout
@@ -31,7 +31,7 @@ from sb3_aen.common.layout import ObservationLayout
 SelfAENSAC = TypeVar("SelfAENSAC", bound="AENSAC")
 
 
-class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
+class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
     """AEN-SAC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -231,19 +231,6 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
         actor_loss = self._actor_objective(min_q_pi - ent_coef * log_prob, actions_pi, batch.actions)
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
 
-    def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:
-        """alpha for this step; with a learned alpha, one step of SAC's temperature loss (logged in ``losses``)."""
-        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
-            return self.ent_coef_tensor
-        ent_coef = th.exp(self.log_ent_coef.detach())
-        assert isinstance(self.target_entropy, float)
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-        losses.append(ent_coef_loss.item())
-        self.ent_coef_optimizer.zero_grad()
-        ent_coef_loss.backward()
-        self.ent_coef_optimizer.step()
-        return ent_coef
-
     def _target_networks(self) -> SoftUpdate:
         aen_params, aen_stats = self._aen_target_pairs()
         return SoftUpdate(
@@ -280,30 +267,15 @@ class AENSAC(AENMixin, ExplorationOptionsMixin, SAC):
             self.critic.optimizer.step()
 
             actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
-            actor_losses.append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            if aen_loss is not None:
-                aen_losses.append(aen_loss.item())
-                self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
-                (actor_loss + aen_loss).backward()  # independent graphs: one backward for both
-                self.aen.optimizer.step()  # type: ignore[union-attr]
-            else:
-                actor_loss.backward()
-            self.actor.optimizer.step()
+            self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
 
             if gradient_step % self.target_update_interval == 0:
                 # Q'_j and e' <- tau (online) + (1 - tau) (target)
                 self._soft_update_targets()
 
         self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if ent_coef_losses:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
-        if aen_losses:
-            self.logger.record("train/aen_loss", np.mean(aen_losses))
+        self._record_train_losses(ent_coef=ent_coefs, actor_loss=actor_losses, critic_loss=critic_losses,
+                                  ent_coef_loss=ent_coef_losses, aen_loss=aen_losses)
 
     def learn(
         self: SelfAENSAC,

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -268,27 +267,12 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
             # Every d-th critic update: actor and AEN ascend Q_1, then all targets move by tau.
             if self._n_updates % self.policy_delay == 0:
                 actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions)
-                actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                if aen_loss is not None:
-                    aen_losses.append(aen_loss.item())
-                    self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
-                    # One backward for both: the actor's loss does not depend on the AEN nor vice versa.
-                    (actor_loss + aen_loss).backward()
-                    self.aen.optimizer.step()  # type: ignore[union-attr]
-                else:
-                    actor_loss.backward()
-                self.actor.optimizer.step()
+                self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
 
                 # Q'_j, pi' and e' <- tau (online) + (1 - tau) (target)
                 self._soft_update_targets()
 
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if actor_losses:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        if aen_losses:
-            self.logger.record("train/aen_loss", np.mean(aen_losses))
+        self._record_train_losses(critic_loss=critic_losses, actor_loss=actor_losses, aen_loss=aen_losses)
 
     def learn(
         self: SelfAENTD3,

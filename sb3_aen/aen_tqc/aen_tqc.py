@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.utils import quantile_huber_loss
@@ -24,6 +23,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from sb3_aen.aen_tqc.policies import AENTQCPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import SoftUpdate
 from sb3_aen.common.layout import ObservationLayout
@@ -36,7 +36,7 @@ def _mean_value(quantiles: th.Tensor) -> th.Tensor:
     return quantiles.mean(dim=2).mean(dim=1, keepdim=True)
 
 
-class AENTQC(AENMixin, ExplorationOptionsMixin, TQC):
+class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):
     """AEN-TQC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with Z_j the N critics of M quantiles, k = ``top_quantiles_to_drop_per_net``, alpha the
@@ -252,19 +252,6 @@ class AENTQC(AENMixin, ExplorationOptionsMixin, TQC):
         actor_loss = self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions)
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
 
-    def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:
-        """alpha for this step; with a learned alpha, one step of SAC's temperature loss (logged in ``losses``)."""
-        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
-            return self.ent_coef_tensor
-        ent_coef = th.exp(self.log_ent_coef.detach())
-        # TQC keeps an "auto" target entropy as a numpy float32
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()  # type: ignore[arg-type]
-        losses.append(ent_coef_loss.item())
-        self.ent_coef_optimizer.zero_grad()
-        ent_coef_loss.backward()
-        self.ent_coef_optimizer.step()
-        return ent_coef
-
     def _target_networks(self) -> SoftUpdate:
         aen_params, aen_stats = self._aen_target_pairs()
         return SoftUpdate(
@@ -301,30 +288,15 @@ class AENTQC(AENMixin, ExplorationOptionsMixin, TQC):
             self.critic.optimizer.step()
 
             actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
-            actor_losses.append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            if aen_loss is not None:
-                aen_losses.append(aen_loss.item())
-                self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
-                (actor_loss + aen_loss).backward()  # independent graphs: one backward for both
-                self.aen.optimizer.step()  # type: ignore[union-attr]
-            else:
-                actor_loss.backward()
-            self.actor.optimizer.step()
+            self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
 
             if gradient_step % self.target_update_interval == 0:
                 # Z'_j and e' <- tau (online) + (1 - tau) (target)
                 self._soft_update_targets()
 
         self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if ent_coef_losses:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
-        if aen_losses:
-            self.logger.record("train/aen_loss", np.mean(aen_losses))
+        self._record_train_losses(ent_coef=ent_coefs, actor_loss=actor_losses, critic_loss=critic_losses,
+                                  ent_coef_loss=ent_coef_losses, aen_loss=aen_losses)
 
     def learn(
         self: SelfAENTQC,

@@ -289,6 +289,33 @@ class AENMixin(FastUpdateMixin):
             estimate = self.aen(batch.observations)
         return self.observed_partner_actions(batch), estimate
 
+    def _step_actor_and_aen(
+        self, actor_loss: th.Tensor, aen_loss: th.Tensor | None, actor_losses: list[float], aen_losses: list[float]
+    ) -> None:
+        """One optimizer step of the actor and (if there is one) the AEN, their losses logged in the lists.
+
+        One backward for both: the actor's loss does not depend on the AEN nor the AEN's on the actor (each is
+        computed with the other's output as a constant and the critics frozen), so the sum's gradients are each
+        loss's own.
+        """
+        actor_losses.append(actor_loss.item())
+        self.actor.optimizer.zero_grad()  # type: ignore[attr-defined]
+        if aen_loss is not None:
+            aen_losses.append(aen_loss.item())
+            self.aen.optimizer.zero_grad()  # type: ignore[union-attr]
+            (actor_loss + aen_loss).backward()
+            self.aen.optimizer.step()  # type: ignore[union-attr]
+        else:
+            actor_loss.backward()
+        self.actor.optimizer.step()  # type: ignore[attr-defined]
+
+    def _record_train_losses(self, **losses: list[float]) -> None:
+        """``train/n_updates`` and the mean of each non-empty list as ``train/<name>`` (SB3's train log keys)."""
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")  # type: ignore[attr-defined]
+        for name, values in losses.items():
+            if values:
+                self.logger.record(f"train/{name}", np.mean(values))  # type: ignore[attr-defined]
+
     def _aen_optimizers(self) -> list[th.optim.Optimizer]:
         return [self.aen.optimizer] if self.aen is not None else []  # type: ignore[list-item]
 

@@ -1,0 +1,46 @@
+"""The learned entropy coefficient alpha of the SAC family (AEN-SAC, AEN-TQC, AEN-CrossQ), written once.
+
+SB3's SAC and sb3-contrib's TQC and CrossQ each write the same temperature step inline in their ``train``; the AEN
+variants rewrite ``train`` (the AEN enters the critics and the TD target), so they share this piece instead of
+copying it three times. The step is SAC's (Haarnoja et al. 2018, eq. 18):
+``loss(log alpha) = -mean(log alpha (log pi(a|s) + target_entropy))`` with ``log pi`` detached.
+"""
+
+from __future__ import annotations
+
+import torch as th
+
+
+class EntropyCoefficientMixin:
+    """alpha as the SAC-family algorithm holds it: ``log_ent_coef`` and its optimizer when learned
+    (``ent_coef="auto"``), else the fixed ``ent_coef_tensor``."""
+
+    ent_coef_optimizer: th.optim.Optimizer | None
+    log_ent_coef: th.Tensor | None
+    ent_coef_tensor: th.Tensor
+    target_entropy: float
+
+    @property
+    def _learns_ent_coef(self) -> bool:
+        return self.ent_coef_optimizer is not None and self.log_ent_coef is not None
+
+    def _current_ent_coef(self) -> th.Tensor:
+        """alpha now (detached): exp(log alpha) when learned, else the fixed value."""
+        return th.exp(self.log_ent_coef.detach()) if self._learns_ent_coef else self.ent_coef_tensor  # type: ignore[union-attr]
+
+    def _step_ent_coef(self, log_prob: th.Tensor, losses: list[float]) -> None:
+        """One step of the temperature loss on this batch's ``log_prob`` (logged in ``losses``); none if alpha is fixed."""
+        if not self._learns_ent_coef:
+            return
+        # float(): TQC and CrossQ keep an "auto" target entropy as a numpy float32
+        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()  # type: ignore[operator]
+        losses.append(ent_coef_loss.item())
+        self.ent_coef_optimizer.zero_grad()  # type: ignore[union-attr]
+        ent_coef_loss.backward()
+        self.ent_coef_optimizer.step()  # type: ignore[union-attr]
+
+    def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:
+        """alpha for this step (its value before the step, as SAC uses it), then the temperature step."""
+        ent_coef = self._current_ent_coef()
+        self._step_ent_coef(log_prob, losses)
+        return ent_coef
