@@ -1,7 +1,8 @@
 """Learning on the cooperative lift: AEN-TD3 against independent TD3 and centralized TD3, over several seeds.
 
 * ``AEN-TD3``: a team of AENTD3 learners (each critic sees its partners' actions as estimated by its AEN).
-* ``AEN-SAC``: a team of AENSAC learners (``--methods AEN-SAC``): the AEN's estimate in SAC's twin critics.
+* ``AEN-SAC``: a team of AENSAC learners (``--methods AEN-SAC``): the AEN's estimate in SAC's twin critics;
+  ``AEN-TQC`` and ``AEN-CrossQ`` likewise (sb3-contrib).
 * ``ITD3``: the same team with ``independent=True`` (no AEN; critics on the agent's own action only).
 * ``central TD3``: one SB3 TD3 on the centralized view (joint observation, joint action), the paper's
   upper-bound baseline that needs communication.
@@ -42,6 +43,9 @@ HYPERPARAMS = dict(
 )
 
 
+SAC_FAMILY = {"AEN-SAC": "AENSAC", "AEN-TQC": "AENTQC", "AEN-CrossQ": "AENCrossQ"}  # the last two: sb3-contrib
+
+
 def evaluate_central(model, env, n_episodes: int, seed: int) -> tuple[float, float]:
     returns, successes = [], []
     for k in range(n_episodes):
@@ -70,9 +74,12 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
             ret, succ = evaluate_central(model, eval_env, args.eval_episodes, seed=1000)
             checkpoints.append(ret)
         return checkpoints, ret, succ
-    if method == "AEN-SAC":
+    if method in SAC_FAMILY:
         # SAC explores through its own entropy-tuned Gaussian policy: no action noise; otherwise the same settings
-        team = make_team(parallel_env(n_agents=args.agents), "AENSAC", seed=seed, device="cpu", **hyperparams)
+        # (CrossQ has no target networks: no tau)
+        if method == "AEN-CrossQ":
+            hyperparams.pop("tau", None)
+        team = make_team(parallel_env(n_agents=args.agents), SAC_FAMILY[method], seed=seed, device="cpu", **hyperparams)
     else:
         team = make_team(
             parallel_env(n_agents=args.agents),
@@ -99,7 +106,7 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=1000)
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--methods", nargs="+", default=["AEN-TD3", "ITD3", "central TD3"],
-                        choices=["AEN-TD3", "AEN-SAC", "ITD3", "central TD3"])
+                        choices=["AEN-TD3", *SAC_FAMILY, "ITD3", "central TD3"])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", dest="set_",
                         help="override hyperparameters of every method, e.g. ent_coef=auto_0.1 learning_rate=3e-4")

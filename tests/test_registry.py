@@ -37,7 +37,8 @@ def test_every_consumer_reads_the_registry():
 @pytest.mark.parametrize("env", ["cooperative", "two_arm_lift"])
 def test_aen_sac_preset_resolves(env):
     cfg = cfgmod.load_hyperparams("aen_sac", env)
-    assert cfg.model_kwargs["ent_coef"] == "auto" and "policy_delay" not in cfg.model_kwargs
+    # learned from 0.01, not SAC's 1.0 (docs/RESULTS.md, "AEN-SAC's entropy coefficient")
+    assert cfg.model_kwargs["ent_coef"] == "auto_0.01" and "policy_delay" not in cfg.model_kwargs
 
 
 def test_make_team_builds_aen_sac_learners_that_train():

@@ -3,7 +3,9 @@
 # SAC with the AEN of AEN-TD3 (sb3_aen.AENSAC). The settings follow aen_td3.yml where the two algorithms share
 # a setting (buffer, batch, gamma, tau, warm-up, networks); SAC's own ones are SB3's defaults: the entropy
 # coefficient is learned ('auto', target entropy -dim(a^i)) and there is no action noise (SAC explores
-# through its Gaussian). Not tuned: no AEN-SAC lift study has been run with them yet.
+# through its Gaussian). One setting tuned (session 13, issue 29): the entropy coefficient starts at 0.01
+# ('auto_0.01'), not SAC's 1.0, measured on the cooperative env below (docs/RESULTS.md, "AEN-SAC's entropy
+# coefficient"); the lift takes the same start, untuned beyond it.
 sb3_aen/TwoArmLift-v0:
   n_timesteps: 150000
   policy: 'MlpPolicy'
@@ -12,7 +14,9 @@ sb3_aen/TwoArmLift-v0:
   batch_size: 256
   gamma: 0.99
   tau: 0.005
-  ent_coef: 'auto'
+  # learned, from 0.01: SAC's default start of 1.0 keeps the policy wide for much of a short run (cooperative env,
+  # 3 seeds x 3000 steps: final return 9.5 with 'auto', 16.3 with 'auto_0.01', 18.1 fixed at 0.01; AEN-TD3 22.8)
+  ent_coef: 'auto_0.01'
   target_update_interval: 1
   learning_starts: 2000
   warmup_action_std: 0.1
@@ -42,7 +46,9 @@ sb3_aen/CooperativeLift-v0:
   batch_size: 128
   gamma: 0.95
   tau: 0.005
-  ent_coef: 'auto'
+  # learned, from 0.01: SAC's default start of 1.0 keeps the policy wide for much of a short run (cooperative env,
+  # 3 seeds x 3000 steps: final return 9.5 with 'auto', 16.3 with 'auto_0.01', 18.1 fixed at 0.01; AEN-TD3 22.8)
+  ent_coef: 'auto_0.01'
   learning_starts: 500
   train_freq: 1
   gradient_steps: 1
