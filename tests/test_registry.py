@@ -145,7 +145,7 @@ def test_contrib_presets_resolve_for_both_envs(algo):
     for env in ("cooperative", "two_arm_lift"):
         cfg = cfgmod.load_hyperparams(algo, env)
         own = "top_quantiles_to_drop_per_net" if algo == "aen_tqc" else "policy_delay"
-        assert cfg.model_kwargs["ent_coef"] == "auto" and own in cfg.model_kwargs
+        assert cfg.model_kwargs["ent_coef"] == "auto_0.01" and own in cfg.model_kwargs  # aen_sac.yml's
         assert ("tau" in cfg.model_kwargs) == (algo == "aen_tqc")  # CrossQ has no target networks
 
 

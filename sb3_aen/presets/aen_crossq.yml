@@ -13,7 +13,8 @@ sb3_aen/TwoArmLift-v0:
   buffer_size: 200000
   batch_size: 256
   gamma: 0.99
-  ent_coef: 'auto'
+  # aen_sac.yml's: alpha learned from 0.01, not SAC's 1.0 (tuned on AEN-SAC, the same entropy machinery)
+  ent_coef: 'auto_0.01'
   policy_delay: 3
   learning_starts: 2000
   warmup_action_std: 0.1
@@ -39,7 +40,8 @@ sb3_aen/CooperativeLift-v0:
   buffer_size: 100000
   batch_size: 128
   gamma: 0.95
-  ent_coef: 'auto'
+  # aen_sac.yml's: alpha learned from 0.01, not SAC's 1.0 (tuned on AEN-SAC, the same entropy machinery)
+  ent_coef: 'auto_0.01'
   policy_delay: 3
   learning_starts: 500
   train_freq: 1

@@ -12,7 +12,8 @@ sb3_aen/TwoArmLift-v0:
   batch_size: 256
   gamma: 0.99
   tau: 0.005
-  ent_coef: 'auto'
+  # aen_sac.yml's: alpha learned from 0.01, not SAC's 1.0 (tuned on AEN-SAC, the same entropy machinery)
+  ent_coef: 'auto_0.01'
   target_update_interval: 1
   top_quantiles_to_drop_per_net: 2
   learning_starts: 2000
@@ -40,7 +41,8 @@ sb3_aen/CooperativeLift-v0:
   batch_size: 128
   gamma: 0.95
   tau: 0.005
-  ent_coef: 'auto'
+  # aen_sac.yml's: alpha learned from 0.01, not SAC's 1.0 (tuned on AEN-SAC, the same entropy machinery)
+  ent_coef: 'auto_0.01'
   top_quantiles_to_drop_per_net: 2
   learning_starts: 500
   train_freq: 1
