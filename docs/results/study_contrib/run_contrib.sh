@@ -6,9 +6,11 @@
 # commit that adds them (a later one with the same arithmetic is fine: check_same_result.py):
 #   git worktree add ../contrib_wt <commit>
 #   STUDY_WORKTREE=../contrib_wt STUDY_OUT=../sb3_aen_contrib taskset -c 0 bash docs/results/study_contrib/run_contrib.sh --algos aen_tqc --seeds 0-2
-# Budget (gradient-step cost per agent, one thread, lift sizes, issue 29's helper measurement: AEN-TD3 ~6-13 ms,
-# AEN-SAC ~10 ms, AEN-CrossQ ~15 ms with its 256-unit critics at policy_delay 3, AEN-TQC ~22 ms; two agents a step,
-# plus ~5 ms of fast physics): roughly 18 / 25 / 30 / 45 min a seed on an idle core, ~6 core-hours for 4 x 3 seeds.
-# AEN-SAC's preset is untuned (issue 29 asks to tune it first). Resume: the same command (--resume).
+# Budget (team gradient step on the lift, benchmarks/bench_algorithm_step.py, session 13: AEN-TD3 11.5 ms, AEN-SAC 20.5,
+# AEN-TQC 38.7, AEN-CrossQ 50.1; plus ~13 ms of env step and rollout): roughly 20 / 28 / 45 / 55 min a seed on a core
+# of session 13's machine, ~6.4 core-hours for AEN-SAC, AEN-TQC and AEN-CrossQ x 3 seeds (AEN-TD3's rows are issue
+# 25's seeds 0-2, docs/results/study_local/, the same settings). Session 13 ran AEN-SAC from a worktree at f15ab65
+# (its preset's entropy start, auto_0.01) and AEN-TQC / AEN-CrossQ from 5368be6 (the same start for them).
+# Resume: the same command (--resume).
 set -euo pipefail
 exec bash "$(dirname "$0")/../study_fast/run_study.sh" actor_view=local --tag local "$@"
