@@ -274,22 +274,24 @@ def _mm(metres: float | None) -> str:
 def format_seed_table(rows: list[dict[str, Any]]) -> str:
     """One line per seed: how far it got (the issue asks for that where the targets are not met)."""
     lines = [
-        "| algorithm | seed | status | steps | first noise-free success (steps) | "
+        "| algorithm | seed | status | steps | wall time (min) | first noise-free success (steps) | "
         "training evaluations lifting, second half | best eval pot height (m) | "
         "final checkpoint lifts (nominal start) | perturbed starts lifted (ended by the safety limit) | "
         "final eval return | final pot height (m) | final max tilt (rad) | safety stop in final eval | "
         "gripper-gap drift, nominal / starts median (mm) | "
         "AEN RMS error vs true partner action, / 0.04 rad/s (last 20k steps) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        wall = r.get("wall_s")  # the run's own clock (resumed runs: the sum of their stretches)
         stop = r.get("final_safety_stop")
         lifted = "-" if r["status"] != "complete" else ("yes" if r.get("success") else "no")
         starts = "-" if r.get("starts_held") is None else f"{r['starts_held']}/{r['starts_n']}"
         if r.get("starts_stopped") is not None:
             starts += f" ({r['starts_stopped']} stopped)"
         lines.append(
-            f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(r['first_success'], '{:d}')} | "
+            f"| {r['label']} | {r['seed']} | {r['status']} | {r['steps']} | {_f(wall and wall / 60, '{:.0f}')} | "
+            f"{_f(r['first_success'], '{:d}')} | "
             f"{r['late_lifts']} of {r['late_evals']} | {_f(r['best_height'])} | {lifted} | {starts} | "
             f"{_f(r['final_return'], '{:.1f}')} | {_f(r['final_height'])} | "
             f"{_f(r['final_max_tilt'])} | {'-' if stop is None else ('yes' if stop else 'no')} | "

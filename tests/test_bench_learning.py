@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -36,7 +37,7 @@ def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_pa
     # the AEN's error against the true partner action (TensorBoard logs it every 4th episode), / 0.04 rad/s
     assert 0.0 < seeds["aen_td3"]["aen_error"] < 2.0 and seeds["td3"]["aen_error"] is None
     text = (tmp_path / "learning_table.md").read_text()
-    assert "Per seed:" in text and "| AEN-TD3 | 0 | complete | 50 |" in text
+    assert "Per seed:" in text and re.search(r"\| AEN-TD3 \| 0 \| complete \| 50 \| \d+ \| ", text)  # + wall minutes
     assert (tmp_path / "learning_curves.png").stat().st_size > 0
 
     # a seed still training is left out of the figure while its algorithm has complete seeds (it would cut the
