@@ -4,6 +4,7 @@ the zoo and export; AEN-SAC is reachable from all of them through its registry l
 from __future__ import annotations
 
 import importlib.util
+import json
 import shutil
 import subprocess
 import sys
@@ -108,7 +109,8 @@ CONTRIB = ("aen_tqc", "aen_crossq")
 @pytest.mark.parametrize("algo", CONTRIB)
 def test_contrib_algorithm_trains_on_the_lift_through_the_cli_and_exports(tmp_path, algo):
     """``sb3-aen train --algo aen_tqc|aen_crossq`` on the two-arm lift's fast physics, then ``sb3-aen export`` of the
-    run folder: an ONNX actor per arm that onnxruntime runs and that matches ``predict`` of the run's zip."""
+    run folder: an ONNX actor per arm that onnxruntime runs and that matches ``predict`` of the run's zip; then
+    ``sb3-aen deploy --sim`` replays that export through the 20 Hz controller."""
     pytest.importorskip("sb3_contrib")
     import onnxruntime as ort
 
@@ -137,6 +139,12 @@ def test_contrib_algorithm_trains_on_the_lift_through_the_cli_and_exports(tmp_pa
         obs = rng.uniform(-1, 1, size=(32, *model.observation_space.shape)).astype(np.float32)
         got = session.run(None, {session.get_inputs()[0].name: obs})[0]
         np.testing.assert_allclose(got, model.predict(obs, deterministic=True)[0], atol=1e-5, rtol=0)
+    # and the export drives the standalone 20 Hz controller in the simulator (status 1: it ran, the untrained team
+    # did not lift; 2 would be an input error)
+    out = tmp_path / "deploy"
+    assert main(["deploy", str(tmp_path / "exported"), "--sim", "--policy-steps", "4", "--out", str(out)]) == 1
+    (replay,) = json.loads((out / "summary.json").read_text())["runs"]
+    assert replay["ticks"] == 20 and replay["end"] == "max_ticks" and not replay["controller_safe_stop"]
 
 
 @pytest.mark.parametrize("algo", CONTRIB)
