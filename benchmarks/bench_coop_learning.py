@@ -76,7 +76,7 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
         return checkpoints, ret, succ
     if method in SAC_FAMILY:
         # SAC explores through its own entropy-tuned Gaussian policy: no action noise; otherwise the same settings
-        # (CrossQ has no target networks: no tau)
+        # (CrossQ has no target networks: no tau; main refuses a tau the user set for it)
         if method == "AEN-CrossQ":
             hyperparams.pop("tau", None)
         team = make_team(parallel_env(n_agents=args.agents), SAC_FAMILY[method], seed=seed, device="cpu", **hyperparams)
@@ -98,7 +98,7 @@ def run(method: str, seed: int, args) -> tuple[list[float], float, float]:
     return checkpoints, result.mean_return, float(result.success_rate or 0.0)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agents", type=int, default=2)
     parser.add_argument("--steps", type=int, default=3000)
@@ -110,11 +110,19 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", dest="set_",
                         help="override hyperparameters of every method, e.g. ent_coef=auto_0.1 learning_rate=3e-4")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     try:
         args.overrides = parse_overrides(args.set_)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.agents < 2:
+        parser.error("--agents: a team has at least 2 agents")
+    if args.eval_every < 1 or args.steps < args.eval_every:
+        parser.error(f"--steps ({args.steps}) must be at least --eval-every ({args.eval_every}), which is at least 1")
+    if args.eval_episodes < 1 or args.threads < 1:
+        parser.error("--eval-episodes and --threads are at least 1")
+    if "tau" in args.overrides and "AEN-CrossQ" in args.methods:  # up front, not after the other methods trained
+        parser.error("AEN-CrossQ has no target networks and takes no tau: run it without tau=... in --set")
     setting = ", ".join(f"{k}={v}" for k, v in args.overrides.items())
     th.set_num_threads(args.threads)
 
