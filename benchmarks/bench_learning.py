@@ -25,6 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from sb3_aen.common.files import atomic_path, atomic_write
 from sb3_aen.envs.two_arm_lift.task import MAX_JOINT_SPEED
 from sb3_aen.registry import REGISTRY, TEAM
 from sb3_aen.workflows.io import read_csv, read_json
@@ -119,7 +120,7 @@ def aen_error(run_dir: Path, last: int = 20_000) -> float | None:
     end = max(step for step, _ in points)
     recent = [v for step, v in points if step > end - last]
     error = float(statistics.fmean(recent)) ** 0.5 / MAX_JOINT_SPEED
-    cache.write_text(json.dumps({"aen_error": error, "last_steps": last, "source": "tb/aen/mse_vs_true"}, indent=2))
+    atomic_write(cache, json.dumps({"aen_error": error, "last_steps": last, "source": "tb/aen/mse_vs_true"}, indent=2))
     return error
 
 
@@ -351,8 +352,8 @@ def report(args: argparse.Namespace) -> None:
     text = format_table(table) + "\n\nPer seed:\n\n" + format_seed_table(per_seed)
     print(text)
     suffix = f"_{args.tag}" if args.tag else ""
-    (out / f"learning_table{suffix}.md").write_text(text + "\n")
-    (out / f"learning_table{suffix}.json").write_text(json.dumps({"algorithms": table, "seeds": per_seed}, indent=2))
+    atomic_write(out / f"learning_table{suffix}.md", text + "\n")
+    atomic_write(out / f"learning_table{suffix}.json", json.dumps({"algorithms": table, "seeds": per_seed}, indent=2))
     runs = figure_runs(out, args.algos, seeds, args.tag)
     if runs:
         from sb3_aen.workflows.plotting import plot_learning_curves
@@ -475,7 +476,8 @@ def plot_variants(runs: dict[str, Path], path: Path, smooth: int = 20) -> Path:
     fig.legend(*ax_h.get_legend_handles_labels(), loc="lower center", ncol=min(len(runs), 4), fontsize=8)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
 
@@ -516,7 +518,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.finetune:
         text = format_violation_table(violation_rates(Path(args.finetune[0]), Path(args.finetune[1])))
         print(text)
-        (Path(args.finetune[1]) / "violation_rates.md").write_text(text + "\n")
+        atomic_write(Path(args.finetune[1]) / "violation_rates.md", text + "\n")
         return
     if not args.report:
         run_study(args)

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from bench_learning import LABELS, _study_dirs, cached_evaluation
+from sb3_aen.common.files import atomic_path, atomic_write
 from sb3_aen.workflows.evaluation import evaluate_run
 from sb3_aen.workflows.runs import SNAPSHOTS_DIR, RunError, read_run
 from sb3_aen.workflows.seeds import parse_seeds, seed_dir
@@ -194,7 +195,8 @@ def plot(cells: dict[str, dict[int, dict[int, dict[str, Any]]]], need: int, path
     ax_hold.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
 
@@ -230,10 +232,10 @@ def main(argv: list[str] | None = None) -> None:
     command = "python benchmarks/judge_snapshots.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     text = format_report(cells, args.need, args.physics, args.starts, command)
     print(text)
-    (out / f"sample_efficiency{suffix}.md").write_text(text + "\n")
+    atomic_write(out / f"sample_efficiency{suffix}.md", text + "\n")
     data = {algo: {str(seed): {str(steps): cell for steps, cell in by_steps.items()} for seed, by_steps in per.items()}
             for algo, per in cells.items()}
-    (out / f"sample_efficiency{suffix}.json").write_text(json.dumps(dict(physics=args.physics, starts=args.starts,
+    atomic_write(out / f"sample_efficiency{suffix}.json", json.dumps(dict(physics=args.physics, starts=args.starts,
                                                                          hold=args.hold, cells=data), indent=2))
     print(f"written: {plot(cells, args.need, out / f'sample_efficiency{suffix}.png')}")
 

@@ -62,6 +62,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sb3_aen.common.files import atomic_path  # noqa: E402
 from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env  # noqa: E402
 from sb3_aen.envs.two_arm_lift.task import AGENTS, MAX_JOINT_SPEED  # noqa: E402
 
@@ -480,10 +481,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: C901 - one section afte
 
     emit(f"<!-- total: {time.perf_counter() - t_start:.0f} s wall, {time.process_time() - c_start:.0f} s CPU -->")
     if args.out:
-        with open(args.out, "w") as f:
+        with atomic_path(args.out) as tmp, open(tmp, "w") as f:
             f.write("\n".join(lines) + "\n")
     if args.trace_csv and traces:
-        with open(args.trace_csv, "w", newline="") as f:
+        with atomic_path(args.trace_csv) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(["episode", "step", "pot_height", "force_left_N", "force_right_N", "slip_left_mm",
                              "slip_right_mm", "handle_turn_left_deg", "handle_turn_right_deg", "wrist_cmd",

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.common.files import atomic_path, atomic_write
 from sb3_aen.envs.two_arm_lift import parallel_env
 from sb3_aen.envs.two_arm_lift.scripted import ScriptedLift
 from sb3_aen.envs.two_arm_lift.task import AGENTS
@@ -354,7 +355,7 @@ def starts_table(episodes: list[dict[str, Any]], judged: dict[tuple[str, str], d
 
 
 def write_trace_csv(path: str, episodes: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(TRACE_COLUMNS))
         writer.writeheader()
         for ep in episodes:
@@ -384,7 +385,7 @@ def run_starts(args: argparse.Namespace) -> None:
     lines = starts_table(episodes, judged)
     print("\n".join(lines))
     if args.out:
-        Path(args.out).write_text("\n".join(lines) + "\n")
+        atomic_write(Path(args.out), "\n".join(lines) + "\n")
     if args.trace_csv:
         write_trace_csv(args.trace_csv, episodes)
 

@@ -40,6 +40,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sb3_aen.common.files import atomic_write
 from sb3_aen.envs.two_arm_lift.physics import PHYSICS
 from sb3_aen.envs.two_arm_lift.task import AGENTS, ARM_JOINTS
 from sb3_aen.workflows.config import BACKENDS, ConfigError
@@ -323,7 +324,7 @@ def write_markdown(path: str | Path, command: str, results: Sequence[Mapping[str
     parts += [f"Wall time: {seconds:.0f} s.", ""]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(parts))
+    atomic_write(path, "\n".join(parts))
 
 
 # -- command line --------------------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import numpy as np
 
+from sb3_aen.common.files import atomic_path
 from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env
 
 COMBOS = ("reference/reference", "reference/holding", "fast/reference", "fast/holding")
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.out:
         command = "python benchmarks/probe_scripted_starts.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        with open(args.out, "w") as f:
+        with atomic_path(args.out) as tmp, open(tmp, "w") as f:
             f.write(f"# Scripted lift on perturbed starts\n\n`{command.strip()}`\n\n{text}\n")
     return 0
 

@@ -286,3 +286,33 @@ def test_resuming_an_overwrite_whose_target_became_something_else_is_refused_up_
     with pytest.raises(RunError, match=r"this interrupted --overwrite run is kept in .*\.r\.partial-9"):
         resume_run(partial)
     assert (snapshot(target), files_of_the_run()) == before
+
+
+def _non_atomic_writes(source: str) -> list[str]:
+    """Calls in ``source`` that write a file in place: ``write_text`` / ``write_bytes``, or ``open(.., "w")`` and
+    ``savefig(..)`` on anything but the temporary name ``atomic_path`` hands out (``tmp``)."""
+    import ast
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+        first = node.args[0] if node.args else None
+        on_tmp = isinstance(first, ast.Name) and first.id == "tmp"
+        mode = node.args[1] if len(node.args) > 1 else next((k.value for k in node.keywords if k.arg == "mode"), None)
+        writes = isinstance(mode, ast.Constant) and isinstance(mode.value, str) and set(mode.value) & set("wax")
+        if name in ("write_text", "write_bytes") or (name in ("savefig",) and not on_tmp) or (
+            name == "open" and writes and not on_tmp
+        ):
+            found.append(f"line {node.lineno}: {ast.unparse(node)[:80]}")
+    return found
+
+
+def test_benchmarks_write_their_tables_logs_and_plots_atomically():
+    # A table a benchmark rewrites (a study's learning_table.md, a probe's CSV) is never left half-written by a
+    # crash or a second writer: each goes through sb3_aen.common.files (atomic_write / atomic_path).
+    offenders = {p.name: _non_atomic_writes(p.read_text()) for p in sorted((ROOT / "benchmarks").glob("*.py"))}
+    assert {k: v for k, v in offenders.items() if v} == {}
+    assert len(_non_atomic_writes('Path("t.md").write_text("x")\nopen(out, "w")\nfig.savefig(path)')) == 3  # it sees them
