@@ -5,7 +5,8 @@
 # rate 1e-3. The settings are aen_sac.yml's where the two share a setting (buffer, batch, gamma, warm-up); the
 # critics are wider than the actor, as in CrossQ (1024-unit critics, 256-unit actors), here 256 against 128 for a CPU:
 # one gradient step on the lift agent's sizes, batch 256, one thread took 24 ms with 256-unit critics, 52 ms with
-# 512 (AEN-SAC's: 9.5 ms; measured for issue 29). Not tuned: no AEN-CrossQ lift study has been run with them yet.
+# 512 (AEN-SAC's: 9.5 ms; measured for issue 29). Not tuned on the lift;
+# with them 2 of 3 seeds hold it at 50k (docs/RESULTS.md, issue 29; AEN-TD3: 3 of 3).
 sb3_aen/TwoArmLift-v0:
   n_timesteps: 150000
   policy: 'MlpPolicy'
@@ -26,7 +27,7 @@ sb3_aen/TwoArmLift-v0:
   train_freq: 1
   gradient_steps: 1
   # each arm's actor reads its whole observation x, as in aen_td3.yml (issue 25's screen, measured on AEN-TD3 and
-  # ITD3; AEN-CrossQ takes the same default untested on the lift). 'own' is the paper's literal pi(s^i).
+  # ITD3; AEN-CrossQ takes the same default, used in issue 29's runs). 'own' is the paper's literal pi(s^i).
   actor_view: 'local'
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[256, 256]))"
   env_kwargs:

@@ -30,7 +30,7 @@ sb3_aen/TwoArmLift-v0:
   # each arm's actor reads its whole observation x (its own and the partner's joint angles, pot height, tilt and
   # gripper gap; never the partner's action), not only its own joints: issue 25's screen (docs/RESULTS.md,
   # session 8). 'own' is the paper's literal pi(s^i), for the reproduction (--set actor_view=own).
-  # (measured on AEN-TD3 and ITD3; AEN-SAC takes the same default untested on the lift)
+  # (measured on AEN-TD3 and ITD3; AEN-SAC takes the same default; issue 29 trained AEN-SAC on the lift with it)
   actor_view: 'local'
   policy_kwargs: "dict(net_arch=[128, 128])"
   env_kwargs:

@@ -3,7 +3,7 @@
 # sb3-contrib's TQC with the AEN of AEN-TD3 (sb3_aen.AENTQC). The settings are aen_sac.yml's where the two share a
 # setting (buffer, batch, gamma, tau, warm-up, networks, entropy coefficient); TQC's own ones are sb3-contrib's
 # defaults: 2 critics of 25 quantiles, the 2 largest per critic dropped from the target.
-# Not tuned: no AEN-TQC lift study has been run with them yet.
+# Not tuned on the lift; with them 2 of 3 seeds hold it at 50k (docs/RESULTS.md, issue 29; AEN-TD3: 3 of 3).
 sb3_aen/TwoArmLift-v0:
   n_timesteps: 150000
   policy: 'MlpPolicy'
@@ -26,7 +26,7 @@ sb3_aen/TwoArmLift-v0:
   train_freq: 1
   gradient_steps: 1
   # each arm's actor reads its whole observation x, as in aen_td3.yml (issue 25's screen, measured on AEN-TD3 and
-  # ITD3; AEN-TQC takes the same default untested on the lift). 'own' is the paper's literal pi(s^i).
+  # ITD3; AEN-TQC takes the same default, used in issue 29's runs). 'own' is the paper's literal pi(s^i).
   actor_view: 'local'
   policy_kwargs: "dict(net_arch=[128, 128], n_quantiles=25, n_critics=2)"
   env_kwargs:
