@@ -475,7 +475,6 @@ def plot_variants(runs: dict[str, Path], path: Path, smooth: int = 20) -> Path:
     # one legend under both panels: inside, it hides the curves
     fig.legend(*ax_h.get_legend_handles_labels(), loc="lower center", ncol=min(len(runs), 4), fontsize=8)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)

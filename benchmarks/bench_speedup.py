@@ -31,7 +31,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sb3_aen.common.files import atomic_write
 
 HERE = Path(__file__).resolve()
 ROOT = HERE.parents[1]
@@ -223,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     med = {name: {k: float(np.median([x[k] for x in rs])) for k in rs[0]} for name, rs in rounds.items()}
     _print_tables(args, trees, med["baseline"], med["this"], med.get("sbx"))
     if args.json:
+        # here, not at the top: the SBX probe runs this file in an environment without sb3_aen
+        from sb3_aen.common.files import atomic_write
+
         atomic_write(args.json, json.dumps({"trees": {k: str(v) for k, v in trees.items()}, "rounds": rounds,
                                          "medians": med}, indent=1))
     return 0

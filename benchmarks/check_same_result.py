@@ -42,7 +42,6 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.logger import configure
-from sb3_aen.common.files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 TEAM_CHECKPOINT = ROOT / "checkpoints" / "aen_td3" / "team"
@@ -329,7 +328,9 @@ def main(argv: list[str] | None = None) -> int:
 
     results = run_cases(args.cases)
     if args.write:
-        atomic_write(Path(args.write), json.dumps(results, indent=2, sort_keys=True) + "\n")
+        from sb3_aen.common.files import atomic_write  # sb3_aen imported where used, as in the cases
+
+        atomic_write(args.write, json.dumps(results, indent=2, sort_keys=True) + "\n")
         print("| case | fingerprints |\n|---|---|\n" + "\n".join(f"| {c} | {len(v)} |" for c, v in results.items()))
         print(f"written to {args.write}")
         return 0

@@ -35,7 +35,6 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import numpy as np
 import torch as th
-from sb3_aen.common.files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINTS = ROOT / "checkpoints"
@@ -239,7 +238,9 @@ def main(argv: list[str] | None = None) -> int:
 
     results = json.loads(json.dumps(run_cases(args.cases)))  # what a file would hold (tuples as lists)
     if args.write:
-        atomic_write(Path(args.write), json.dumps(results, indent=1, sort_keys=True) + "\n")
+        from sb3_aen.common.files import atomic_write  # sb3_aen imported where used, as in the cases
+
+        atomic_write(args.write, json.dumps(results, indent=1, sort_keys=True) + "\n")
         print("| case | entries |\n|---|---|\n" + "\n".join(f"| {c} | {len(v)} |" for c, v in results.items()))
         print(f"written to {args.write}")
         return 0

@@ -194,7 +194,6 @@ def plot(cells: dict[str, dict[int, dict[int, dict[str, Any]]]], need: int, path
         ax.set_ylim(bottom=0)
     ax_hold.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)

@@ -385,7 +385,7 @@ def run_starts(args: argparse.Namespace) -> None:
     lines = starts_table(episodes, judged)
     print("\n".join(lines))
     if args.out:
-        atomic_write(Path(args.out), "\n".join(lines) + "\n")
+        atomic_write(args.out, "\n".join(lines) + "\n")
     if args.trace_csv:
         write_trace_csv(args.trace_csv, episodes)
 

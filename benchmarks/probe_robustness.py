@@ -322,8 +322,6 @@ def write_markdown(path: str | Path, command: str, results: Sequence[Mapping[str
     for result in results:
         parts += [format_heading(result), "", format_table(result), ""]
     parts += [f"Wall time: {seconds:.0f} s.", ""]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, "\n".join(parts))
 
 
