@@ -104,6 +104,8 @@ def _train(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import resume_run, train_run
 
     _set_torch_threads(args.torch_threads)
+    if args.resume and args.eval_starts is not None:  # its best/ so far was chosen on the run's own starts
+        return _fail("--eval-starts cannot change on --resume: the run keeps the perturbed starts it began with")
     if args.resume:
         path = resume_run(
             args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes
@@ -126,6 +128,7 @@ def _train(args: argparse.Namespace) -> int:
             overrides=args.set,
             eval_freq=5000 if args.eval_freq is None else args.eval_freq,
             eval_episodes=args.eval_episodes or 1,
+            eval_starts=args.eval_starts,
             progress_bar=args.progress_bar,
             overwrite=args.overwrite,
             verbose=args.verbose,
@@ -164,6 +167,7 @@ def _finetune(args: argparse.Namespace) -> int:
         noise=args.noise,
         eval_freq=5000 if args.eval_freq is None else args.eval_freq,
         eval_episodes=args.eval_episodes or 1,
+        eval_starts=args.eval_starts,
         progress_bar=args.progress_bar,
         overwrite=args.overwrite,
         verbose=args.verbose,
@@ -296,6 +300,7 @@ def _seeds(args: argparse.Namespace) -> int:
         overrides=args.set,
         eval_freq=5000 if args.eval_freq is None else args.eval_freq,
         eval_episodes=args.eval_episodes or 1,
+        eval_starts=args.eval_starts,
     )
     print(format_seeds_table(summary))
     print(f"written: {Path(args.out) / ('seeds_' + summary['algo'] + '.json')}")
@@ -321,6 +326,17 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 # -- the parser --------------------------------------------------------------------------------------------------------
+def _eval_starts_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--eval-starts",
+        type=_nonnegative_int,
+        default=None,
+        metavar="K",
+        help="each evaluation also runs the last K perturbed starts of the bank, and best/ is the evaluation that "
+             "held the most (default: 5 for the two-arm lift on the mujoco backend, else 0; --resume: the run's own)",
+    )
+
+
 def _training_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--eval-freq",
@@ -336,6 +352,7 @@ def _training_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="episodes per evaluation (default 1: the two-arm lift is deterministic; --resume: the run's own)",
     )
+    _eval_starts_option(p)
     p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run folder (once the new run completes)")
     p.add_argument("-v", "--verbose", type=int, default=0, help="SB3 verbosity (0, 1, 2)")
@@ -547,6 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[])
     p.add_argument("--eval-freq", type=int, default=5000)
     p.add_argument("--eval-episodes", type=_positive_int, default=1)
+    _eval_starts_option(p)
     p.add_argument(
         "--ray",
         nargs="?",

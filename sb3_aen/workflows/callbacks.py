@@ -68,6 +68,10 @@ EVAL_FIELDS = (
     "peak_handle_force",
     "mean_handle_force",
     "force_stop",
+    # the perturbed starts of --eval-starts (sb3_aen.workflows.holding_eval); empty when K = 0
+    "starts",
+    "starts_lifted",
+    "starts_success_rate",
 )
 
 
@@ -390,8 +394,9 @@ class PeriodicEvalCallback(BaseCallback):
     :param at_end: also evaluate when training ends (unless that timestep was just evaluated).
     :param on_evaluation: called as ``on_evaluation(model, row)`` after every evaluation (e.g. snapshots).
     :param on_best: called as ``on_best(model, row)`` after each evaluation that beats every earlier one
-        (a success beats a failure, then the higher return; ties keep the earlier), e.g. to save the model as
-        the run's best checkpoint (what the workflows do). ``best`` / ``best_timesteps`` hold that evaluation.
+        (:func:`evaluation_rank`: more perturbed starts held, then a nominal success, then the higher return; ties
+        keep the earlier), e.g. to save the model as the run's best checkpoint (what the workflows do). ``best`` /
+        ``best_timesteps`` hold that evaluation.
     :param verbose: 1 prints each evaluation.
     """
 
@@ -485,7 +490,8 @@ class PeriodicEvalCallback(BaseCallback):
                 self.on_best(self.model, row)
         if self.on_evaluation is not None:
             self.on_evaluation(self.model, row)
-        for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop", "force_stop"):
+        for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop", "force_stop",
+                    "starts_lifted", "starts_success_rate"):
             if row.get(key) is not None:
                 self.logger.record(f"eval/{key}", float(row[key]))
         if self._csv is not None:
@@ -500,20 +506,26 @@ class PeriodicEvalCallback(BaseCallback):
                 },
             )
         if self.verbose >= 1:
+            held = f", starts held {row['starts_lifted']}/{row['starts']}" if row.get("starts") else ""
             print(
                 f"eval @ {timesteps}: return {row.get('return')}, final height {row.get('final_height')}, "
-                f"success {row.get('success')}"
+                f"success {row.get('success')}{held}"
             )
         self.logger.record("time/total_timesteps", int(timesteps), exclude="tensorboard")
         self.logger.dump(timesteps)
 
 
-def _beats(row: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
-    def key(r: Mapping[str, Any]) -> tuple[bool, float]:
-        value = r.get("return")
-        return _succeeded(r), float(value) if value is not None else float("-inf")
+def evaluation_rank(row: Mapping[str, Any]) -> tuple[int, bool, float]:
+    """How evaluations are ranked for ``best/``: the perturbed starts held (``--eval-starts``; 0 without them),
+    then the nominal start's success, then its return. Holding comes first because the judge is the perturbed
+    starts: a higher nominal return says little about them (issue 36)."""
+    value = row.get("return")
+    held = row.get("starts_lifted")
+    return int(held or 0), _succeeded(row), float(value) if value is not None else float("-inf")
 
-    return best is None or key(row) > key(best)
+
+def _beats(row: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
+    return best is None or evaluation_rank(row) > evaluation_rank(best)
 
 
 def _succeeded(row: Mapping[str, Any]) -> bool:
@@ -528,6 +540,7 @@ __all__ = [
     "ForceLimitCallback",
     "PeriodicEvalCallback",
     "TaskMetricsCallback",
+    "evaluation_rank",
     "get_env_delta",
     "set_env_delta",
     "set_env_force_limit",

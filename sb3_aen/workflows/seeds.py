@@ -207,6 +207,7 @@ def run_seeds(
     eval_episodes: int = 1,
     verbose: int = 1,
     snapshot_freq: int = 0,
+    eval_starts: int | None = None,
     ray: bool | str | None = None,
     ray_cpus: float = 1.0,
 ) -> dict[str, Any]:
@@ -241,6 +242,9 @@ def run_seeds(
     from sb3_aen.workflows.training import resolve_run_config  # heavy: torch/SB3; importing seeds stays light
 
     cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
+    from sb3_aen.workflows.holding_eval import resolve_eval_starts
+
+    eval_starts = resolve_eval_starts(eval_starts, env, backend)
     plan: dict[int, str] = {}
     for seed in seeds:
         state = _run_state(seed_dir(out_root, algo, seed), repair=resume)
@@ -267,6 +271,7 @@ def run_seeds(
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
         snapshot_freq=snapshot_freq,
+        eval_starts=eval_starts,
     )
     run = dict(jobs=jobs, use_ray=use_ray, ray_cpus=ray_cpus, total_timesteps=timesteps or cfg.timesteps, verbose=verbose)
     if not (use_ray and plan):

@@ -50,6 +50,7 @@ from sb3_aen.workflows.config import (
     resolve_hyperparams,
 )
 from sb3_aen.workflows.evaluation import evaluate_policy, summarize
+from sb3_aen.workflows.holding_eval import eval_start_indices, resolve_eval_starts, starts_env_kwargs, starts_summary
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
 from sb3_aen.workflows.learners import LEARNERS, Learner, learner_class
 from sb3_aen.workflows.locks import run_lock
@@ -141,14 +142,22 @@ def _build_learner(
     return learner_class(cfg.algo).build(cfg, env, backend, seed, n_envs, tensorboard_log, verbose, kwargs)
 
 
-def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None = 0) -> Any:
-    """``model -> summary dict`` for :class:`~sb3_aen.callbacks.PeriodicEvalCallback` (noise-free)."""
+def make_eval_fn(kind: str, eval_env: Any, episodes: int = 1, seed: int | None = 0, starts_env: Any = None,
+                 starts: int = 0) -> Any:
+    """``model -> summary dict`` for :class:`~sb3_aen.callbacks.PeriodicEvalCallback` (noise-free): ``episodes``
+    from the nominal start on ``eval_env``, and with ``starts`` one episode from each of the last ``starts`` entries
+    of ``starts_env``'s bank (:mod:`sb3_aen.workflows.holding_eval`: ``starts``, ``starts_lifted``,
+    ``starts_success_rate``)."""
+    if starts and starts_env is None:
+        raise ValueError("starts > 0 needs a starts_env (the training env built with perturbed starts)")
 
     def evaluate(model: Any) -> dict[str, Any]:
         result = evaluate_policy(model, eval_env, kind, episodes, seed=seed)
         result.pop("episode_records", None)
         deltas = [getattr(getattr(eval_env, "unwrapped", eval_env), "delta", None)]
         result["delta"] = deltas[0] if isinstance(deltas[0], (int, float)) else None
+        if starts:
+            result.update(starts_summary(evaluate_policy(model, starts_env, kind, seeds=eval_start_indices(starts))))
         return result
 
     return evaluate
@@ -176,6 +185,12 @@ def write_stage_run_files(folder: Path, run_dir: Path, stage: Mapping[str, Any])
     write_manifest(folder, manifest)  # last: the mark of a complete copy
 
 
+def _make_starts_env(learner: Learner | type[Learner], env: str, backend: str, env_kwargs: Mapping[str, Any],
+                     eval_starts: int) -> Any:
+    """The env instance of the evaluation's perturbed starts (None without them)."""
+    return learner.make_env(env, backend, starts_env_kwargs(env_kwargs)) if eval_starts else None
+
+
 def _callbacks(
     run_dir: Path,
     kind: str,
@@ -184,6 +199,8 @@ def _callbacks(
     eval_episodes: int,
     extra: Sequence[BaseCallback] = (),
     snapshot_freq: int = 0,
+    starts_env: Any = None,
+    eval_starts: int = 0,
 ) -> tuple[list[BaseCallback], PeriodicEvalCallback]:
     def save_checkpoint_folder(model: Any, row: Any, folder: Path, **marks: Any) -> None:
         # a run folder of its own (config + manifest), so evaluate, export, share and finetune take it like any run;
@@ -204,7 +221,8 @@ def _callbacks(
 
     def save_best(model: Any, row: Any) -> None:
         # The checkpoint of the best noise-free evaluation (SB3 EvalCallback's best_model): the lift's policies
-        # can lose a lift later in training, so the end-of-training model is not always the one to ship.
+        # can lose a lift later in training, so the end-of-training model is not always the one to ship. "Best"
+        # ranks the perturbed starts held first (callbacks.evaluation_rank).
         save_checkpoint_folder(model, row, run_dir / BEST_DIR, best_of_run=True)
 
     def save_snapshot(model: Any, row: Any) -> None:
@@ -214,7 +232,7 @@ def _callbacks(
             save_checkpoint_folder(model, row, run_dir / SNAPSHOTS_DIR / str(steps), snapshot_of_run=True)
 
     evaluator = PeriodicEvalCallback(
-        make_eval_fn(kind, eval_env, eval_episodes),
+        make_eval_fn(kind, eval_env, eval_episodes, starts_env=starts_env, starts=eval_starts),
         eval_freq=eval_freq,
         csv_path=run_dir / EVALUATIONS_CSV,
         json_path=run_dir / EVALUATIONS_JSON,
@@ -308,12 +326,12 @@ def _finish(run_dir: Path, manifest: dict[str, Any], learner: Learner, evaluator
 
 
 def _stage_marks(final: Path, work: Path, snapshot_freq: int, eval_freq: int | None = None,
-                 eval_episodes: int | None = None) -> dict[str, Any]:
+                 eval_episodes: int | None = None, eval_starts: int = 0) -> dict[str, Any]:
     """Manifest entries a resumed run must know: the run an --overwrite replaces once complete, the snapshots, and
     its evaluation schedule (a resume keeps evaluating as the run did, not at a command's default)."""
     marks: dict[str, Any] = {}
     if eval_freq is not None:
-        marks.update(eval_freq=int(eval_freq), eval_episodes=int(eval_episodes or 1))
+        marks.update(eval_freq=int(eval_freq), eval_episodes=int(eval_episodes or 1), eval_starts=int(eval_starts))
     if work != final:
         marks["replaces"] = str(final.resolve())
     if snapshot_freq:
@@ -342,6 +360,7 @@ def train_run(
     verbose: int = 0,
     device: str = "cpu",
     snapshot_freq: int = 0,
+    eval_starts: int | None = None,
 ) -> Path:
     """Train one run and write its run folder (see :mod:`sb3_aen.workflows.runs`); returns the folder.
 
@@ -360,6 +379,9 @@ def train_run(
     :param snapshot_freq: keep the checkpoint of every evaluation at a multiple of this many steps as a run folder
         ``RUN/snapshots/<steps>/`` (0: none); a multiple of ``eval_freq``. Kept in the manifest for ``--resume``.
     :param eval_episodes: episodes per evaluation (1 suffices for the deterministic two-arm lift).
+    :param eval_starts: each evaluation also runs one episode from each of this many fixed perturbed starts
+        (:mod:`~sb3_aen.workflows.holding_eval`), and ``best/`` is the evaluation that held the most of them;
+        ``None``: the env's default (5 for the two-arm lift on the mujoco backend, else 0).
     :param progress_bar: show a progress bar.
     :param overwrite: replace an existing run folder (only once the new run completes).
     :param verbose: SB3 verbosity.
@@ -386,6 +408,7 @@ def train_run(
         raise ConfigError(f"--n-envs must be >= 1, got {n_envs}")
     if eval_episodes < 1:
         raise ConfigError(f"eval_episodes must be >= 1, got {eval_episodes}")
+    eval_starts = resolve_eval_starts(eval_starts, env, backend)
     if snapshot_freq < 0 or (snapshot_freq and snapshot_freq % eval_freq):
         raise ConfigError(f"snapshot_freq must be 0 or a multiple of eval_freq ({eval_freq}), got {snapshot_freq}")
     out = Path(out_dir)
@@ -394,14 +417,16 @@ def train_run(
         raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
     learner = _build_learner(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
     eval_env = learner.make_env(env, backend, cfg.env_kwargs)
+    starts_env = _make_starts_env(learner, env, backend, cfg.env_kwargs, eval_starts)
     final, work = prepare_run_dir(out, overwrite)
     learner.set_tensorboard(work / TB_DIR)
     t0 = time.time()
     manifest = new_manifest(algo, env, backend, seed, timesteps, n_envs=n_envs)
-    manifest.update(_stage_marks(final, work, snapshot_freq, eval_freq, eval_episodes))
+    manifest.update(_stage_marks(final, work, snapshot_freq, eval_freq, eval_episodes, eval_starts))
     _write_config(work, cfg, seed=seed, timesteps=timesteps, backend=backend, env=env, n_envs=n_envs, model_objects=objects)
     write_manifest(work, manifest)
-    callbacks, evaluator = _callbacks(work, learner.kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq)
+    callbacks, evaluator = _callbacks(work, learner.kind, eval_env, eval_freq, eval_episodes, snapshot_freq=snapshot_freq,
+                                      starts_env=starts_env, eval_starts=eval_starts)
     stages = [_Stage(timesteps, callbacks, reset=True)]
     with run_lock(work):  # from its first file on, no other process resumes, restarts or deletes this run
         _run_stages(learner, work, manifest, stages, eval_env, progress_bar, replaces=final if work != final else None)
@@ -538,6 +563,7 @@ def finetune_run(
     overwrite: bool = False,
     verbose: int = 0,
     force_limits: Sequence[float | None] | None = None,
+    eval_starts: int | None = None,
 ) -> Path:
     """The tightened-delta stage (paper section 3.3): continue a trained run at each delta in turn.
 
@@ -555,6 +581,8 @@ def finetune_run(
     :param force_limits: a handle-force limit (N) per stage, or one for all (beyond the paper: the distance limit
         does not bound squeezing, docs/results/handle_force.md); None (default): the run's own (none unless it
         was trained with one). Each stage's folder is then ``stages/delta_<d>_force_<f>/``.
+    :param eval_starts: perturbed starts per evaluation, at each stage's limits (as :func:`train_run`; ``None``:
+        the env's default).
     :return: the new run folder.
     """
     run = read_run(run_dir)
@@ -571,9 +599,12 @@ def finetune_run(
     if limits is not None:
         raw["env_kwargs"]["force_limit"] = limits[-1]
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
+    eval_starts = resolve_eval_starts(eval_starts, run.env, run.backend)
     learner_cls = LEARNERS[run.kind]
     train_env = learner_cls.train_env_of(run, cfg, n_envs=1)  # a fine-tune runs one env (its manifest says so)
     eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    starts_env = _make_starts_env(learner_cls, run.env, run.backend, cfg.env_kwargs, eval_starts)
+    eval_envs = [eval_env] + ([starts_env] if starts_env is not None else [])  # each stage's limits reach both
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=False)
     learner.set_random_seed(run.seed)  # the same parent and settings give the same fine-tune
     if refill_steps is None:
@@ -604,6 +635,7 @@ def finetune_run(
         deltas=deltas,
         stage_timesteps=timesteps,
         stages=[],
+        eval_starts=eval_starts,
         **({} if limits is None else {"force_limits": limits}),
     )
     _write_config(
@@ -620,7 +652,7 @@ def finetune_run(
     write_manifest(work, manifest)
     metrics = TaskMetricsCallback(work / EPISODES_CSV)
     evaluator = PeriodicEvalCallback(
-        make_eval_fn(learner.kind, eval_env, eval_episodes),
+        make_eval_fn(learner.kind, eval_env, eval_episodes, starts_env=starts_env, starts=eval_starts),
         eval_freq=eval_freq,
         csv_path=work / EVALUATIONS_CSV,
         json_path=work / EVALUATIONS_JSON,
@@ -658,8 +690,8 @@ def finetune_run(
     stages = [
         _Stage(
             timesteps,
-            [DeltaScheduleCallback({0: delta}, envs=[eval_env], verbose=verbose, scale_noise=noise == "scaled"),
-             *([] if limits is None else [ForceLimitCallback(force_limit, envs=[eval_env], verbose=verbose)]),
+            [DeltaScheduleCallback({0: delta}, envs=eval_envs, verbose=verbose, scale_noise=noise == "scaled"),
+             *([] if limits is None else [ForceLimitCallback(force_limit, envs=eval_envs, verbose=verbose)]),
              refill, metrics, evaluator],
             after=end_of_stage(delta, force_limit, limits is not None),
         )
@@ -687,6 +719,8 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     # the run's own schedule unless the caller gives one (runs from before it was recorded: the old default)
     eval_freq = int(run.manifest.get("eval_freq", 5000)) if eval_freq is None else eval_freq
     eval_episodes = int(run.manifest.get("eval_episodes", 1)) if eval_episodes is None else eval_episodes
+    # a run from before --eval-starts was recorded resumes as it began: nominal start only
+    eval_starts = resolve_eval_starts(int(run.manifest.get("eval_starts", 0)), run.env, run.backend)
     if run.status == "complete":
         raise RunError(f"{run.path} is complete ({run.num_timesteps} steps); nothing to resume (fine-tune it instead)")
     if "parent" in run.manifest:
@@ -701,6 +735,7 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     learner_cls = LEARNERS[run.kind]
     train_env = learner_cls.train_env_of(run, cfg)
     eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    starts_env = _make_starts_env(learner_cls, run.env, run.backend, cfg.env_kwargs, eval_starts)
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=True)
     learner.set_random_seed(run.seed)  # the same interrupted checkpoint resumes to the same result
     if learner.in_warmup():
@@ -715,7 +750,8 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     learner.set_tensorboard(run.path / TB_DIR)
     t0 = time.time() - float(run.manifest.get("wall_s", 0.0))
     callbacks, evaluator = _callbacks(run.path, learner.kind, eval_env, eval_freq, eval_episodes,
-                                      snapshot_freq=int(run.manifest.get("snapshot_freq", 0)))
+                                      snapshot_freq=int(run.manifest.get("snapshot_freq", 0)),
+                                      starts_env=starts_env, eval_starts=eval_starts)
     _run_stages(learner, run.path, manifest, [_Stage(remaining, callbacks)], eval_env, progress_bar)
     learner.save(run.path)
     for done in (REPLAY_BUFFER, CHECKPOINT_JSON):  # complete: no longer a resumable checkpoint

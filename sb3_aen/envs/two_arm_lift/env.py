@@ -92,7 +92,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         if self.config.init_noise > 0:
             scene = hashlib.sha256(self.backend.scene_xml.encode()).hexdigest()
             key = f"{scene}|{self.config.control_freq}|{self.config.physics_settings}|{self.config.grip_settings}"
-            self.start_bank = StartBank(self.backend, self.config.init_noise, key)
+            self.start_bank = StartBank(self.backend, self.config.init_noise, key, bank=self.config.start_bank)
         self.pot = PotProperties(self.backend.model, index.pot_body)
         self.handle_forces = HandleForces(self.backend.model, self.backend.data, index.pot_body)
         self._start_rng = np.random.default_rng(self.config.seed)

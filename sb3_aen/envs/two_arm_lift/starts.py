@@ -31,6 +31,7 @@ import numpy as np
 
 from sb3_aen.common.files import atomic_path
 from sb3_aen.envs.two_arm_lift.grasp import SimState, solve_grasp_pose
+from sb3_aen.envs.two_arm_lift.task import START_BANKS
 
 POT_SHIFT = 0.03
 """m: half-range of the pot's x and y position at ``init_noise=1``."""
@@ -68,11 +69,14 @@ class StartBank:
     :param backend: a backend whose ``reset()`` restores the nominal start (its model, data, index, step).
     :param init_noise: scale of the ranges (> 0).
     :param key: text identifying the backend's configuration (scene, physics, grip) for the disk cache.
+    :param bank: which bank (:data:`~sb3_aen.envs.two_arm_lift.task.START_BANKS`): its draws' seed.
     """
 
-    def __init__(self, backend, init_noise: float, key: str) -> None:
+    def __init__(self, backend, init_noise: float, key: str, bank: str = "train") -> None:
         self.init_noise = float(init_noise)
-        self.key = f"{BANK_VERSION}|{BANK_SIZE}|{init_noise!r}|{key}"
+        self.draw_seed = START_BANKS[bank]
+        # the training bank keeps its original key, so the caches (and every start) from before banks had names stay
+        self.key = f"{BANK_VERSION}|{BANK_SIZE}|{init_noise!r}|{key}" + ("" if bank == "train" else f"|bank={bank}")
         digest = hashlib.sha256(self.key.encode()).hexdigest()[:16]
         self.path = cache_dir() / "starts" / f"two_arm_lift_{digest}.npz"
         self.states = self._load(backend) or self._build(backend)
@@ -114,7 +118,7 @@ class StartBank:
 
     # -- construction --------------------------------------------------------------------------------
     def _build(self, backend) -> list[SimState]:
-        rng = np.random.default_rng(20261215)
+        rng = np.random.default_rng(self.draw_seed)
         states: list[SimState] = []
         attempts = 0
         while len(states) < BANK_SIZE:

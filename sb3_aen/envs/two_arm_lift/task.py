@@ -117,6 +117,8 @@ class TwoArmLiftConfig:
     :param grip: ``"reference"`` (robosuite's contacts) or ``"holding"`` (adds MuJoCo's noslip pass).
     :param init_noise: scale of the perturbed starts (0: the nominal start every episode; 1: the documented
         ranges of :mod:`sb3_aen.envs.two_arm_lift.starts`); ``reset(seed=s)`` picks start ``s`` of the bank.
+    :param start_bank: which bank of perturbed starts: ``"train"`` (the one training and the judges use) or
+        ``"eval"`` (drawn apart, never a training start: the periodic evaluation's, ``--eval-starts``).
     :param randomize: per-episode domain randomization, e.g. ``{"mass": (0.8, 1.2), "friction": (0.7, 1.3)}``
         (scales of the pot's nominal mass and friction); ``None``: off.
     :param seed: seeds the start and randomization draws of unseeded resets (and the spaces).
@@ -141,6 +143,7 @@ class TwoArmLiftConfig:
     physics: str = "reference"
     grip: str = "reference"
     init_noise: float = 0.0
+    start_bank: str = "train"
     randomize: dict | None = None
     seed: int | None = None
     extra: dict = field(default_factory=dict, repr=False)
@@ -182,6 +185,8 @@ class TwoArmLiftConfig:
         if not (math.isfinite(self.init_noise) and self.init_noise >= 0):
             raise ValueError(f"init_noise must be a finite number >= 0, got {self.init_noise!r}")
         self.init_noise = float(self.init_noise)
+        if self.start_bank not in START_BANKS:
+            raise ValueError(f"start_bank must be one of {', '.join(START_BANKS)}, got {self.start_bank!r}")
         if self.init_noise > 0 and self.backend == "robosuite":
             raise ValueError("perturbed starts (init_noise > 0) need backend='mujoco'; the robosuite backend "
                              "replays the nominal start")
@@ -189,6 +194,11 @@ class TwoArmLiftConfig:
         # refuse a frequency that gives no whole number of physics steps now, not after building the scene
         substeps_per_control_step(self.control_freq, self.physics_settings.timestep)
 
+
+START_BANKS = {"train": 20261215, "eval": 20261224}
+"""The banks of perturbed starts, by name, with the seed their draws come from (:mod:`.starts`). ``"train"``: the
+bank training episodes and the judges (``evaluate --starts``) use; ``"eval"``: drawn from another seed, so none of
+its starts is a training start (the periodic evaluation's, :mod:`sb3_aen.workflows.holding_eval`)."""
 
 MIN_CONTROL_FREQ = 0.5  # Hz: a 2 s control period; slower would be thousands of substeps per action
 MAX_CONTROL_FREQ = 500.0  # Hz: one 2 ms physics step per action
