@@ -45,6 +45,11 @@ NETWORKS = ("critic", "critic_target", "actor", "actor_target", "aen", "aen_targ
 OPTIMIZED = ("critic", "actor", "aen")
 
 
+class CompileUpdateUnavailable(RuntimeError, ValueError):
+    """``compile_update=True`` where torch.compile cannot build its kernels. A RuntimeError (what it always was) and a
+    ValueError (bad input: the command line prints it as one line, not a traceback)."""
+
+
 def compile_update_problem(model: Any) -> str | None:
     """Why ``model``'s configuration is outside the compiled step (``None``: it is covered)."""
     if getattr(model, "aen", None) is not None:
@@ -81,12 +86,29 @@ def _optimizer_problem(model: Any) -> str | None:
 
 
 def compiler_problem() -> str | None:
-    """Why torch.compile cannot build CPU kernels here (``None``: a C++ compiler is on the PATH)."""
-    if any(shutil.which(name) for name in ("g++", "c++", "clang++")):
+    """Why torch.compile cannot build CPU kernels here (``None``: a C++ compiler is on the PATH and inductor's cache
+    folder, ``TORCHINDUCTOR_CACHE_DIR`` where set, is usable)."""
+    if not any(shutil.which(name) for name in ("g++", "c++", "clang++")) and not (
+            os.environ.get("CXX") and shutil.which(os.environ["CXX"])):
+        return "no C++ compiler (g++, c++ or clang++) on the PATH: torch.compile's inductor builds its CPU kernels with one"
+    return inductor_cache_problem()
+
+
+def inductor_cache_problem() -> str | None:
+    """Why ``TORCHINDUCTOR_CACHE_DIR`` cannot hold inductor's kernels (``None``: unset, or a folder that is or can
+    be made writable). A file there used to surface mid-training as ``[Errno 17] File exists``, naming no variable."""
+    value = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    if not value:
         return None
-    if os.environ.get("CXX") and shutil.which(os.environ["CXX"]):
-        return None
-    return "no C++ compiler (g++, c++ or clang++) on the PATH: torch.compile's inductor builds its CPU kernels with one"
+    path = os.path.abspath(value)
+    existing = path
+    while not os.path.exists(existing):  # the nearest folder that exists: inductor makes the rest
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        return f"TORCHINDUCTOR_CACHE_DIR={value} is not a folder ({existing} is a file)"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"TORCHINDUCTOR_CACHE_DIR={value} is not writable ({existing})"
+    return None
 
 
 class _Q1(nn.Module):
@@ -340,7 +362,7 @@ class CompiledUpdateMixin:
         if compile_update:
             problem = compiler_problem()
             if problem is not None:
-                raise RuntimeError(f"compile_update=True: {problem}; use compile_update=False")
+                raise CompileUpdateUnavailable(f"compile_update=True: {problem}; use compile_update=False")
 
     def _setup_compiled_update_check(self) -> None:
         """After ``_setup_model``: refuse a configuration the compiled step does not cover, up front."""
@@ -355,7 +377,7 @@ class CompiledUpdateMixin:
                 update.critic is not self.critic:  # type: ignore[attr-defined]
             problem = compiler_problem()
             if problem is not None:
-                raise RuntimeError(f"compile_update=True: {problem}; set compile_update=False to train eagerly")
+                raise CompileUpdateUnavailable(f"compile_update=True: {problem}; set compile_update=False to train eagerly")
             update = self.__dict__["_compiled_update"] = CompiledTD3Update(self)
         losses = update.train(gradient_steps, batch_size)
         logger = self.logger  # type: ignore[attr-defined]

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import copy
 import inspect
+import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -97,6 +98,19 @@ def check_backend(backend: str) -> str:
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     return backend
+
+
+# numpy seeds are 32-bit; each arm of a team and each parallel env adds its index to the run's seed
+MAX_SEED = 2**31 - 1
+# `seeds --seeds` runs at most this many (a range is counted before it is listed)
+MAX_SEEDS = 10_000
+
+
+def check_seed(seed: Any, flag: str = "--seed") -> int:
+    """A seed: a whole number in 0..MAX_SEED (2**70 used to be refused by numpy only once training started)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"{flag}: a seed is a whole number from 0 to {MAX_SEED} (2**31 - 1), got {seed!r}")
+    return int(seed)
 
 
 def check_delta(delta: Any) -> float:
@@ -261,12 +275,13 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
     if noise_type not in (None, "normal", "ornstein-uhlenbeck"):
         raise ConfigError(f"noise_type must be 'normal' or 'ornstein-uhlenbeck', got {noise_type!r}")
     cfg.noise_type = noise_type
-    try:
-        cfg.noise_std = float(hp.get("noise_std", 0.0) or 0.0)
-    except (TypeError, ValueError):
-        raise ConfigError(f"noise_std must be a number, got {hp.get('noise_std')!r}") from None
-    if cfg.noise_std < 0:
-        raise ConfigError(f"noise_std must be >= 0, got {cfg.noise_std}")
+    noise_std = hp.get("noise_std", 0.0) or 0.0
+    if isinstance(noise_std, str):
+        try:
+            noise_std = float(noise_std)
+        except ValueError:
+            raise ConfigError(f"noise_std must be a number, got {noise_std!r}") from None
+    cfg.noise_std = check_finite_number("noise_std", noise_std, lambda x: x >= 0, ">= 0")
     warmup = hp.get("warmup_policy")
     if warmup not in (None, "", "none", *WARMUP_POLICIES):
         raise ConfigError(f"warmup_policy must be one of {', '.join(WARMUP_POLICIES)} (or none), got {warmup!r}")
@@ -297,12 +312,129 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
     for key in ("buffer_size", "batch_size", "learning_starts", "gradient_steps", "policy_delay"):
         if key in kwargs and isinstance(kwargs[key], (float, str)):
             try:
-                kwargs[key] = int(float(kwargs[key]))
+                number = float(kwargs[key])
             except ValueError:
                 raise ConfigError(f"{key} must be an integer, got {kwargs[key]!r}") from None
+            # 1e6 is a whole number; 1.5 is left as it is for check_hyperparameter_ranges to refuse (not floored)
+            kwargs[key] = int(number) if number.is_integer() else number
     _check_constructor_kwargs(algo, kwargs)
+    check_hyperparameter_ranges(kwargs)
+    check_policy_kwargs(kwargs.get("policy_kwargs"))
+    if "replay_buffer_kwargs" in kwargs and not isinstance(kwargs["replay_buffer_kwargs"], (dict, type(None))):
+        raise ConfigError(f"replay_buffer_kwargs must be a dict, got {kwargs['replay_buffer_kwargs']!r}")
+    if kwargs.get("compile_update") is True:
+        check_compile_update_possible()
     cfg.model_kwargs = kwargs
     return cfg
+
+
+# -- ranges ---------------------------------------------------------------------------------------------
+# The constructor arguments whose nonsense values SB3 accepts and trains on (batch_size=0 samples nothing,
+# gamma=2 diverges, tau=nan poisons the targets): (smallest whole number) for counts, (test, range) for numbers.
+_COUNTS: dict[str, int] = {"batch_size": 1, "buffer_size": 1, "learning_starts": 0, "policy_delay": 1,
+                           "target_update_interval": 1, "n_critics": 1, "n_quantiles": 1,
+                           "top_quantiles_to_drop_per_net": 0}
+_NUMBERS: dict[str, tuple[Any, str]] = {
+    "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
+    "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
+    "learning_rate": (lambda x: x > 0, "> 0"),
+    "target_policy_noise": (lambda x: x >= 0, ">= 0"),
+    "target_noise_clip": (lambda x: x >= 0, ">= 0"),
+    "warmup_action_std": (lambda x: x >= 0, ">= 0"),
+    "actor_init_scale": (lambda x: x > 0, "> 0"),
+    "actor_bc_weight": (lambda x: x >= 0, ">= 0"),
+}
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def check_whole_number(key: str, value: Any, low: int) -> int:
+    """``value`` as a whole number >= ``low`` (``1e6`` is one; ``1.5``, ``true``, ``nan`` are not), or ConfigError."""
+    if not _is_number(value) or not math.isfinite(value) or int(value) != value or value < low:
+        raise ConfigError(f"{key} must be a whole number >= {low}, got {value!r}")
+    return int(value)
+
+
+def check_finite_number(key: str, value: Any, test: Any = None, what: str = "") -> float:
+    """``value`` as a finite number passing ``test`` (described by ``what``), or ConfigError naming ``key``."""
+    if not _is_number(value) or not math.isfinite(value) or (test is not None and not test(value)):
+        raise ConfigError(f"{key} must be a finite number{' ' + what if what else ''}, got {value!r}")
+    return float(value)
+
+
+def _check_train_freq(value: Any) -> None:
+    if isinstance(value, (tuple, list)):
+        if len(value) != 2 or value[1] not in ("step", "episode"):
+            raise ConfigError(f"train_freq must be a whole number >= 1 or [n, 'step' | 'episode'], got {list(value)!r}")
+        check_whole_number("train_freq", value[0], 1)
+    else:
+        check_whole_number("train_freq", value, 1)
+
+
+def _check_gradient_steps(value: Any) -> None:
+    # -1: as many gradient steps as env steps were collected (SB3's convention); 0 would never train
+    if not (_is_number(value) and value == -1):
+        try:
+            check_whole_number("gradient_steps", value, 1)
+        except ConfigError:
+            raise ConfigError(f"gradient_steps must be a whole number >= 1 (or -1: one per env step), got {value!r}") from None
+
+
+def check_hyperparameter_ranges(kwargs: Mapping[str, Any]) -> None:
+    """Refuse, naming the option and its range, the constructor arguments SB3 would train on silently wrong, and
+    every non-finite number among them (``tau=.nan`` used to surface mid-training as a NaN action)."""
+    for key, value in kwargs.items():
+        if key in _COUNTS:
+            check_whole_number(key, value, _COUNTS[key])
+        elif key in _NUMBERS:
+            test, what = _NUMBERS[key]
+            if isinstance(value, LinearSchedule):
+                check_finite_number(key, value.initial_value, test, what)
+            elif not callable(value):  # a schedule given as a function is the caller's own
+                check_finite_number(key, value, test, what)
+        elif key == "train_freq":
+            _check_train_freq(value)
+        elif key == "gradient_steps":
+            _check_gradient_steps(value)
+        elif _is_number(value) and not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+
+
+def _check_layer_sizes(sizes: Any, where: str) -> None:
+    if not isinstance(sizes, (list, tuple)):
+        raise ConfigError(f"{where} must be a list of layer sizes, got {sizes!r}")
+    for size in sizes:
+        if not _is_number(size) or int(size) != size or size < 1:
+            raise ConfigError(f"{where}: layer sizes must be whole numbers >= 1, got {list(sizes)!r}")
+
+
+def check_policy_kwargs(policy_kwargs: Any) -> None:
+    """``policy_kwargs`` (after ``eval``) must be a dict, its ``net_arch`` positive layer sizes (a list, or a dict of
+    lists per network): ``[-5]`` used to fail inside torch as "negative dimension", a string as AttributeError."""
+    if policy_kwargs is None:
+        return
+    if not isinstance(policy_kwargs, dict):
+        raise ConfigError(f"policy_kwargs must be a dict (e.g. dict(net_arch=[64, 64])), got {policy_kwargs!r}")
+    net_arch = policy_kwargs.get("net_arch")
+    if net_arch is None:
+        return
+    if isinstance(net_arch, dict):
+        for name, sizes in net_arch.items():
+            _check_layer_sizes(sizes, f"policy_kwargs net_arch[{name!r}]")
+    else:
+        _check_layer_sizes(net_arch, "policy_kwargs net_arch")
+
+
+def check_compile_update_possible() -> None:
+    """``compile_update=true`` needs what torch.compile builds CPU kernels with (a C++ compiler, a usable
+    ``TORCHINDUCTOR_CACHE_DIR``); checked here so the refusal is one line before anything is built."""
+    from sb3_aen.common.compiled_update import compiler_problem  # heavy: torch; only with compile_update
+
+    problem = compiler_problem()
+    if problem is not None:
+        raise ConfigError(f"compile_update=true: {problem}; set compile_update=false to train eagerly")
 
 
 def model_class(algo: str) -> type:

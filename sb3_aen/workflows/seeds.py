@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.workflows.checkpoints import repair_checkpoint
-from sb3_aen.workflows.config import ConfigError, check_algo, check_backend, check_env
+from sb3_aen.workflows.config import MAX_SEEDS, ConfigError, check_algo, check_backend, check_env, check_seed
 from sb3_aen.workflows.io import atomic_write_json
 from sb3_aen.workflows.locks import holder, run_lock
 from sb3_aen.workflows.runs import RunError, RunInfo, read_run
@@ -36,7 +36,7 @@ from sb3_aen.workflows.runs import RunError, RunInfo, read_run
 def parse_seeds(text: str | Iterable[int]) -> list[int]:
     """``"0-9"`` -> 0..9, ``"0,3,5-6"`` -> [0, 3, 5, 6]; a list of ints passes through."""
     if not isinstance(text, str):
-        seeds = [int(s) for s in text]
+        seeds = [check_seed(int(s), "--seeds") for s in text]
     else:
         seeds = []
         for part in text.replace(" ", "").split(","):
@@ -48,7 +48,13 @@ def parse_seeds(text: str | Iterable[int]) -> list[int]:
             lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
             if hi < lo:
                 raise ConfigError(f"--seeds: empty range {part!r}")
+            # counted before the list is built: 0-100000000000 used to end in a MemoryError
+            if len(seeds) + hi - lo + 1 > MAX_SEEDS:
+                raise ConfigError(f"--seeds {text}: more than {MAX_SEEDS} seeds; run them in batches")
+            check_seed(hi, "--seeds")
             seeds.extend(range(lo, hi + 1))
+    if len(seeds) > MAX_SEEDS:
+        raise ConfigError(f"--seeds: {len(seeds)} seeds, more than {MAX_SEEDS}; run them in batches")
     if not seeds:
         raise ConfigError("--seeds is empty")
     if len(set(seeds)) != len(seeds):
@@ -77,7 +83,7 @@ def _run_state(path: Path, repair: bool = False) -> str:
         run = read_run(path, require_model=False)
     except RunError:
         return "broken"
-    if run.status not in ("complete", "interrupted", "running"):
+    if run.status not in ("complete", "interrupted", "running", "failed"):  # failed: resumed from its checkpoint
         return "broken"
     if repair and run.status != "complete":
         try:
