@@ -105,22 +105,27 @@ def _train(args: argparse.Namespace) -> int:
 
     _set_torch_threads(args.torch_threads)
     if args.resume:
+        # what a resume cannot change is refused by name, not ignored (the options below default to None)
+        fixed = {"algo": args.algo, "backend": args.backend, "env": args.env, "seed": args.seed, "n_envs": args.n_envs,
+                 "hyperparams": args.hyperparams, "out": args.out}
         path = resume_run(
-            args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes
+            args.resume, progress_bar=args.progress_bar, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+            timesteps=args.timesteps, fixed=fixed, overrides=args.set,
         )
     else:
         if not args.algo:
             from sb3_aen.registry import ALGORITHMS
 
             return _fail(f"train needs --algo ({', '.join(ALGORITHMS)}), or --resume RUN")
-        out = args.out or os.path.join("runs", f"{args.algo}_seed{args.seed}")
+        seed = 0 if args.seed is None else args.seed
+        out = args.out or os.path.join("runs", f"{args.algo}_seed{seed}")
         path = train_run(
             args.algo,
-            args.seed,
+            seed,
             args.timesteps,
             out,
-            backend=args.backend,
-            env=args.env,
+            backend=args.backend or "mujoco",
+            env=args.env or "two_arm_lift",
             n_envs=args.n_envs,
             hyperparams=args.hyperparams,
             overrides=args.set,
@@ -392,11 +397,12 @@ def build_parser() -> argparse.ArgumentParser:
             for name, spec in ALGOS.items()
         ),
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--timesteps", type=_positive_int, default=None, help="env steps (default: n_timesteps of the file)")
-    p.add_argument("--backend", choices=backends, default="mujoco", help="mujoco (fast, default) or robosuite (the reference)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--timesteps", type=_positive_int, default=None,
+                   help="env steps (default: n_timesteps of the file; --resume: a new total for the run)")
+    p.add_argument("--backend", choices=backends, default=None, help="mujoco (fast, default) or robosuite (the reference)")
     p.add_argument(
-        "--env", choices=envs, default="two_arm_lift", help="two_arm_lift (default) or cooperative (the fast bar-lift)"
+        "--env", choices=envs, default=None, help="two_arm_lift (default) or cooperative (the fast bar-lift)"
     )
     p.add_argument("--n-envs", type=_positive_int, default=None, help="parallel envs in subprocesses (td3 only)")
     p.add_argument("--out", help="run folder (default runs/<algo>_seed<N>)")

@@ -45,6 +45,7 @@ from sb3_aen.workflows.config import (
     check_backend,
     check_delta,
     check_env,
+    check_seed,
     load_hyperparams,
     parse_overrides,
     resolve_hyperparams,
@@ -268,8 +269,22 @@ def _run_stages(
         manifest.update(status="interrupted", num_timesteps=learner.num_timesteps)
         write_manifest(run_dir, manifest)
         raise TrainingStopped(run_dir, replaces=replaces, signum=stop.signum) from None
+    except Exception as exc:
+        _mark_failed(run_dir, manifest, learner, exc)
+        raise
     finally:
         eval_env.close()
+
+
+def _mark_failed(run_dir: Path, manifest: dict[str, Any], learner: Learner, exc: Exception) -> None:
+    """Training raised: the manifest says ``failed`` and why, not ``running`` (a run no process trains any more)."""
+    lines = str(exc).strip().splitlines()
+    manifest.update(status="failed", num_timesteps=learner.num_timesteps,
+                    error=f"{type(exc).__name__}: {lines[0] if lines else ''}".rstrip(": "))
+    try:
+        write_manifest(run_dir, manifest)
+    except OSError:  # e.g. the disk that made training fail: the original error is the one to report
+        pass
 
 
 def _config_record(cfg: ResolvedConfig, **extra: Any) -> dict[str, Any]:
@@ -369,6 +384,8 @@ def train_run(
     """
     algo, env = check_algo(algo), check_env(env)
     backend = check_backend(backend)
+    if seed is not None:
+        seed = check_seed(seed)
     # Plain-data model kwargs join the hyperparameters (so config.yml reproduces the run); objects such as an
     # ActionNoise instance go to the constructor as they are and are recorded by their repr.
     plain = {k: v for k, v in dict(model_kwargs or {}).items() if _is_plain(v)}
@@ -673,17 +690,81 @@ def finetune_run(
 
 
 def resume_run(run_dir: str | os.PathLike, progress_bar: bool = False, eval_freq: int | None = None,
-               eval_episodes: int | None = None) -> Path:
+               eval_episodes: int | None = None, *, timesteps: int | None = None,
+               fixed: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | Iterable[str] | None = None) -> Path:
     """Continue an interrupted run (status ``interrupted``, or ``running`` after a kill) to its requested timesteps,
     with its replay buffer. A checkpoint save that was cut short is repaired first (before the checkpoint is read:
     a team save killed between its two renames leaves no ``team/`` until then). One process at a time: a run
-    another live process is training is refused (:class:`~sb3_aen.workflows.locks.RunBusy`)."""
+    another live process is training is refused (:class:`~sb3_aen.workflows.locks.RunBusy`).
+
+    :param timesteps: a new total for the run (more than the steps it has), instead of the one it was started with.
+    :param fixed: ``train`` options given with ``--resume`` (``{"algo": ..., "backend": ..., "env": ..., "seed": ...,
+        "n_envs": ..., "hyperparams": ..., "out": ...}``; None: not given): each must be the run's own, or
+        :class:`ConfigError` names it (the learner and its env are the run's; they used to be ignored silently).
+    :param overrides: ``--set`` given with ``--resume``: refused unless each is the run's own value.
+    """
     with run_lock(run_dir):
-        return _resume_run(run_dir, progress_bar, eval_freq, eval_episodes)
+        return _resume_run(run_dir, progress_bar, eval_freq, eval_episodes, timesteps, fixed, overrides)
 
 
-def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int | None, eval_episodes: int | None) -> Path:
+# `train` options a resume cannot change: the learner, its env and its folder are the run's own
+_FIXED_ON_RESUME = {"algo": "--algo", "backend": "--backend", "env": "--env", "seed": "--seed", "n_envs": "--n-envs",
+                    "hyperparams": "--hyperparams", "out": "--out"}
+
+
+def _run_own(run: RunInfo, key: str, given: Any) -> bool:
+    """Whether ``given`` (a ``train`` option) is what the run already has."""
+    if key == "algo":
+        return check_algo(given) == run.algo
+    if key == "env":
+        return check_env(given) == run.env
+    if key in ("out", "hyperparams"):
+        own = run.path if key == "out" else run.config.get("hyperparams_file")
+        return own is not None and Path(given).resolve() == Path(own).resolve()
+    if key == "n_envs":
+        return int(given) == int(run.manifest.get("n_envs", 1))
+    return given == getattr(run, key)
+
+
+def check_resume_changes(run: RunInfo, fixed: Mapping[str, Any] | None,
+                         overrides: Mapping[str, Any] | Iterable[str] | None) -> None:
+    """Refuse, in one line naming them, the options given with ``--resume`` that would change the run."""
+    refused = [f"{_FIXED_ON_RESUME[key]} {value}" for key, value in (fixed or {}).items()
+               if key in _FIXED_ON_RESUME and value is not None and not _run_own(run, key, value)]
+    if overrides is not None and not isinstance(overrides, Mapping):
+        overrides = parse_overrides(overrides)
+    raw = run.config.get("hyperparams") or {}
+    refused += [f"--set {key}={value}" for key, value in (overrides or {}).items()
+                if apply_overrides(raw, {key: value}) != raw]
+    if refused:
+        raise ConfigError(
+            f"--resume {run.path}: {', '.join(refused)} cannot change on a resume (the learner, its env and its "
+            f"hyperparameters are the run's: {run.algo} on {run.env}/{run.backend}); on a resume only --timesteps, "
+            "--eval-freq and --eval-episodes apply; start a new run (or finetune this one) to change the others"
+        )
+
+
+def _apply_resume_timesteps(run: RunInfo, learner: Learner, timesteps: int | None) -> int:
+    """The run's total steps: its own, or ``timesteps`` where given (more than the steps it has; recorded)."""
+    own = int(run.manifest["timesteps"])
+    if timesteps is None or int(timesteps) == own:
+        return own
+    if isinstance(timesteps, bool) or int(timesteps) != timesteps or timesteps <= learner.num_timesteps:
+        raise ConfigError(f"--timesteps {timesteps}: {run.path} already has {learner.num_timesteps} steps; give more "
+                          "to continue it")
+    config = read_json(run.path / CONFIG_JSON)
+    config["timesteps"] = int(timesteps)
+    atomic_write_json(run.path / CONFIG_JSON, config)
+    print(f"resuming {run.path} to {int(timesteps)} steps (--timesteps; it was to stop at {own}); "
+          "everything else as the run was configured")
+    return int(timesteps)
+
+
+def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int | None, eval_episodes: int | None,
+                timesteps: int | None = None, fixed: Mapping[str, Any] | None = None,
+                overrides: Mapping[str, Any] | Iterable[str] | None = None) -> Path:
     run = read_run(run_dir, require_model=False)
+    check_resume_changes(run, fixed, overrides)
     # the run's own schedule unless the caller gives one (runs from before it was recorded: the old default)
     eval_freq = int(run.manifest.get("eval_freq", 5000)) if eval_freq is None else eval_freq
     eval_episodes = int(run.manifest.get("eval_episodes", 1)) if eval_episodes is None else eval_episodes
@@ -706,9 +787,15 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     if learner.in_warmup():
         # interrupted during the warm-up: the rest of it uses the same behaviour policy (it is never saved)
         learner.attach_warmup_policy(cfg, run.env)
-    remaining = int(run.manifest["timesteps"]) - learner.num_timesteps
+    try:
+        total = _apply_resume_timesteps(run, learner, timesteps)
+    except ConfigError:
+        learner.close()
+        eval_env.close()
+        raise
+    remaining = total - learner.num_timesteps
     manifest = dict(run.manifest)
-    manifest.update(status="running", resumed_from=learner.num_timesteps)
+    manifest.update(status="running", resumed_from=learner.num_timesteps, timesteps=total)
     if repairs:
         manifest["repairs"] = [*manifest.get("repairs", []), *repairs]
     write_manifest(run.path, manifest)
