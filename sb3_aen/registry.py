@@ -62,12 +62,21 @@ class AlgorithmSpec:
         try:
             return import_object(self.cls)
         except ModuleNotFoundError as exc:
-            missing = (exc.name or "").split(".")[0]
-            if self.extra is None or missing not in EXTRA_PACKAGES.get(self.extra, ()):
-                raise
-            raise MissingExtraError(
-                f"{self.label} needs {missing}, which is not installed: pip install 'sb3-aen[{self.extra}]'", name=missing
-            ) from None
+            raise self.missing_extra(exc) from None
+
+    def missing_extra(self, exc: ModuleNotFoundError) -> ImportError:
+        """The one-line :class:`MissingExtraError` for ``exc`` when it is this entry's extra missing, else ``exc``."""
+        missing = (exc.name or "").split(".")[0]
+        if self.extra is None or missing not in EXTRA_PACKAGES.get(self.extra, ()):
+            return exc
+        return MissingExtraError(
+            f"{self.label} needs {missing}, which is not installed: pip install 'sb3-aen[{self.extra}]'", name=missing
+        )
+
+    def owns_module(self, module: str) -> bool:
+        """Whether ``module`` is this entry's class module or inside its package (``sb3_aen.aen_tqc.aen_tqc``)."""
+        own = self.cls.partition(":")[0]
+        return module == own or module.startswith(own + ".")
 
 
 REGISTRY: tuple[AlgorithmSpec, ...] = (
@@ -86,6 +95,20 @@ REGISTRY: tuple[AlgorithmSpec, ...] = (
 )  # fmt: skip
 
 ALGORITHMS: dict[str, AlgorithmSpec] = {spec.name: spec for spec in REGISTRY}
+
+
+def load_class(path: str) -> Any:
+    """The object a ``"module:Class"`` string names (a team manifest records its algorithms so), with the one-line
+    :class:`MissingExtraError` of :meth:`AlgorithmSpec.load` where it is an algorithm whose extra is not installed:
+    evaluate, video and plot of an AEN-TQC run without sb3-contrib used to end in a ModuleNotFoundError traceback."""
+    try:
+        return import_object(path)
+    except ModuleNotFoundError as exc:
+        module = path.partition(":")[0] if ":" in path else path.rpartition(".")[0]
+        for spec in REGISTRY:
+            if spec.owns_module(module):
+                raise spec.missing_extra(exc) from None
+        raise
 
 
 def get(name: str) -> AlgorithmSpec:

@@ -24,6 +24,7 @@ import platform
 import shutil
 import sys
 import time
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,6 @@ from typing import Any
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_aen.common.files import atomic_write, replace_folder, temp_folder
-from sb3_aen.common.imports import import_object
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sb3_aen.team"
@@ -44,8 +44,11 @@ def qualname(obj: type) -> str:
 
 
 def import_qualname(path: str) -> Any:
-    """The object a ``"module:QualName"`` string names (see :func:`qualname`; :func:`sb3_aen.common.imports.import_object`)."""
-    return import_object(path)
+    """The object a ``"module:QualName"`` string names (see :func:`qualname`; :func:`sb3_aen.registry.load_class`:
+    an algorithm whose pip extra is missing says which to install, in one line)."""
+    from sb3_aen.registry import load_class  # the table of algorithms (light: it names classes by strings)
+
+    return load_class(path)
 
 
 def versions() -> dict[str, str]:
@@ -184,6 +187,28 @@ def verify_team_files(path: str | os.PathLike, manifest: Mapping[str, Any] | Non
             other = by_digest.get(actual)
             why = f"it is agent {other!r}'s model (swapped files?)" if other else "changed after the team was saved"
             raise ValueError(f"{file} is not agent {agent!r}'s model the manifest recorded: {why}")
+    if digests:  # actor_views came before the digests: a manifest with digests has them
+        _verify_actor_views(path, manifest, list(digests))
+
+
+def _zip_actor_view(file: Path) -> Any:
+    """The ``actor_view`` a model zip was saved with (None: a learner without the option)."""
+    with zipfile.ZipFile(file) as zf:
+        return json.loads(zf.read("data")).get("actor_view")
+
+
+def _verify_actor_views(path: Path, manifest: Mapping[str, Any], agents: list[str]) -> None:
+    """The manifest's ``actor_views`` must be what each (digest-checked) zip was saved with: export writes it into
+    the deployment manifest, so an edited one would describe another actor than the one that runs."""
+    views = manifest.get("actor_views")
+    if not isinstance(views, Mapping):
+        raise ValueError(f"{path / MANIFEST}: actor_views is missing or not a mapping of agents (got {views!r}); "
+                         "the manifest was edited after the team was saved")
+    for agent in agents:
+        saved = _zip_actor_view(path / manifest["files"][agent]["model"])
+        if views.get(agent) != saved:
+            raise ValueError(f"{path / MANIFEST}: actor_views[{agent!r}] is {views.get(agent)!r} but agent {agent!r}'s "
+                             f"model was saved with actor_view={saved!r}; the manifest was edited after the team was saved")
 
 
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:

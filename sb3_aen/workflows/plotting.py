@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen import registry
 from sb3_aen.common.files import atomic_path
 from sb3_aen.workflows.config import ALGOS
 from sb3_aen.workflows.envs import make_parallel_env
@@ -289,6 +290,9 @@ def plot_runs(
     if not run_dirs:
         raise RunError("give at least one run folder to plot")
     runs = [read_run(p, require_model=False) for p in run_dirs]
+    if trajectories:  # the height figure loads the lift runs' models: an algorithm's missing extra, before any figure
+        for algo in sorted({r.algo for r in runs if r.env == "two_arm_lift"}):
+            registry.get(algo).load()
     out = check_plot_folder(out_dir, overwrite)
     written = [plot_learning_curves(runs, out / "learning_curves.png", x=x, smooth=smooth)]
     for group in group_runs(runs).values():

@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -56,8 +57,30 @@ def _portable_config(config: dict[str, Any], checkout: Path) -> dict[str, Any]:
     return out
 
 
+def _verify_teams(src: Path) -> None:
+    """Every team checkpoint of the run (``team/``, ``best/team/``, snapshots', stages') holds the zips its manifest
+    recorded, checked before anything is copied: a zip with one flipped byte used to surface as a BadZipFile
+    traceback from the copy, where evaluate, export and finetune name the SHA-256 mismatch."""
+    for team_manifest in sorted(src.rglob(TEAM_MANIFEST)):
+        try:
+            manifest = read_team_manifest(team_manifest.parent)
+        except (ValueError, FileNotFoundError):
+            continue  # not a team checkpoint's manifest (the copy keeps it as a file)
+        try:
+            verify_team_files(team_manifest.parent, manifest)
+        except ValueError as exc:
+            raise RunError(f"{src}: {exc}") from None
+
+
 def _clear_tensorboard_log(src: Path, dst: Path) -> None:
     """Copy an SB3 zip with ``data['tensorboard_log']`` set to null (every other member byte-identical)."""
+    try:
+        _rewrite_zip(src, dst)
+    except (zipfile.BadZipFile, zlib.error, EOFError, json.JSONDecodeError) as exc:  # damaged; no digest to name it
+        raise RunError(f"{src}: not a readable model zip ({exc}); it was damaged after it was saved") from None
+
+
+def _rewrite_zip(src: Path, dst: Path) -> None:
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             payload = zin.read(item.filename)
@@ -132,6 +155,7 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
             raise FileExistsError(f"{dst} already exists and is not empty (pass overwrite=True / --overwrite)")
         # only an earlier copy by share, and never a folder that holds the source (e.g. --out runs)
         check_replaceable(dst, "share", protect=[src])
+    _verify_teams(src)
     checkout = hyperparams_dir().parents[1].resolve()  # the presets are <checkout>/sb3_aen/presets/
     tmp = temp_folder(dst)
     try:
