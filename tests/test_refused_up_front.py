@@ -151,7 +151,12 @@ def test_a_run_that_fails_is_not_left_marked_running(tmp_path, monkeypatch):
             return True
 
     real = training._callbacks
-    monkeypatch.setattr(training, "_callbacks", lambda *a, **k: ((lambda cbs, ev: ([*cbs, Fails()], ev))(*real(*a, **k))))
+
+    def failing(*args, **kwargs):
+        cbs, evaluator = real(*args, **kwargs)
+        return [*cbs, Fails()], evaluator
+
+    monkeypatch.setattr(training, "_callbacks", failing)
     rc, out = _train_cooperative(tmp_path)
     assert rc == 2
     manifest = json.loads((out / "run.json").read_text())
@@ -173,8 +178,8 @@ def test_compile_update_without_a_compiler_or_with_a_file_for_its_cache_is_one_l
     (tmp_path / "cache").write_text("not a folder")
     monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path / "cache" / "inductor"))
     rc, out = _train_cooperative(tmp_path, "--set", "compile_update=true")
-    line = one_error_line(capsys)
-    assert rc == 2 and f"compile_update=true: TORCHINDUCTOR_CACHE_DIR={tmp_path / 'cache' / 'inductor'} is not a folder" in line
+    cache = tmp_path / "cache" / "inductor"
+    assert rc == 2 and f"compile_update=true: TORCHINDUCTOR_CACHE_DIR={cache} is not a folder" in one_error_line(capsys)
     assert not out.exists()
 
 
