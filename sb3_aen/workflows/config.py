@@ -346,6 +346,10 @@ _NUMBERS: dict[str, tuple[Any, str]] = {
 }
 
 
+# options whose None means "off" (PyTorch's default initialisation, no warm-up noise, no behaviour cloning)
+_NONE_IS_OFF = {"warmup_action_std", "actor_init_scale", "actor_bc_weight"}
+
+
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
@@ -386,6 +390,8 @@ def check_hyperparameter_ranges(kwargs: Mapping[str, Any]) -> None:
     """Refuse, naming the option and its range, the constructor arguments SB3 would train on silently wrong, and
     every non-finite number among them (``tau=.nan`` used to surface mid-training as a NaN action)."""
     for key, value in kwargs.items():
+        if value is None and key in _NONE_IS_OFF:
+            continue
         if key in _COUNTS:
             check_whole_number(key, value, _COUNTS[key])
         elif key in _NUMBERS:
