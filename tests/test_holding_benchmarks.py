@@ -1,0 +1,88 @@
+"""Issue 36's benchmarks: the fresh judge (benchmarks/fresh_judge.py) and the cost/benefit of --eval-starts
+(benchmarks/eval_starts_choice.py), on a tiny lift run (10-step episodes: the machinery, not the learning)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from sb3_aen.workflows.training import train_run
+from tests.benchmark_modules import ROOT, load_benchmark
+
+LIFT = dict(
+    env_kwargs={"horizon": 10},
+    model_kwargs={"learning_starts": 10, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}},
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("holding")
+    return train_run("td3", 0, 30, root / "td3", eval_freq=0, eval_starts=0, snapshot_freq=0, **LIFT)
+
+
+@pytest.fixture(scope="module")
+def fresh_judge():
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # it imports probe_robustness as its neighbour
+    try:
+        yield load_benchmark("fresh_judge")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+
+
+def test_the_fresh_judge_judges_starts_20_on_and_its_conditions_and_caches_the_verdict(fresh_judge, tiny_run, tmp_path):
+    out = tmp_path / "fresh.md"
+    argv = [str(tiny_run), "--starts", "3", "--hold", "2", "--conditions", "delay1", "--out", str(out)]
+    assert fresh_judge.main(argv) == 0
+    record = json.loads((tiny_run / fresh_judge.RECORD).read_text())
+    assert record["settings"] == {"physics": "reference", "first": 20, "starts": 3, "hold": 2,
+                                  "conditions": ["delay1"], "early_exit": False}
+    assert record["starts_judged"] == 3 and 0 <= record["starts_lifted"] <= 3 and "delay1" in record["conditions"]
+    assert record["holds"] == (record["nominal"] and record["starts_lifted"] >= 2 and record["conditions"]["delay1"])
+    assert f"`{record['checkpoint']}`" in out.read_text()
+    assert json.loads(out.with_suffix(".json").read_text())["records"] == [record]
+    # the same settings read the cache (the record is not rewritten); other settings judge again
+    stamp = (tiny_run / fresh_judge.RECORD).stat().st_mtime_ns
+    fresh_judge.main(argv)
+    assert (tiny_run / fresh_judge.RECORD).stat().st_mtime_ns == stamp
+    fresh_judge.main([str(tiny_run), "--starts", "3", "--hold", "3", "--conditions", "delay1", "--early-exit"])
+    again = json.loads((tiny_run / fresh_judge.RECORD).read_text())
+    assert again["settings"]["hold"] == 3 and again["settings"]["early_exit"]
+    if not again["nominal"]:  # a 30-step policy rarely lifts: early exit stops at the nominal start
+        assert again["starts_judged"] == 0 and again["conditions"] == {} and not again["holds"]
+
+
+def test_the_fresh_judge_refuses_a_hold_above_its_starts(fresh_judge, tiny_run):
+    with pytest.raises(SystemExit):
+        fresh_judge.main([str(tiny_run), "--starts", "3", "--hold", "4"])
+
+
+def test_eval_starts_choice_picks_best_so_far_by_each_rule():
+    bench = load_benchmark("eval_starts_choice")
+    cells = {  # one seed: 10k lifts nominal (high return) but holds few starts; 20k holds them
+        10000: {"success": 1.0, "return": 200.0, "starts_lifted_each": [True, False, False], "holds": False,
+                "episode_s": [1.0, 1.0, 1.0, 1.0]},
+        20000: {"success": 1.0, "return": 150.0, "starts_lifted_each": [True, True, True], "holds": True,
+                "episode_s": [1.0, 1.0, 1.0, 1.0]},
+        30000: {"success": 1.0, "return": 210.0, "starts_lifted_each": [False, True, False], "holds": False,
+                "episode_s": [1.0, 1.0, 1.0, 1.0]},
+    }
+    assert [bench.best_so_far(cells, b, 0) for b in (10000, 20000, 30000)] == [10000, 10000, 30000]
+    assert [bench.best_so_far(cells, b, 3) for b in (10000, 20000, 30000)] == [10000, 20000, 20000]
+    assert bench.best_so_far(cells, 30000, 1) == 10000  # one start: 10k and 20k tie, the earlier is kept
+    text, data = bench.report({"0": cells}, [0, 3], [10000, 20000, 30000], train_rate=20.0, eval_freq=2000,
+                              command="python benchmarks/eval_starts_choice.py")
+    by_rule = {r["rule"]: r for r in data["rules"]}
+    assert [by_rule["nominal"]["holding"][b]["holds"] for b in (10000, 20000, 30000)] == [0, 0, 0]
+    assert [by_rule["starts 3"]["holding"][b]["holds"] for b in (10000, 20000, 30000)] == [0, 1, 1]
+    assert by_rule["starts 3"]["eval_share"] > by_rule["nominal"]["eval_share"] > 0
+    assert "| starts 3 | 0 of 1 | 1 of 1 | 1 of 1 |" in text
+
+
+def test_eval_starts_choice_evaluates_a_checkpoint_as_a_run_would(tiny_run):
+    bench = load_benchmark("eval_starts_choice")
+    cell = bench.evaluate_cell(tiny_run, 2)
+    assert len(cell["starts_lifted_each"]) == 2 and len(cell["episode_s"]) == 3
+    assert cell["holds"] is None  # never judged on the reference starts
