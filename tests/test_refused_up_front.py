@@ -68,6 +68,22 @@ def test_an_export_edited_down_to_one_arm_is_refused(team_export, tmp_path, monk
     assert "right would be held still" in one_error_line(capsys) and not (tmp_path / "o").exists()
 
 
+def test_an_export_whose_policies_command_one_arm_of_two_is_refused(team_export, tmp_path, monkeypatch, capsys):  # noqa: F811
+    """Issue 40 item 7: `policies` cut down to left's while `arms` keeps both deployed with right held still."""
+    export = shutil.copytree(team_export, tmp_path / "exp")
+    manifest = json.loads((export / "manifest.json").read_text())
+    manifest["policies"] = [p for p in manifest["policies"] if p["name"] == "left"]
+    assert sorted(manifest["arms"]) == ["left", "right"]  # the cell still lists both arms
+    (export / "manifest.json").write_text(json.dumps(manifest))
+    connected = patch_ur_backend(monkeypatch)
+    assert deploy_main(["deploy", str(export), "--ur", "left=10.0.0.1", "right=10.0.0.2", "--gripper-delta", "off"]) == 2
+    line = one_error_line(capsys)
+    assert "the export commands ['left'] but the cell has ['left', 'right']: right would be held still" in line
+    assert connected == []
+    assert deploy_main(["deploy", str(export), "--sim", "--out", str(tmp_path / "o")]) == 2
+    assert "right would be held still" in one_error_line(capsys) and not (tmp_path / "o").exists()
+
+
 def test_more_starts_than_the_bank_holds_are_refused(capsys):
     """`evaluate --starts 260` used to judge starts 0-3 twice (start s is bank entry s % 256)."""
     assert cli_main(["evaluate", str(ROOT / "checkpoints" / "aen_td3"), "--starts", "260"]) == 2

@@ -420,9 +420,12 @@ def _ur_backend_kwargs(args: argparse.Namespace, policy: Any, hosts: dict[str, s
 
 
 def _check_commands_every_arm(policy: TeamPolicy, arms: list[str]) -> None:
-    idle = sorted(set(arms) - set(policy.layout.arms))
+    # What the policies command (the layout's slots), not the manifest's `arms` list: an arm listed there that no
+    # policy drives would be held still as surely as an arm missing from it.
+    commanded = sorted({arm for arm, _joint in policy.layout.slots})
+    idle = sorted(set(arms) - set(commanded))
     if idle:
-        raise CliError(f"{policy.folder}: the export commands {sorted(policy.layout.arms)} but the cell has {sorted(arms)}: "
+        raise CliError(f"{policy.folder}: the export commands {commanded} but the cell has {sorted(arms)}: "
                        f"{', '.join(idle)} would be held still while its partner moves the shared part; export the whole "
                        "team (`sb3-aen export RUN`)")
 
