@@ -243,6 +243,25 @@ def test_timestamp_that_turns_nan_mid_run_stops():
     assert rep.safe_stopped and rep.ticks == 6 and "not finite" in rep.end_reason
 
 
+@pytest.mark.parametrize("pattern", ["alternating", "backwards"])
+def test_frozen_joints_with_a_stamp_that_moves_but_not_forward_stop(pattern):
+    """Issue 40 item 4: right's joints frozen, its getTimestamp alternating 100/101 or running backwards: only a
+    stamp newer than every earlier one is a new reading, so the loop stops within max_state_age_s."""
+    backend, arms, calls = make_backend()
+    right = arms["10.0.0.2"]
+    right.q_reading = list(Q0)
+    reads = {"n": 0}
+
+    def stamp():
+        reads["n"] += 1
+        return 100.0 + reads["n"] % 2 if pattern == "alternating" else 100.0 - 0.05 * reads["n"]
+
+    right.getTimestamp = stamp
+    rep = run_loop(backend)
+    assert rep.safe_stopped and rep.end_reason.startswith("stale_state: arm 'right': no new reading for"), rep.end_reason
+    assert rep.ticks <= 5 and speedstops(calls)
+
+
 def test_one_ip_for_both_arms_is_refused(monkeypatch, capsys, team_export, tmp_path):  # noqa: F811
     with pytest.raises(ValueError, match=r"left and right were both given the IP 10\.0\.0\.1"):
         URBackend({"left": "10.0.0.1", "right": "10.0.0.1"}, control_factory=FakeUR, receive_factory=FakeUR)

@@ -8,9 +8,10 @@ scheduled at the next slot on the original grid (late ticks are skipped, never b
 
 Safe stop (``backend.stop()``: zero velocity, ``speedStop`` on a UR) happens on:
 
-- a stale state: an arm's timestamp (``RobotState.arm_stamps``, each judged against that arm's previous
-  one, since two robot controllers keep two clocks; else the state's ``timestamp``) has not advanced for
-  ``max_state_age_s`` or is not finite (a NaN timestamp never "advances"), or the backend reports itself
+- a stale state: an arm's timestamp (``RobotState.arm_stamps``, each judged against that arm's newest earlier
+  one, since two robot controllers keep two clocks; else the state's ``timestamp``) has not risen above every
+  earlier stamp for ``max_state_age_s`` (a stamp that alternates or runs backwards is no new reading) or is not
+  finite (a NaN timestamp never "advances"), or the backend reports itself
   not ok (disconnected, protective stop, an empty ``getActualQ``), or the joint angles are missing, of
   the wrong size or NaN/inf;
 - a measured joint outside the arm's joint limits (``joint_limits``: the manifest's, else the
@@ -47,7 +48,8 @@ class LoopConfig:
     """Timing and stop rules of :class:`ControlLoop`.
 
     :param control_rate_hz: tick rate (20 Hz in the paper).
-    :param max_state_age_s: the state is stale when its timestamp has not changed for this long.
+    :param max_state_age_s: the state is stale when its timestamp has not risen above every earlier one for this
+        long.
     :param max_deadline_streak: this many consecutive missed deadlines stop the robot.
     :param realtime: pace ticks on the wall clock. ``None``: real time unless the backend has its own
         clock (a simulator), which then sets the pace.
@@ -212,7 +214,8 @@ class ControlLoop:
         self._check_joint_limits(state)
 
     def _check_stamp(self, stamp: float, now: float, arm: str = "") -> None:
-        """Stop unless ``stamp`` (of ``arm``'s reading, or of the whole state) changed within ``max_state_age_s``."""
+        """Stop unless ``stamp`` (of ``arm``'s reading, or of the whole state) rose above the newest one seen
+        within ``max_state_age_s``."""
         which = f"arm '{arm}': " if arm else ""
         try:
             finite = math.isfinite(float(stamp))
@@ -222,7 +225,9 @@ class ControlLoop:
             # NaN != NaN: compared as usual, a NaN timestamp would look new on every tick forever.
             raise SafeStop(f"stale_state: {which}the state's timestamp is not finite ({stamp!r})")
         last = self._last_stamps.get(arm)
-        if last is None or stamp != last[0]:
+        # Only a stamp newer than every earlier one is a new reading: a frozen reading whose stamp alternates
+        # (100, 101, 100...) or runs backwards "changes" on every tick, yet nothing new was measured.
+        if last is None or stamp > last[0]:
             self._last_stamps[arm] = (stamp, now)
         elif now - last[1] > self.config.max_state_age_s:
             raise SafeStop(f"stale_state: {which}no new reading for {now - last[1]:.3f} s")
