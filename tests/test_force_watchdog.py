@@ -36,13 +36,18 @@ class FakeSensorUR(FakeUR):
         self.external = lambda arm: np.zeros(3)
         self.qd_reading = np.zeros(6)
         self.force_override = None  # when set, getActualTCPForce returns this
+        self.noise_n = 0.0  # spread of the sensor's noise (N): a real flange sensor never repeats a 6-vector exactly
+        self._noise = np.random.default_rng(abs(hash(host)) % 2**32)
 
     def getActualTCPForce(self):
         self.log.append((self.host, "getActualTCPForce"))
         if self.force_override is not None:
             return self.force_override
         f = WEIGHT + ur5e_fk(self.q)[:3, :3] @ BIAS_TOOL + self.external(self)
-        return [*f.tolist(), 0.1, 0.2, 0.3]
+        torque = np.array([0.1, 0.2, 0.3])
+        if self.noise_n:
+            f, torque = f + self._noise.normal(0.0, self.noise_n, 3), torque + self._noise.normal(0.0, self.noise_n, 3)
+        return [*f.tolist(), *torque.tolist()]
 
     def getActualQd(self):
         return list(self.qd_reading)
@@ -110,6 +115,55 @@ def test_watchdog_stops_on_a_frozen_reading_after_max_age():
     reason, detail = w.check({"left": 5.0}, {"left": 0.2})
     assert reason == "force_stale" and detail == "arm 'left': no new force reading for 0.200 s"
     assert ForceWatchdog(30.0, dt=0.05).check({"left": 5.0}, {"left": math.nan})[0] == "force_stale"
+
+
+def test_watchdog_stops_on_a_negative_magnitude():
+    """Issue 40 item 6: a force magnitude below zero is no reading (a sign error, a broken driver)."""
+    reason, detail = ForceWatchdog(30.0, dt=0.05).check({"left": -50.0, "right": 5.0})
+    assert reason == "force_invalid" and detail == "arm 'left' reported a force of -50.0 N: a magnitude is never negative"
+
+
+def test_watchdog_requires_the_arms_it_was_given_not_those_of_the_first_reading():
+    """Issue 40 item 6: an arm absent from the first reading used to be never required."""
+    w = ForceWatchdog(30.0, dt=0.05, arms=("left", "right"))
+    assert w.check({"left": 1.0}) == ("force_missing", "no force reading from arm 'right'")
+    assert w.check({"left": 1.0, "right": 1.0}) == ("", "")
+
+
+def test_the_loop_requires_a_force_from_every_arm_of_the_backend_from_the_first_tick():
+    class LeftForceOnly(KinematicBackend):
+        measures_force = True
+
+        def read_state(self):
+            state = super().read_state()
+            state.force, state.force_stamps = {"left": 5.0}, {"left": state.timestamp}
+            return state
+
+    backend = LeftForceOnly({"left": np.zeros(6), "right": np.zeros(6)}, virtual_time=True)
+    loop, _ = build_controller(lambda s: np.zeros(6), backend, limits=SafetyLimits(force_limit=30.0, gripper_delta=None),
+                               layout=lift_layout(), policy_rate_hz=4.0)
+    rep = loop.run(max_ticks=40)
+    assert rep.safe_stopped and rep.ticks == 0
+    assert rep.end_reason == "safety_force_missing: no force reading from arm 'right'"
+
+
+@pytest.mark.parametrize("reading", [["1.0", "2.0", "3.0", "0", "0", "0"], [b"1", 2.0, 3.0, 0.0, 0.0, 0.0],
+                                     [True, 2.0, 3.0, 0.0, 0.0, 0.0]])
+def test_a_non_numeric_tcp_force_is_no_reading(reading):
+    """Issue 40 item 6: strings from getActualTCPForce used to be read as numbers."""
+    backend, arms, calls = make_sensor_backend()
+    arms["10.0.0.1"].force_override = reading
+    rep = run_loop(backend, SafetyLimits(force_limit=30.0, gripper_delta=None))
+    assert rep.safe_stopped and rep.ticks == 0 and rep.end_reason.startswith("safety_force_nonfinite: arm 'left'")
+    assert speedj_count(calls) == 0
+    arms, calls = {}, []
+    f = sensor_factory(arms, calls)
+    arms["10.0.0.1"] = FakeSensorUR("10.0.0.1", calls)
+    arms["10.0.0.1"].force_override = reading
+    from sb3_aen.deploy import URBackend
+
+    with pytest.raises(ForceCalibrationError, match="left: getActualTCPForce gave no usable reading"):
+        URBackend(HOSTS, control_factory=f, receive_factory=f, force_sensing=True, sleep=lambda s: None)
 
 
 @pytest.mark.parametrize("value", [0, -1.0, math.inf, math.nan, True, "30"])
@@ -235,6 +289,36 @@ def test_a_frozen_arm_is_caught_on_its_own_clock():
     rep = run_loop(backend, SafetyLimits(gripper_delta=None), ticks=40)
     assert rep.safe_stopped and rep.end_reason.startswith("stale_state: arm 'right': no new reading for")
     assert rep.ticks < 10
+
+
+def test_a_frozen_flange_force_stops_after_max_force_age():
+    """Issue 40 item 5: getActualTCPForce frozen after tick 2 while the true force is 50 N (limit 30 N) and the
+    arm's clock runs on. The sensor's values are noisy, so a 6-vector repeated exactly is a frozen reading."""
+    backend, arms, _calls = make_sensor_backend()
+    right = arms["10.0.0.2"]
+    right.noise_n = 0.05
+    real_read, real_speedj, sent = right.getActualTCPForce, right.speedJ, {"n": 0}
+
+    def counting(qd, acceleration=0.5, time=0.0):
+        sent["n"] += 1
+        real_speedj(qd, acceleration, time)
+        if sent["n"] == 2:
+            right.force_override = real_read()  # the sensor's last reading, from now on
+            right.external = lambda arm: np.array([0.0, 50.0, 0.0])  # what it would read if it were not frozen
+
+    right.speedJ = counting
+    rep = run_loop(backend, SafetyLimits(force_limit=30.0, gripper_delta=None))
+    assert rep.safe_stopped and rep.end_reason.startswith("safety_force_stale: arm 'right': no new force reading for")
+    assert rep.ticks <= 2 + 4  # the frozen value is new once, then 0.15 s (3 ticks) of repeats is all it may last
+
+
+def test_a_still_arm_with_a_noisy_sensor_is_not_stale():
+    """The other side of the rule above: an arm at rest reads the same force, but never the same 6 noisy values."""
+    backend, arms, _calls = make_sensor_backend()
+    for arm in arms.values():
+        arm.noise_n = 0.05
+    rep = run_loop(backend, SafetyLimits(force_limit=30.0, gripper_delta=None), policy=lambda s: np.zeros(6))
+    assert not rep.safe_stopped and rep.ticks == 60
 
 
 def test_deploy_cli_with_a_force_limit_calibrates_and_reads_the_sensor(team_export, monkeypatch, tmp_path, capsys):  # noqa: F811

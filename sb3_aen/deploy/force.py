@@ -17,9 +17,14 @@ What "the force" is, per backend (one magnitude per arm, newtons):
   residual weight and the sensor's bias are compensated, which the simulator's figure does not do. Set the
   robot's limit from the simulator's table minus the rest force (docs/deployment.md).
 
-The watchdog (:class:`ForceWatchdog`) stops on the first tick that a reading exceeds the limit, is not a
-finite number, is missing for an arm it saw before, or has not been refreshed for ``max_age_s`` (a frozen
-sensor reports a plausible, constant number: the one failure a threshold alone cannot see).
+The watchdog (:class:`ForceWatchdog`) stops on the first tick that a reading exceeds the limit, is not a finite
+number (a string is no number), is negative (a magnitude never is), is missing for an arm the cell has (the arms
+are given up front, not learnt from the first reading), or has not been refreshed for ``max_age_s`` (a frozen
+sensor reports a plausible, constant number: the one failure a threshold alone cannot see). A reading is fresh when
+its stamp rises above every earlier one; what the stamp means is the backend's to say: on a UR it is the arm's
+clock at the last tick the sensor's six values changed (``URBackend``), since ``getTimestamp`` keeps moving while
+``getActualTCPForce`` is frozen, and a real flange sensor is noisy, so six values repeated exactly are no new
+measurement.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from typing import Any
 import numpy as np
 
 #: Why the watchdog stopped; the loop reports ``safety_<reason>: <detail>``.
-FORCE_STOP_REASONS = ("force_limit", "force_nonfinite", "force_missing", "force_stale")
+FORCE_STOP_REASONS = ("force_limit", "force_nonfinite", "force_invalid", "force_missing", "force_stale")
 #: A reading older than this (s) is stale, as the loop's joint readings are (``LoopConfig.max_state_age_s``).
 DEFAULT_MAX_FORCE_AGE_S = 0.15
 
@@ -58,20 +63,30 @@ class ForceWatchdog:
 
     :param limit_n: the limit (N).
     :param dt: the control period (s): the age of a reading is counted in ticks of it.
-    :param max_age_s: a reading whose timestamp has not changed for longer than this is stale.
+    :param max_age_s: a reading whose timestamp has not risen above every earlier one for longer than this is
+        stale.
+    :param arms: the arms that must report a force on every tick (the cell's: the control loop passes its
+        backend's, :meth:`require`). ``None``: the arms of the first reading, for the watchdog used alone.
     """
 
-    def __init__(self, limit_n: float, dt: float, max_age_s: float = DEFAULT_MAX_FORCE_AGE_S) -> None:
+    def __init__(self, limit_n: float, dt: float, max_age_s: float = DEFAULT_MAX_FORCE_AGE_S,
+                 arms: Sequence[str] | None = None) -> None:
         self.limit_n = validate_force_limit_n(limit_n, "force limit")
         if not (math.isfinite(max_age_s) and max_age_s > 0):
             raise ValueError(f"max_force_age_s must be a positive number of seconds, got {max_age_s!r}")
         self.dt, self.max_age_s = float(dt), float(max_age_s)
+        self.arms: tuple[str, ...] | None = None if arms is None else tuple(arms)
         self.peak_n: dict[str, float] = {}
+        self.reset()
+
+    def require(self, arms: Sequence[str]) -> None:
+        """Every one of ``arms`` must report a force on every tick, from the first."""
+        self.arms = tuple(arms)
         self.reset()
 
     def reset(self) -> None:
         """Forget the readings' history (after a stop, a new run); the peaks are kept for the report."""
-        self._arms: tuple[str, ...] | None = None
+        self._arms: tuple[str, ...] | None = self.arms
         self._stamps: dict[str, float] = {}
         self._unchanged: dict[str, int] = {}
 
@@ -101,6 +116,8 @@ class ForceWatchdog:
         f = float(value) if number else math.nan
         if not math.isfinite(f):
             return "force_nonfinite", f"arm '{arm}' reported a force of {value!r}"
+        if f < 0:
+            return "force_invalid", f"arm '{arm}' reported a force of {f:.1f} N: a magnitude is never negative"
         self.peak_n[arm] = max(self.peak_n.get(arm, 0.0), f)
         if stamp is not None:
             stale = self._age(arm, stamp)
@@ -117,7 +134,8 @@ class ForceWatchdog:
             t = math.nan
         if not math.isfinite(t):
             return f"the force reading's timestamp is not finite ({stamp!r})"
-        if self._stamps.get(arm) != t:
+        newest = self._stamps.get(arm)
+        if newest is None or t > newest:  # a stamp that alternates or runs backwards is no new reading
             self._stamps[arm], self._unchanged[arm] = t, 0
             return ""
         self._unchanged[arm] += 1

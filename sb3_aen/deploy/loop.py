@@ -172,6 +172,10 @@ class ControlLoop:
         # Simulated time advances when the backend steps; sleeping would only waste wall time.
         self.sleep = sleep or (time.sleep if realtime else (lambda _s: None))
         self.period = 1.0 / self.config.control_rate_hz
+        if safety.force_watchdog is not None:
+            # The arms that must report a force are the cell's, known now: not those of the first reading, which
+            # would never require an arm whose sensor was silent from the start.
+            safety.force_watchdog.require(tuple(backend.arms))
         self.report = LoopReport()
         limits = joint_limits if joint_limits is not None else getattr(backend, "joint_limits", None)
         self.joint_limits: dict[str, tuple[np.ndarray, np.ndarray]] = {}

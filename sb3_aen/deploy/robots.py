@@ -59,7 +59,9 @@ class RobotState:
         stamp; without them it judges ``timestamp``.
     :param force: arm name -> measured force at the gripper (N), for the force watchdog
         (:mod:`sb3_aen.deploy.force`); empty when the backend measures none.
-    :param force_stamps: arm name -> when each force was measured (s, the arm's clock).
+    :param force_stamps: arm name -> when each force was measured (s, the arm's clock): the force watchdog calls
+        a reading fresh only when its stamp rises above every earlier one. A backend whose clock runs on while its
+        force sensor may freeze stamps a reading by when its values last changed (:class:`URBackend`).
     """
 
     timestamp: float
@@ -251,6 +253,11 @@ class SimBackend(RobotBackend):
             close()
 
 
+def _is_number(value: Any) -> bool:
+    """A real number, as a sensor reports one: not a string, bytes or a bool (which numpy would read as numbers)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
 def host_key(host: str) -> str:
     """What two host strings are compared by: the IPv4/IPv6 address they denote (``10.0.0.01`` and ``10.0.0.1`` are
     one controller, as the socket layer reads them), else the lower-cased name."""
@@ -367,6 +374,7 @@ class URBackend(RobotBackend):
         self.control = {arm: make_c(host) for arm, host in hosts.items()}
         self._d0: float | None = None
         self.rest_force: dict[str, RestForce] = {}
+        self._force_last: dict[str, tuple[np.ndarray, float]] = {}  # arm -> (last 6 values, stamp they first came at)
         self.measures_force = bool(force_sensing)
         if self.measures_force:
             try:
@@ -394,7 +402,7 @@ class URBackend(RobotBackend):
                     if qd.size and np.max(np.abs(qd)) > 0.01:
                         raise ForceCalibrationError(f"{arm}: the arm moves ({np.max(np.abs(qd)):.3f} rad/s) during the force "
                                            "calibration; it must be at rest, holding the part")
-                f = self._read_force_vector(r)
+                f = self._read_tcp_force(r)[:3]
                 if not np.all(np.isfinite(f)):
                     raise ForceCalibrationError(f"{arm}: getActualTCPForce gave no usable reading during the "
                                                 "force calibration")
@@ -409,22 +417,36 @@ class URBackend(RobotBackend):
         return dict(self.rest_force)
 
     @staticmethod
-    def _read_force_vector(r: Any) -> np.ndarray:
-        """The force part (Fx, Fy, Fz; N, base frame) of ``getActualTCPForce()``; NaN when unusable."""
+    def _read_tcp_force(r: Any) -> np.ndarray:
+        """``getActualTCPForce()`` (Fx, Fy, Fz in N, Tx, Ty, Tz in Nm; base frame); NaN when unusable."""
         try:
-            raw = np.asarray(r.getActualTCPForce(), dtype=np.float64).reshape(-1)
+            raw = r.getActualTCPForce()
+            values = list(raw) if isinstance(raw, (list, tuple, np.ndarray)) else []
         except Exception:  # a dropped connection raises from ur_rtde: a NaN force stops the loop
-            return np.full(3, np.nan)
-        return raw[:3].copy() if raw.shape == (6,) else np.full(3, np.nan)
+            return np.full(6, np.nan)
+        # numbers only: numpy would read "12" (or True) as 12.0 (1.0), a reading no sensor gave
+        if len(values) != 6 or not all(_is_number(v) for v in values):
+            return np.full(6, np.nan)
+        return np.asarray(values, dtype=np.float64)
 
-    def _read_force(self, arm: str, r: Any, q: np.ndarray) -> float:
-        f = self._read_force_vector(r)
+    def _read_force(self, arm: str, r: Any, q: np.ndarray, stamp: float) -> tuple[float, float]:
+        """The arm's force beyond holding still (N), and its stamp: ``stamp`` at the last tick its six values changed.
+
+        ``getTimestamp`` is the controller's clock; it runs on while ``getActualTCPForce`` may be frozen (a hung
+        sensor, a stalled data path). The sensor's values are noisy, so six values repeated exactly are no new
+        measurement: their stamp stays, and the watchdog stops once it is ``max_force_age_s`` old.
+        """
+        raw = self._read_tcp_force(r)
+        last = self._force_last.get(arm)
+        if last is None or not np.array_equal(raw, last[0]):
+            self._force_last[arm] = last = (raw, stamp)
+        f = raw[:3]
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(q))):
-            return math.nan
+            return math.nan, last[1]
         rest = self.rest_force.get(arm)
         if rest is None:
-            return math.nan  # never calibrated: the watchdog stops rather than trust an uncompensated reading
-        return float(np.linalg.norm(rest.external(f, ur5e_fk(q)[:3, :3])))
+            return math.nan, last[1]  # never calibrated: the watchdog stops rather than trust an uncompensated reading
+        return float(np.linalg.norm(rest.external(f, ur5e_fk(q)[:3, :3]))), last[1]
 
     def _gripper_dev(self) -> dict[str, float]:
         if len(self.base_in_world) != 2:
@@ -472,12 +494,13 @@ class URBackend(RobotBackend):
     def read_state(self) -> RobotState:
         q, stamps, problems = {}, {}, []
         force: dict[str, float] = {}
+        force_stamps: dict[str, float] = {}
         for arm, r in self.receive.items():
             self._check_receive(arm, r, problems)
             q[arm] = self._read_q(arm, r, problems)
             stamps[arm] = self._read_stamp(r)
             if self.measures_force:
-                force[arm] = self._read_force(arm, r, q[arm])
+                force[arm], force_stamps[arm] = self._read_force(arm, r, q[arm], stamps[arm])
         for arm, c in self.control.items():
             if hasattr(c, "isConnected") and not c.isConnected():
                 problems.append(f"{arm}: control interface disconnected")
@@ -494,7 +517,7 @@ class URBackend(RobotBackend):
         values = list(stamps.values())
         stamp = math.nan if any(not math.isfinite(t) for t in values) else min(values)
         return RobotState(timestamp=stamp, q=q, extras=extras, ok=not problems, reason="; ".join(problems),
-                          arm_stamps=dict(stamps), force=force, force_stamps=dict(stamps) if force else {})
+                          arm_stamps=dict(stamps), force=force, force_stamps=force_stamps)
 
     def send_joint_velocities(self, qd: Mapping[str, np.ndarray]) -> None:
         for arm, c in self.control.items():
