@@ -49,6 +49,7 @@ from sb3_aen.deploy.manifest import (
     PolicyEntry,
     sha256_file,
 )
+from sb3_aen.deploy.outputs import is_leftover as is_deploy_leftover
 from sb3_aen.deploy.policy import OnnxPolicy
 from sb3_aen import registry
 from sb3_aen.common.files import replace_folder, temp_folder
@@ -309,11 +310,12 @@ def _atomic_folder(out_dir: str | Path, overwrite: bool, sources: Sequence[str |
 
 def _commit_folder(tmp: Path, out: Path) -> None:
     """Swap the new export in. What the old export folder held besides the export itself (``deploy_runs/``,
-    a user's notes) is moved into the new one first: re-exporting replaces only what export wrote."""
+    a user's notes) is moved into the new one first: re-exporting replaces only what export wrote. What a killed
+    deploy left there (its temporary log folders) is not carried over: it goes with the old folder."""
     if out.exists():
         written = _export_files(out) or set()
         for entry in out.iterdir():
-            if entry.name not in written and not (tmp / entry.name).exists():
+            if entry.name not in written and not (tmp / entry.name).exists() and not is_deploy_leftover(entry):
                 os.replace(entry, tmp / entry.name)
     replace_folder(tmp, out)
 

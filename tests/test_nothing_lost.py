@@ -194,6 +194,42 @@ def test_deploy_logs_are_a_fresh_folder_replaced_only_when_it_is_a_deploy_output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["deploy_out", "notes"]
 
 
+def _sigkill_a_deploy_once_it_writes(export: Path, policy_steps: int = 200) -> None:
+    """Start `deploy EXPORT --sim` and SIGKILL it as soon as its temporary log folder exists."""
+    script = Path(sys.executable).with_name("sb3-aen")
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "sb3_aen.cli"]
+    proc = subprocess.Popen([*cmd, "deploy", str(export), "--sim", "--policy-steps", str(policy_steps)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 120
+        while not list(export.glob(".deploy_runs.tmp-*")) and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.01)
+        assert proc.poll() is None, "the deploy ended before it could be killed"
+        proc.kill()
+    finally:
+        proc.kill()
+        proc.wait(timeout=60)
+    assert list(export.glob(".deploy_runs.tmp-*")), "the kill should have left the deploy's temporary folder"
+
+
+def test_a_sigkilled_deploy_leaves_nothing_a_later_deploy_or_export_keeps(tmp_path, capsys):
+    """Issue 40 item 3: a SIGKILLed `deploy --sim` left `EXPORT/.deploy_runs.tmp-*`, which no later deploy or
+    `export --overwrite` removed, and the new export carried it."""
+    from sb3_aen.cli import main
+
+    run = shutil.copytree(ROOT / "checkpoints" / "aen_td3", tmp_path / "aen")
+    export = tmp_path / "exported"
+    assert main(["export", str(run), "--out", str(export), "--parity-samples", "0"]) == 0
+    _sigkill_a_deploy_once_it_writes(export)
+    assert main(["deploy", str(export), "--sim", "--policy-steps", "2"]) in (0, 1)  # 2 steps lift nothing
+    assert (export / "deploy_runs" / "summary.json").is_file()
+    assert sorted(p.name for p in export.glob(".*")) == [], sorted(p.name for p in export.glob(".*"))
+    _sigkill_a_deploy_once_it_writes(export)
+    assert main(["export", str(run), "--out", str(export), "--parity-samples", "0", "--overwrite"]) == 0
+    assert sorted(p.name for p in export.glob(".*")) == [] and (export / "deploy_runs" / "summary.json").is_file()
+    assert not list(tmp_path.glob(".exported.*"))
+
+
 def test_demo_never_deletes_a_folder_that_is_not_a_demo(tmp_path):
     from sb3_aen.workflows.config import ConfigError
     from sb3_aen.demo import run_demo

@@ -8,6 +8,11 @@ only if it is an earlier deploy output (it holds :data:`MARKER`): the default ``
 latest deploy and is replaced like that, an explicit ``--out`` needs ``--overwrite``, and any other folder is
 refused.
 
+The temporary folder (``.<name>.tmp-<pid>-XXXX``) and the old one set aside during the swap (``.<name>.old-<pid>``)
+carry the id of the deploy that made them. A deploy killed by SIGKILL leaves them behind; the next deploy to the
+same destination removes those of deploys no longer running (:func:`remove_leftovers`), and ``export --overwrite``
+does not carry them into the new export (:func:`is_leftover`).
+
 The swap is written out here rather than taken from :mod:`sb3_aen.common.files` (which does the same for runs,
 checkpoints and exports): the robot-side controller imports nothing from the rest of sb3_aen.
 """
@@ -16,15 +21,57 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
 
 MARKER = ".sb3-aen-deploy"
+#: ``.<name>.tmp-<pid>-XXXX`` / ``.<name>.old-<pid>``; before issue 40 the temporary folder had no pid (``.tmp-XXXX``).
+_LEFTOVER = re.compile(r"^\.(?P<name>.+)\.(?:tmp-(?P<tmp_pid>\d+)-[^/]+|old-(?P<old_pid>\d+)|tmp-(?P<legacy>[a-z0-9_]{8}))$")
 
 
 def is_deploy_output(folder: Path) -> bool:
     return (folder / MARKER).is_file()
+
+
+def _running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True  # this process's own deploy (a caller in the same process): never another's leftover
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process: alive
+    return True
+
+
+def is_leftover(path: Path, name: str | None = None) -> bool:
+    """``path`` is the temporary or set-aside folder of a deploy (to ``name``, if given) that is no longer running.
+
+    A folder whose name carries no pid was made by an sb3-aen older than issue 40, whose deploy cannot be running
+    beside this one's.
+    """
+    m = _LEFTOVER.match(path.name)
+    if m is None or not path.is_dir() or path.is_symlink() or (name is not None and m["name"] != name):
+        return False
+    pid = m["tmp_pid"] or m["old_pid"]
+    return pid is None or not _running(int(pid))
+
+
+def remove_leftovers(folder: Path, name: str | None = None) -> list[Path]:
+    """Remove from ``folder`` what killed deploys (to ``name``, if given) left there; returns what was removed."""
+    removed = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        if entry.name.startswith(".") and is_leftover(entry, name):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
 
 
 class DeployOutput:
@@ -48,7 +95,8 @@ class DeployOutput:
             if not (overwrite or is_default):
                 raise ValueError(f"{d} holds an earlier deploy's logs; pass --overwrite to replace them")
         d.parent.mkdir(parents=True, exist_ok=True)
-        self.path = Path(tempfile.mkdtemp(prefix=f".{d.name}.tmp-", dir=d.parent))
+        remove_leftovers(d.parent, d.name)  # a killed deploy's temporary folders: nothing else removes them
+        self.path = Path(tempfile.mkdtemp(prefix=f".{d.name}.tmp-{os.getpid()}-", dir=d.parent))
         self.path.chmod(0o755)
 
     def commit(self) -> Path:
