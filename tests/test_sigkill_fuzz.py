@@ -1,4 +1,5 @@
-"""SIGKILL at random moments of the checkpoint paths (issue 28): a single model, a team, best/, the seeds driver.
+"""SIGKILL at random moments of the checkpoint paths (issue 28): a single model, a team, best/, the seeds driver;
+and of `deploy --sim` (issue 40).
 
 Each round: a real `sb3-aen train` subprocess is stopped by SIGTERM (a resumable checkpoint A), resumed, and the
 resume is sent SIGTERM and then SIGKILL a random few milliseconds later (so the kill lands inside the save of
@@ -26,6 +27,7 @@ from sb3_aen.workflows.runs import read_run
 pytestmark = pytest.mark.slow
 
 TINY = ["--set", "learning_starts=30", "batch_size=16", "buffer_size=100000", "policy_kwargs=dict(net_arch=[16])"]
+ROOT = Path(__file__).resolve().parents[1]
 LEFTOVERS = (".*.tmp*", ".team.*", ".best.*", ".checkpoint.pending.json", "snapshots/.*", "best/.*")
 
 
@@ -164,6 +166,51 @@ def test_sigkill_of_the_seeds_driver_at_random_moments_keeps_every_seed(tmp_path
             assert info.manifest["resumed_from"] == resumed_from[s][-1]
         assert not _leftovers(out / f"td3_seed{s}")
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+
+
+def _dot_entries(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def test_sigkill_of_deploy_sim_at_random_moments_leaves_nothing_the_next_deploy_keeps(tmp_path):
+    """Issue 40 item 3: `deploy EXPORT --sim` SIGKILLed at random moments (before, while and after it writes its
+    logs). Whatever the kill hit, `EXPORT/deploy_runs` is an earlier deploy's whole output or the new one's, and the
+    next deploy works and leaves no `.deploy_runs.tmp-*` / `.old-*` behind; nor does `export --overwrite`."""
+    from sb3_aen.cli import main
+    from sb3_aen.deploy.outputs import MARKER
+
+    rng = np.random.default_rng(40)
+    run = ROOT / "checkpoints" / "aen_td3"
+    export = tmp_path / "exported"
+    assert main(["export", str(run), "--out", str(export), "--parity-samples", "0"]) == 0
+    deploy = [*_cli(), "deploy", str(export), "--sim", "--policy-steps", "8"]
+    t0 = time.monotonic()
+    first = subprocess.run(deploy, capture_output=True, text=True, timeout=300)
+    whole = time.monotonic() - t0
+    assert first.returncode in (0, 1), first.stderr  # 8 policy steps lift nothing; the logs are written either way
+    killed_inside = 0
+    for round_ in range(6):
+        proc = subprocess.Popen(deploy, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if round_ % 2:  # a random moment once the logs are being written (the temporary folder exists)
+            _wait(lambda p=proc: list(export.glob(".deploy_runs.tmp-*")) or p.poll() is not None, 300, "the deploy's logs")
+            time.sleep(float(rng.uniform(0.0, 1.0)))
+        else:  # a random moment of the whole command, start-up included
+            time.sleep(float(rng.uniform(0.0, whole)))
+        killed_inside += bool(_dot_entries(export))
+        proc.kill()
+        proc.wait(timeout=60)
+        logs = export / "deploy_runs"
+        assert not logs.exists() or ((logs / MARKER).is_file() and (logs / "summary.json").is_file()), round_
+        assert main(["deploy", str(export), "--sim", "--policy-steps", "2"]) in (0, 1)
+        assert (logs / "summary.json").is_file() and _dot_entries(export) == [], (round_, _dot_entries(export))
+    assert killed_inside >= 3  # most kills landed while the deploy had its temporary folder
+    proc = subprocess.Popen(deploy, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait(lambda: list(export.glob(".deploy_runs.tmp-*")) or proc.poll() is not None, 300, "the deploy's logs")
+    proc.kill()
+    proc.wait(timeout=60)
+    assert main(["export", str(run), "--out", str(export), "--parity-samples", "0", "--overwrite"]) == 0
+    assert _dot_entries(export) == [] and (export / "deploy_runs" / "summary.json").is_file()
+    assert _dot_entries(tmp_path) == []
 
 
 def test_the_fuzz_helpers_see_a_leftover(tmp_path):
