@@ -230,6 +230,29 @@ def test_a_sigkilled_deploy_leaves_nothing_a_later_deploy_or_export_keeps(tmp_pa
     assert not list(tmp_path.glob(".exported.*"))
 
 
+def test_only_a_dead_deploys_temporary_folders_are_leftovers(tmp_path):
+    """What `deploy` removes beside its destination: its own name's folders, of deploys no longer running; a folder
+    without a pid (made before issue 40, or by another command's temp_folder) only when it holds deploy logs alone."""
+    import os
+
+    from sb3_aen.deploy.outputs import is_leftover, remove_leftovers
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    folders = {name: tmp_path / name for name in (
+        f".deploy_runs.tmp-{dead.pid}-abc123", f".deploy_runs.old-{dead.pid}", f".deploy_runs.tmp-{os.getppid()}-x1",
+        ".deploy_runs.tmp-k3j9ab_z", ".run.tmp-q1w2e3r4", f".other.tmp-{dead.pid}-abc123")}
+    for folder in folders.values():
+        folder.mkdir()
+    (folders[".deploy_runs.tmp-k3j9ab_z"] / "run0_interp.csv").write_text("t\n")
+    (folders[".run.tmp-q1w2e3r4"] / "model.zip").write_bytes(b"PK")  # a live train's, by the same naming
+    removed = sorted(p.name for p in remove_leftovers(tmp_path, "deploy_runs"))
+    assert removed == sorted([f".deploy_runs.tmp-{dead.pid}-abc123", f".deploy_runs.old-{dead.pid}",
+                              ".deploy_runs.tmp-k3j9ab_z"])
+    assert not is_leftover(folders[".run.tmp-q1w2e3r4"]) and is_leftover(folders[f".other.tmp-{dead.pid}-abc123"])
+    assert folders[f".deploy_runs.tmp-{os.getppid()}-x1"].is_dir()  # a running deploy's (the parent process here)
+
+
 def test_demo_never_deletes_a_folder_that_is_not_a_demo(tmp_path):
     from sb3_aen.workflows.config import ConfigError
     from sb3_aen.demo import run_demo

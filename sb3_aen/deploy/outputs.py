@@ -50,14 +50,30 @@ def _running(pid: int) -> bool:
 def is_leftover(path: Path, name: str | None = None) -> bool:
     """``path`` is the temporary or set-aside folder of a deploy (to ``name``, if given) that is no longer running.
 
-    A folder whose name carries no pid was made by an sb3-aen older than issue 40, whose deploy cannot be running
-    beside this one's.
+    A folder whose name carries no pid was made by an sb3-aen older than issue 40 (whose deploy is not expected to
+    run beside this one's); it is taken for a deploy's only if it holds nothing but deploy logs.
     """
     m = _LEFTOVER.match(path.name)
     if m is None or not path.is_dir() or path.is_symlink() or (name is not None and m["name"] != name):
         return False
     pid = m["tmp_pid"] or m["old_pid"]
-    return pid is None or not _running(int(pid))
+    if pid is None:  # no owner to ask: only a folder holding nothing but a deploy's logs is taken for one
+        return _only_deploy_logs(path)
+    return not _running(int(pid))
+
+
+#: what a deploy writes into its folder (cli.run_deploy, cli._deploy_ur, RunLog.write_csv's ``.events.csv``)
+_DEPLOY_LOG = re.compile(r"^(run\d+_(interp|hold)|ur_run)(\.events)?\.csv$|^command_profile(_start)?\.png$|"
+                         r"^summary\.json$|^" + re.escape(MARKER) + "$")
+
+
+def _only_deploy_logs(folder: Path) -> bool:
+    # The same ``.<name>.tmp-XXXXXXXX`` pattern is sb3_aen.common.files.temp_folder's, used by train and export:
+    # a folder with a checkpoint or a graph in it is another command's, perhaps still running.
+    try:
+        return all(entry.is_file() and _DEPLOY_LOG.match(entry.name) for entry in folder.iterdir())
+    except OSError:
+        return False
 
 
 def remove_leftovers(folder: Path, name: str | None = None) -> list[Path]:
