@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shlex
 import sys
 import time
@@ -133,8 +132,8 @@ def report(cells: dict[str, dict[int, dict[str, Any]]], rules: list[int], budget
         for budget in budgets:
             chosen = [best_so_far(by_steps, budget, k) for by_steps in cells.values()]
             verdicts = [cells[seed][s]["holds"] for seed, s in zip(cells, chosen, strict=True) if s is not None]
-            row["holding"][budget] = {"holds": sum(v is True for v in verdicts), "judged": sum(v is not None for v in verdicts),
-                                      "seeds": len(chosen)}
+            row["holding"][budget] = {"holds": sum(v is True for v in verdicts),
+                                      "judged": sum(v is not None for v in verdicts), "seeds": len(chosen)}
         per_eval_s = (1 + k) * episode_s
         if train_rate:
             row["eval_share"] = per_eval_s / (eval_freq / train_rate + per_eval_s)

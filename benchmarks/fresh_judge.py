@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         record = cached_or_judged(checkpoint, settings, args.rejudge)
         print(f"{checkpoint}: {_cell(record, settings)}, holds {record['holds']} ({record['wall_s']:.0f} s)", flush=True)
         records.append(record)
-    command = "python benchmarks/fresh_judge.py " + shlex.join(os.fspath(a) for a in (argv if argv is not None else sys.argv[1:]))
+    given = argv if argv is not None else sys.argv[1:]
+    command = "python benchmarks/fresh_judge.py " + shlex.join(os.fspath(a) for a in given)
     text = format_table(records, settings, command)
     print(text)
     if args.out is not None:

@@ -44,16 +44,6 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
 def _positive_int(text: str) -> int:
     try:
         value = int(float(text))
