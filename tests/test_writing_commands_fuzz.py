@@ -83,3 +83,57 @@ def test_no_file_outside_the_destination_changes(template, tmp_path, command, ta
     left = [p.name for p in ws.iterdir() if p.name.startswith(".") and ("tmp" in p.name or "old" in p.name
                                                                         or "partial" in p.name)]
     assert not left, left
+
+
+def test_overwrite_of_a_live_run_is_refused_and_the_live_run_goes_on_intact(tmp_path, capsys):
+    """Issue 40 item 2: while `train` trained R, `train --out R --overwrite` returned 0 and R ended up mixing two
+    runs; `finetune PARENT --out R --overwrite` deleted the trainer's checkpoint under it."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from sb3_aen.workflows.runs import read_run
+    from sb3_aen.workflows.training import resume_run
+
+    script = Path(sys.executable).with_name("sb3-aen")
+    cli = [str(script)] if script.exists() else [sys.executable, "-m", "sb3_aen.cli"]
+    live = tmp_path / "R"
+    parent = tmp_path / "aen"
+    shutil.copytree(ROOT / "checkpoints" / "aen_td3", parent)
+    proc = subprocess.Popen([*cli, "train", "--algo", "td3", "--env", "cooperative", "--timesteps", "100000", "--out",
+                             str(live), "--eval-freq", "0", "--no-progress-bar", "--seed", "3", *TINY],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and proc.poll() is None and len(
+                (live / "episodes.csv").read_text().splitlines() if (live / "episodes.csv").is_file() else []) < 3:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read()
+        attempts = (
+            ["train", "--algo", "td3", "--env", "cooperative", "--timesteps", "30", "--seed", "9", "--eval-freq", "0",
+             "--no-progress-bar", "--out", str(live), "--overwrite", *TINY],
+            ["finetune", str(parent), "--delta", "0.015", "--timesteps", "5", "--out", str(live), "--overwrite"],
+        )
+        for argv in attempts:
+            assert main(argv) == 2, argv[0]
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1 and f"{live} is being trained by pid {proc.pid}" in err, err
+            assert "--overwrite" in err, err
+        assert proc.poll() is None  # the live run was not disturbed
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["R", "aen"]  # no partial of a second run beside it
+    run = read_run(live)
+    assert run.status == "interrupted" and run.seed == 3 and run.config["seed"] == 3
+    manifest = json.loads((live / "run.json").read_text())
+    manifest["timesteps"] = manifest["num_timesteps"] + 10  # finish quickly
+    (live / "run.json").write_text(json.dumps(manifest))
+    resume_run(live, eval_freq=0)
+    run = read_run(live)
+    assert run.status == "complete" and run.seed == 3 and run.num_timesteps == manifest["timesteps"]

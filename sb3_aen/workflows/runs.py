@@ -240,6 +240,32 @@ def check_replaceable(target: str | os.PathLike, kind: str, protect: Sequence[st
             found or "", "not an sb3-aen folder of that kind")
         raise RunError(f"{target} is {actual}; --overwrite only replaces {what}. Choose another --out "
                        "or remove it yourself")
+    _refuse_live(target)
+
+
+def _refuse_live(target: Path) -> None:
+    """A run another live process is training is never replaced: the two runs would mix in one folder (the trainer
+    goes on writing its checkpoint and logs into whatever folder then has the name)."""
+    from sb3_aen.workflows.locks import holder  # cycle: locks imports RunError from here
+
+    live = holder(target)
+    if live is not None:
+        raise RunError(f"{target} is being trained by {live}; --overwrite never replaces a live run: wait for it to "
+                       "finish or stop it (Ctrl-C leaves a resumable checkpoint), or choose another --out")
+
+
+def check_run_out(out: Path, overwrite: bool, protect: Sequence[str | os.PathLike] = ()) -> bool:
+    """Refuse (``RunError``) a run's ``--out`` that is not free: a file; a non-empty folder without ``overwrite``,
+    or with it one that is not a run or whose run is live (:func:`check_replaceable`). Returns whether the run
+    replaces an existing one. Called before anything is built, and again when the run folder is prepared."""
+    if out.exists() and not out.is_dir():
+        raise RunError(f"{out} exists and is not a folder")
+    if not (out.is_dir() and any(out.iterdir())):
+        return False
+    if not overwrite:
+        raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
+    check_replaceable(out, "run", protect)
+    return True
 
 
 def prepare_run_dir(
@@ -252,12 +278,7 @@ def prepare_run_dir(
     it and swapped in only when complete, so a failed or interrupted run never destroys the old one.
     """
     final = Path(out_dir)
-    if final.exists() and not final.is_dir():
-        raise RunError(f"{final} exists and is not a folder")
-    if final.is_dir() and any(final.iterdir()):
-        if not overwrite:
-            raise RunError(f"{final} already exists and is not empty; choose another --out or pass --overwrite")
-        check_replaceable(final, "run", protect)
+    if check_run_out(final, overwrite, protect):
         work = final.with_name(f".{final.name}.partial-{os.getpid()}")
         if work.exists():
             shutil.rmtree(work)
@@ -268,7 +289,16 @@ def prepare_run_dir(
 
 
 def commit_run_dir(final: Path, work: Path) -> Path:
-    """Move a run written in ``work`` into ``final`` (replacing the old run there)."""
+    """Move a run written in ``work`` into ``final`` (replacing the old run there). The old run's lock is held for
+    the swap: a run another process started training there meanwhile is not replaced (``RunError``; the new run
+    stays in ``work``)."""
     if work == final:
         return final
-    return replace_folder(work, final)
+    from sb3_aen.workflows.locks import RunBusy, holder, run_lock  # cycle: locks imports RunError from here
+
+    try:
+        with run_lock(final):
+            return replace_folder(work, final)
+    except RunBusy:
+        raise RunError(f"{final} is being trained by {holder(final) or 'another process'}, so the new run was not "
+                       f"swapped in over it; the new run is kept in {work} (move it where you want it)") from None

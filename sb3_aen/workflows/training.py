@@ -67,6 +67,7 @@ from sb3_aen.workflows.runs import (
     RunError,
     RunInfo,
     check_replaceable,
+    check_run_out,
     commit_run_dir,
     new_manifest,
     prepare_run_dir,
@@ -389,9 +390,7 @@ def train_run(
     if snapshot_freq < 0 or (snapshot_freq and snapshot_freq % eval_freq):
         raise ConfigError(f"snapshot_freq must be 0 or a multiple of eval_freq ({eval_freq}), got {snapshot_freq}")
     out = Path(out_dir)
-    # Refuse an existing run before building anything.
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
+    check_run_out(out, overwrite)  # refuse an existing (or a live) run before building anything
     learner = _build_learner(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
     eval_env = learner.make_env(env, backend, cfg.env_kwargs)
     final, work = prepare_run_dir(out, overwrite)
@@ -515,8 +514,7 @@ def _check_finetune(
     out = Path(out_dir) if out_dir is not None else run.path.with_name(name)
     if out.resolve() == run.path.resolve():
         raise ConfigError("the fine-tuned run needs its own --out folder (the parent run is never overwritten)")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise RunError(f"{out} already exists and is not empty; choose another --out or pass --overwrite")
+    check_run_out(out, overwrite, protect=[run.path])
     return deltas, int(timesteps), out
 
 
