@@ -4,6 +4,7 @@ another kind of folder, and an interrupted --overwrite takes the old run's place
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -316,3 +317,140 @@ def test_benchmarks_write_their_tables_logs_and_plots_atomically():
     offenders = {p.name: _non_atomic_writes(p.read_text()) for p in sorted((ROOT / "benchmarks").glob("*.py"))}
     assert {k: v for k, v in offenders.items() if v} == {}
     assert len(_non_atomic_writes('Path("t.md").write_text("x")\nopen(out, "w")\nfig.savefig(path)')) == 3  # it sees them
+
+
+# -- issue 40 (round three) ------------------------------------------------------------------------------------------
+SEEDS = ["seeds", "--algo", "td3", "--seeds", "0", "--env", "cooperative", "--timesteps", "10", "--eval-freq", "0"]
+
+
+@pytest.fixture
+def nothing_trains(monkeypatch):
+    """Guard: a seeds command that gets as far as running seeds (writing folders, the summary) fails the test there,
+    so a refusal that does not come fails the test without writing anywhere (the root included)."""
+    from sb3_aen.workflows import seeds
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the command went on to run seeds (and write) where it should have refused")
+
+    monkeypatch.setattr(seeds, "_run_plan", must_not_run)
+
+
+@pytest.mark.parametrize("resume", [True, False], ids=["resume", "plain"])
+def test_seeds_never_deletes_or_replaces_what_sb3_aen_did_not_write(tmp_path, capsys, nothing_trains, resume):
+    """Issue 40 item 1: `seeds --resume` deleted a user's folder named `<algo>_seed<N>` (or one with a foreign
+    run.json) as a "broken" seed, and rewrote a user's own `seeds_<algo>.json`."""
+    from sb3_aen.cli import main
+
+    flag = ["--resume"] if resume else []
+    out = tmp_path / "U"
+    (out / "td3_seed0").mkdir(parents=True)
+    (out / "td3_seed0" / "notes.txt").write_text("notes")
+    for content in (None, json.dumps({"status": "running"}), json.dumps({"format": "sb3_aen.run", "status": "x"})):
+        if content is not None:
+            (out / "td3_seed0" / "run.json").write_text(content)
+        before = snapshot(out)
+        assert main([*SEEDS, "--out", str(out), *flag]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "td3_seed0 was not written by sb3-aen" in err, err
+        assert snapshot(out) == before
+    shutil.rmtree(out / "td3_seed0")
+    (out / "seeds_td3.json").write_text('{"mine": 1}')
+    assert main([*SEEDS, "--out", str(out), *flag]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "seeds_td3.json is not a summary written by sb3-aen seeds" in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["seeds_td3.json"] and (out / "seeds_td3.json").read_text() == '{"mine": 1}'
+
+
+def test_what_seeds_wrote_is_still_its_own():
+    """The marks item 1 reads: the summary seeds writes carries its format; one from before the mark is known by its
+    shape; a run folder sb3-aen wrote (or left empty) is a seed, anything else is not."""
+    from sb3_aen.workflows.seeds import is_seeds_summary, summarize_seeds
+
+    summary = summarize_seeds([{"seed": 0, "status": "complete", "success": True}], "td3")
+    assert summary["format"] == "sb3_aen.seeds"
+    legacy = {k: v for k, v in summary.items() if k not in ("format", "format_version")}
+    assert is_seeds_summary(summary, "td3") and is_seeds_summary(legacy, "td3")
+    assert not is_seeds_summary(summary, "aen_td3") and not is_seeds_summary({"mine": 1}, "td3")
+    assert not is_seeds_summary([summary], "td3")
+
+
+def test_seeds_and_plot_never_write_into_the_root_or_a_source_tree(tmp_path, capsys, nothing_trains, monkeypatch):
+    """Issue 40 item 11: `seeds --out /` and `--out <checkout>` wrote td3_seed0/ and seeds_td3.json there;
+    `plot --out /` wrote PNGs into /, and `plot --out <symlink to a data folder>` into it."""
+    from sb3_aen.cli import main
+    from sb3_aen.workflows import plotting
+
+    checkout = tmp_path / "checkout"
+    checkout.mkdir()
+    (checkout / "setup.py").write_text("")
+    holds_package = tmp_path / "src"
+    (holds_package / "mypkg").mkdir(parents=True)
+    (holds_package / "mypkg" / "__init__.py").write_text("")
+    package = Path(plotting.__file__).parents[1]  # sb3_aen/ itself
+    root_before = sorted(os.listdir("/"))
+    cases = [(Path("/"), "is the filesystem root"), (ROOT, "is a source checkout"),
+             (checkout, "is a source checkout (setup.py)"), (holds_package, "holds a Python package (mypkg/__init__.py)"),
+             (package, "is or holds a Python package (__init__.py)"), (package / "presets", "inside the sb3_aen package")]
+    for out, message in cases:
+        before = snapshot(out) if out != Path("/") and out != ROOT else None
+        assert main([*SEEDS, "--out", str(out)]) == 2, out
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err and "--out" in err, (out, err)
+        assert before is None or snapshot(out) == before
+
+    def must_not_draw(*args, **kwargs):
+        raise AssertionError("plot went on to draw (and write) where it should have refused")
+
+    monkeypatch.setattr(plotting, "plot_learning_curves", must_not_draw)
+    run = tmp_path / "td3"
+    shutil.copytree(ROOT / "checkpoints" / "td3", run)
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "measurements.csv").write_text("t,x\n0,1\n")
+    (tmp_path / "to_data").symlink_to(data, target_is_directory=True)
+    for out, message in cases + [(tmp_path / "to_data", "is a symlink to")]:
+        assert main(["plot", str(run), "--out", str(out), "--no-trajectories", "--overwrite"]) == 2, out
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, (out, err)
+    assert sorted(p.name for p in data.iterdir()) == ["measurements.csv"]
+    assert sorted(os.listdir("/")) == root_before
+
+
+def test_plot_follows_a_symlink_to_an_earlier_plot_folder(tmp_path, capsys):
+    """The one symlink plot writes through: to a folder of its own earlier figures (kept where a link points)."""
+    from sb3_aen.cli import main
+
+    run = tmp_path / "td3"
+    shutil.copytree(ROOT / "checkpoints" / "td3", run)
+    (run / "episodes.csv").write_text("episode,timesteps,return\n1,10,0.5\n2,20,0.7\n3,30,0.9\n")
+    figures = tmp_path / "figures"
+    assert main(["plot", str(run), "--out", str(figures), "--no-trajectories"]) == 0
+    (tmp_path / "latest").symlink_to(figures, target_is_directory=True)
+    stamp = (figures / "learning_curves.png").stat().st_mtime_ns
+    assert main(["plot", str(run), "--out", str(tmp_path / "latest"), "--no-trajectories", "--overwrite"]) == 0
+    capsys.readouterr()
+    assert (figures / "learning_curves.png").stat().st_mtime_ns != stamp and (tmp_path / "latest").is_symlink()
+
+
+def test_an_overwrite_never_swaps_in_over_a_run_that_went_live_meanwhile(tmp_path):
+    """Issue 40 item 2, the late half: a run that another process started training while an --overwrite ran is not
+    replaced when the new run is swapped in; the finished new run is kept beside it and named."""
+    from sb3_aen.workflows.runs import commit_run_dir, prepare_run_dir
+
+    run = copy_as_trained_run(ROOT / "checkpoints" / "td3", tmp_path / "R")
+    final, work = prepare_run_dir(run, overwrite=True)
+    (work / "run.json").write_text('{"new": true}')
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom sb3_aen.workflows.locks import run_lock\n"
+         "with run_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(120)", str(run)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        before = {k: v for k, v in snapshot(run).items() if k != ".lock"}
+        with pytest.raises(RunError, match=rf"{run} is being trained by pid {holder.pid}.*kept in .*\.R\.partial-"):
+            commit_run_dir(final, work)
+        assert {k: v for k, v in snapshot(run).items() if k != ".lock"} == before
+        assert json.loads((work / "run.json").read_text()) == {"new": True}
+    finally:
+        holder.kill()
+        holder.wait()

@@ -167,6 +167,45 @@ def probe_writable(path: str | os.PathLike) -> None:
         raise ConfigError(f"cannot write {path}: {folder} does not take new files ({exc.strerror or exc})") from None
 
 
+#: What makes a folder a source checkout: nothing a command writes belongs beside these.
+CHECKOUT_MARKS = (".git", "pyproject.toml", "setup.py", "setup.cfg")
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the sb3_aen package this runs from
+
+
+def source_tree_mark(folder: str | os.PathLike) -> str | None:
+    """Why ``folder`` is a source tree (``"pyproject.toml"``, ``"mypkg/__init__.py"``), or None: a checkout's mark,
+    or a Python package in it (``__init__.py`` there or in a folder directly under it)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    for name in (*CHECKOUT_MARKS, "__init__.py"):
+        if (folder / name).exists():
+            return name
+    try:
+        children = sorted(folder.iterdir())
+    except OSError:
+        return None
+    return next((f"{c.name}/__init__.py" for c in children if c.is_dir() and (c / "__init__.py").is_file()), None)
+
+
+def check_not_root_or_source(folder: str | os.PathLike, option: str, what: str) -> Path:
+    """Refuse (``ConfigError``, one line) an output folder that is the filesystem root, lies inside the sb3_aen
+    package, or is a source tree (:func:`source_tree_mark`): outputs go into a folder of their own, never among
+    system or source files. Checked before anything is written; ``folder`` need not exist. Returns it."""
+    folder = Path(folder)
+    resolved = folder.resolve()
+    if resolved == Path(resolved.anchor):
+        raise ConfigError(f"{option} {folder} is the filesystem root; give a folder of their own for the {what}")
+    if resolved != _PACKAGE_DIR and resolved.is_relative_to(_PACKAGE_DIR):
+        raise ConfigError(f"{option} {folder} lies inside the sb3_aen package ({_PACKAGE_DIR}); give a folder of "
+                          f"their own for the {what}")
+    mark = source_tree_mark(resolved)
+    if mark is not None:
+        kind = "is or holds a Python package" if mark.endswith("__init__.py") else "is a source checkout"
+        raise ConfigError(f"{option} {folder} {kind} ({mark}); give a folder of their own for the {what}")
+    return folder
+
+
 def is_evaluation_json(path: str | os.PathLike) -> bool:
     """An ``sb3-aen evaluate --json`` output (one evaluation, or ``{"evaluations": [...]}``), and not a run's own
     periodic-evaluation history (``RUN/evaluations.json``, the same shape: it is the run's record, never an output)."""

@@ -21,7 +21,7 @@ import numpy as np
 from sb3_aen.common.files import atomic_path
 from sb3_aen.workflows.config import ALGOS
 from sb3_aen.workflows.envs import make_parallel_env
-from sb3_aen.workflows.io import read_csv
+from sb3_aen.workflows.io import check_not_root_or_source, read_csv
 from sb3_aen.workflows.runs import EPISODES_CSV, EVALUATIONS_CSV, RunError, RunInfo, read_run
 
 
@@ -248,21 +248,32 @@ def _is_png(path: Path) -> bool:
         return False
 
 
+def _figures_in(folder: Path) -> list[Path]:
+    """The files in ``folder`` named as the figures :func:`plot_runs` writes."""
+    return [p for p in folder.iterdir() if p.name in PLOT_NAMES or
+            (p.name.startswith("learning_curves_") and p.suffix == ".png")]
+
+
 def check_plot_folder(out_dir: str | os.PathLike, overwrite: bool) -> Path:
-    """Refuse a destination that is not a folder of figures (``RunError``, one line): a file; a run folder, an
-    export or a team (their own files sit there); a source checkout; a folder whose figures of these names exist
-    (without ``overwrite``) or are not PNG images (never replaced)."""
+    """Refuse a destination that is not a folder of figures (``RunError``, one line): a file; the filesystem root, a
+    source checkout or package (:func:`~sb3_aen.workflows.io.check_not_root_or_source`); a run folder, an export or a
+    team (their own files sit there); a symlink, unless to an earlier plot folder (one holding its figures: where a
+    ``latest`` link points); a folder whose figures of these names exist (without ``overwrite``) or are not PNG
+    images (never replaced)."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise RunError(f"--out {out} is a file; give a folder for the figures")
+    if out.is_symlink() and not (out.is_dir() and _figures_in(out)):
+        # a link leads the figures into whatever folder it names (a data folder); only an earlier plot's is followed
+        raise RunError(f"--out {out} is a symlink to {out.resolve()}, which holds no earlier figures; give that folder "
+                       "itself, or a new one")
+    check_not_root_or_source(out, "--out", "figures")
     if out.is_dir():
-        marks = {"run.json": "a run folder", "manifest.json": "an export or a team checkpoint",
-                 "pyproject.toml": "a source checkout", ".git": "a source checkout"}
+        marks = {"run.json": "a run folder", "manifest.json": "an export or a team checkpoint"}
         for name, what in marks.items():
             if (out / name).exists():
                 raise RunError(f"--out {out} is {what} ({name}); write the figures into a folder of their own")
-        existing = [p for p in out.iterdir() if p.name in PLOT_NAMES or
-                    (p.name.startswith("learning_curves_") and p.suffix == ".png")]
+        existing = _figures_in(out)
         not_png = [p.name for p in existing if not _is_png(p)]
         if not_png:
             raise RunError(f"--out {out}: {', '.join(not_png)} is not a PNG figure; it is never replaced. Choose "

@@ -28,9 +28,23 @@ from typing import Any
 
 from sb3_aen.workflows.checkpoints import repair_checkpoint
 from sb3_aen.workflows.config import ConfigError, check_algo, check_backend, check_env
-from sb3_aen.workflows.io import atomic_write_json
-from sb3_aen.workflows.locks import holder, run_lock
-from sb3_aen.workflows.runs import RunError, RunInfo, read_run
+from sb3_aen.workflows.io import atomic_write_json, check_not_root_or_source, read_json
+from sb3_aen.workflows.locks import LOCK_NAME, holder, run_lock
+from sb3_aen.workflows.runs import (
+    CONFIG_JSON,
+    CONFIG_YAML,
+    RUN_FORMAT,
+    RUN_FORMAT_VERSION,
+    RUN_MANIFEST,
+    RunError,
+    RunInfo,
+    read_run,
+)
+
+SUMMARY_FORMAT = "sb3_aen.seeds"
+SUMMARY_FORMAT_VERSION = 1
+# the keys every summary has had, from before it carried its format mark (issue 40): how an old one is known
+_SUMMARY_KEYS = frozenset({"algo", "seeds", "n", "complete", "successes", "runs"})
 
 
 def parse_seeds(text: str | Iterable[int]) -> list[int]:
@@ -60,8 +74,88 @@ def seed_dir(out_root: str | os.PathLike, algo: str, seed: int) -> Path:
     return Path(out_root) / f"{algo}_seed{seed}"
 
 
+def summary_path(out_root: str | os.PathLike, algo: str) -> Path:
+    return Path(out_root) / f"seeds_{algo}.json"
+
+
+def is_seeds_summary(data: Any, algo: str) -> bool:
+    """``data`` (a JSON file's content) is the summary ``sb3-aen seeds`` wrote for ``algo``: it carries the summary's
+    format mark, or (a summary from before the mark) has every key a summary has always had."""
+    if not isinstance(data, dict) or data.get("algo") != algo:
+        return False
+    if "format" in data:
+        return data["format"] == SUMMARY_FORMAT
+    return _SUMMARY_KEYS <= set(data) and isinstance(data["runs"], list)
+
+
+def _check_summary_file(path: Path, algo: str) -> None:
+    """The summary is rewritten whenever a seed finishes: refuse, before anything is written, a file of that name
+    that sb3-aen seeds did not write (a user's own notes are never replaced)."""
+    if not (path.exists() or path.is_symlink()):
+        return
+    try:
+        data = read_json(path) if path.is_file() else None
+    except (OSError, ValueError):
+        data = None
+    if not is_seeds_summary(data, algo):
+        raise RunError(f"{path} is not a summary written by sb3-aen seeds; it is never replaced: move it away or "
+                       "choose another --out")
+
+
+def foreign_reason(path: Path) -> str | None:
+    """Why the existing ``path`` is not a seed folder sb3-aen wrote (``None``: it is one). Only what carries the run
+    format's marks (``run.json``: ``format`` and ``format_version``) is resumed, or deleted and retrained as broken;
+    an empty folder, or one cut before its manifest (``config.json`` of a run, ``config.yml``), holds nothing to lose.
+    """
+    if not path.is_dir():
+        return "not a folder"
+    manifest_file = path / RUN_MANIFEST
+    if not manifest_file.is_file():
+        found = {p.name for p in path.iterdir()} - {LOCK_NAME}
+        if found <= {CONFIG_JSON, CONFIG_YAML} and (CONFIG_JSON not in found or _is_run_config(path / CONFIG_JSON)):
+            return None
+        return f"no {RUN_MANIFEST}"
+    try:
+        manifest = read_json(manifest_file)
+    except (OSError, ValueError):
+        return f"{RUN_MANIFEST} is not JSON"
+    if not isinstance(manifest, dict) or manifest.get("format") != RUN_FORMAT:
+        return f"its {RUN_MANIFEST} is not an sb3-aen run manifest"
+    if manifest.get("format_version") != RUN_FORMAT_VERSION:
+        return (f"its {RUN_MANIFEST} has run format {manifest.get('format_version')!r}, not this sb3-aen's "
+                f"{RUN_FORMAT_VERSION}")
+    return None
+
+
+def _is_run_config(path: Path) -> bool:
+    try:
+        config = read_json(path)
+    except (OSError, ValueError):
+        return False
+    return isinstance(config, dict) and {"sb3_aen_version", "hyperparams", "command"} <= set(config)
+
+
+def _refuse_foreign(path: Path, reason: str) -> RunError:
+    return RunError(f"{path} was not written by sb3-aen ({reason}); seeds never resumes or replaces it: move it away "
+                    "or choose another --out")
+
+
+def _check_owned(out_root: Path, algo: str, seeds: Sequence[int]) -> None:
+    """Before anything is repaired or written: every seed folder and the summary that exist were written by sb3-aen
+    (a folder another live process trains is reported busy later, not refused here)."""
+    _check_summary_file(summary_path(out_root, algo), algo)
+    for seed in seeds:
+        path = seed_dir(out_root, algo, seed)
+        if not (path.exists() or path.is_symlink()) or holder(path) is not None:
+            continue
+        reason = foreign_reason(path)
+        if reason is not None:
+            raise _refuse_foreign(path, reason)
+
+
 def _run_state(path: Path, repair: bool = False) -> str:
-    """``missing``, ``complete``, ``interrupted``, ``broken`` or ``busy`` (another live process holds its lock).
+    """``missing``, ``foreign`` (not written by sb3-aen: never touched), ``complete``, ``interrupted``, ``broken``
+    or ``busy`` (another live process holds its lock).
 
     A run with status ``interrupted``, or ``running`` (its process was killed: SIGKILL, a lost node), counts as
     interrupted when its checkpoint is readable, so ``--resume`` continues it as ``train --resume`` would instead
@@ -73,6 +167,8 @@ def _run_state(path: Path, repair: bool = False) -> str:
         return "missing"
     if holder(path) is not None:
         return "busy"  # another live process trains it: neither resumed nor deleted from here
+    if foreign_reason(path) is not None:
+        return "foreign"
     try:
         run = read_run(path, require_model=False)
     except RunError:
@@ -108,6 +204,9 @@ def _worker(kwargs: dict[str, Any], mode: str) -> dict[str, Any]:
                 resume_run(out, eval_freq=kwargs["eval_freq"], eval_episodes=kwargs["eval_episodes"])
             else:
                 if mode == "restart":
+                    reason = foreign_reason(out) if out.exists() else None
+                    if reason is not None:  # checked again: a queued seed starts long after the plan was made
+                        raise _refuse_foreign(out, reason)
                     remove_partial(out)
                 train_run(**kwargs)
         return {"seed": kwargs["seed"], "ok": True}
@@ -178,6 +277,8 @@ def summarize_seeds(rows: Sequence[Mapping[str, Any]], algo: str) -> dict[str, A
     successes = [r for r in done if r.get("success")]
     firsts = [int(r["first_success_timesteps"]) for r in rows if r.get("first_success_timesteps") is not None]
     return {
+        "format": SUMMARY_FORMAT,
+        "format_version": SUMMARY_FORMAT_VERSION,
         "algo": algo,
         "seeds": [r["seed"] for r in rows],
         "n": len(rows),
@@ -237,15 +338,20 @@ def run_seeds(
         cluster.check_ray_cpus(ray_cpus)
         cluster.import_ray()  # a missing extra fails here, before anything is written
     out_root = Path(out_root)
+    check_not_root_or_source(out_root, "--out", "seed runs")
     # Validate the config once, here, so that bad input fails before any process starts.
     from sb3_aen.workflows.training import resolve_run_config  # heavy: torch/SB3; importing seeds stays light
 
     cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
+    _check_owned(out_root, algo, seeds)
     plan: dict[int, str] = {}
     for seed in seeds:
         state = _run_state(seed_dir(out_root, algo, seed), repair=resume)
         if state == "missing":
             plan[seed] = "train"
+        elif state == "foreign":  # became one since _check_owned looked (its trainer let go of it)
+            path = seed_dir(out_root, algo, seed)
+            raise _refuse_foreign(path, foreign_reason(path) or "not a run folder")
         elif not resume:
             raise RunError(
                 f"{seed_dir(out_root, algo, seed)} already exists; pass --resume to keep finished seeds and run the rest"
@@ -291,7 +397,7 @@ def _run_plan(  # noqa: C901 - run, report each seed, summarize
 ) -> dict[str, Any]:
     """Run the planned seeds (``{seed: "train" | "resume" | "restart"}``) and keep ``seeds_<algo>.json`` current."""
     out_root.mkdir(parents=True, exist_ok=True)
-    summary_file = out_root / f"seeds_{algo}.json"
+    summary_file = summary_path(out_root, algo)
     errors: dict[int, str] = {}
 
     def write_summary() -> dict[str, Any]:
