@@ -358,7 +358,8 @@ def test_seeds_never_deletes_or_replaces_what_sb3_aen_did_not_write(tmp_path, ca
     assert main([*SEEDS, "--out", str(out), *flag]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "seeds_td3.json is not a summary written by sb3-aen seeds" in err, err
-    assert sorted(p.name for p in out.iterdir()) == ["seeds_td3.json"] and (out / "seeds_td3.json").read_text() == '{"mine": 1}'
+    assert sorted(p.name for p in out.iterdir()) == ["seeds_td3.json"]
+    assert (out / "seeds_td3.json").read_text() == '{"mine": 1}'
 
 
 def test_what_seeds_wrote_is_still_its_own():
@@ -408,7 +409,7 @@ def test_seeds_and_plot_never_write_into_the_root_or_a_source_tree(tmp_path, cap
     data.mkdir()
     (data / "measurements.csv").write_text("t,x\n0,1\n")
     (tmp_path / "to_data").symlink_to(data, target_is_directory=True)
-    for out, message in cases + [(tmp_path / "to_data", "is a symlink to")]:
+    for out, message in [*cases, (tmp_path / "to_data", "is a symlink to")]:
         assert main(["plot", str(run), "--out", str(out), "--no-trajectories", "--overwrite"]) == 2, out
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, (out, err)
