@@ -163,3 +163,15 @@ def test_cli_eval_starts(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
     assert main(["train", "--resume", str(tmp_path / "c"), "--eval-starts", "3"]) == 2
     assert "cannot change on --resume" in capsys.readouterr().err
+
+
+def test_a_run_trained_on_perturbed_starts_is_evaluated_from_the_nominal_start(tmp_path):
+    """The periodic evaluation is the judge's nominal one (no start noise, no randomization): before issue 36 a run
+    trained with init_noise evaluated start 0 of its training bank under the name 'nominal'."""
+    from sb3_aen.workflows.evaluation import evaluate_run
+
+    perturbed = {**LIFT, "env_kwargs": {"horizon": 10, "init_noise": 1.0, "randomize": {"mass": (0.8, 1.2)}}}
+    run_dir = train_run("td3", 0, 20, tmp_path / "r", eval_freq=0, eval_starts=1, **perturbed)
+    logged = read_run(run_dir).manifest["final_evaluation"]
+    judged = evaluate_run(run_dir, out="")  # the run's physics, nominal start, noise-free
+    assert logged["final_height"] == judged["final_height"] and logged["return"] == judged["return"]

@@ -50,10 +50,21 @@ def eval_start_indices(k: int) -> range:
     return range(int(k))
 
 
+NOISE_FREE = {"init_noise": 0.0, "randomize": None}
+"""What the lift's evaluations turn off of the training env: its perturbed starts and domain randomization (as the
+judge, ``sb3_aen.workflows.evaluation.run_env_kwargs``, does)."""
+
+
+def nominal_env_kwargs(env: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The training env's kwargs for the nominal evaluation: on the lift the nominal start, noise-free. (Before
+    issue 36 a run trained with ``init_noise`` evaluated start 0 of its training bank under this name.)"""
+    return {**dict(env_kwargs), **NOISE_FREE} if env == "two_arm_lift" else dict(env_kwargs)
+
+
 def starts_env_kwargs(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The training env's kwargs (backend, physics, limits) with the judge's perturbation scale on the evaluation's
-    own bank of starts."""
-    return {**dict(env_kwargs), "init_noise": EVAL_INIT_NOISE, "start_bank": "eval"}
+    own bank of starts, no domain randomization."""
+    return {**dict(env_kwargs), **NOISE_FREE, "init_noise": EVAL_INIT_NOISE, "start_bank": "eval"}
 
 
 def starts_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
@@ -70,6 +81,7 @@ __all__ = [
     "EVAL_INIT_NOISE",
     "MAX_EVAL_STARTS",
     "eval_start_indices",
+    "nominal_env_kwargs",
     "resolve_eval_starts",
     "starts_env_kwargs",
     "starts_summary",

@@ -51,7 +51,13 @@ from sb3_aen.workflows.config import (
     resolve_hyperparams,
 )
 from sb3_aen.workflows.evaluation import evaluate_policy, summarize
-from sb3_aen.workflows.holding_eval import eval_start_indices, resolve_eval_starts, starts_env_kwargs, starts_summary
+from sb3_aen.workflows.holding_eval import (
+    eval_start_indices,
+    nominal_env_kwargs,
+    resolve_eval_starts,
+    starts_env_kwargs,
+    starts_summary,
+)
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_yaml, read_json, to_plain
 from sb3_aen.workflows.learners import LEARNERS, Learner, learner_class
 from sb3_aen.workflows.locks import run_lock
@@ -432,7 +438,7 @@ def train_run(
     out = Path(out_dir)
     check_run_out(out, overwrite)  # refuse an existing (or a live) run before building anything
     learner = _build_learner(cfg, env, backend, seed, n_envs, None, verbose, objects, device)
-    eval_env = learner.make_env(env, backend, cfg.env_kwargs)
+    eval_env = learner.make_env(env, backend, nominal_env_kwargs(env, cfg.env_kwargs))
     starts_env = _make_starts_env(learner, env, backend, cfg.env_kwargs, eval_starts)
     final, work = prepare_run_dir(out, overwrite)
     learner.set_tensorboard(work / TB_DIR)
@@ -617,7 +623,7 @@ def finetune_run(
     eval_starts = resolve_eval_starts(eval_starts, run.env, run.backend)
     learner_cls = LEARNERS[run.kind]
     train_env = learner_cls.train_env_of(run, cfg, n_envs=1)  # a fine-tune runs one env (its manifest says so)
-    eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    eval_env = learner_cls.make_env(run.env, run.backend, nominal_env_kwargs(run.env, cfg.env_kwargs))
     starts_env = _make_starts_env(learner_cls, run.env, run.backend, cfg.env_kwargs, eval_starts)
     eval_envs = [eval_env] + ([starts_env] if starts_env is not None else [])  # each stage's limits reach both
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=False)
@@ -813,7 +819,7 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     cfg = resolve_hyperparams(run.algo, ENVS[run.env], raw, source=run.config.get("hyperparams_file"))
     learner_cls = LEARNERS[run.kind]
     train_env = learner_cls.train_env_of(run, cfg)
-    eval_env = learner_cls.make_env(run.env, run.backend, cfg.env_kwargs)
+    eval_env = learner_cls.make_env(run.env, run.backend, nominal_env_kwargs(run.env, cfg.env_kwargs))
     starts_env = _make_starts_env(learner_cls, run.env, run.backend, cfg.env_kwargs, eval_starts)
     learner = _load_learner(learner_cls, run, train_env, eval_env, replay_buffer=True)
     learner.set_random_seed(run.seed)  # the same interrupted checkpoint resumes to the same result
