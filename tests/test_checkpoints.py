@@ -128,3 +128,113 @@ def test_a_kill_during_the_first_save_is_cleaned_before_the_resume_refuses(tmp_p
     with pytest.warns(RuntimeWarning), pytest.raises(RunError, match=r"model\.zip is missing"):
         resume_run(run, eval_freq=0)
     assert not list(run.glob(".*tmp*"))
+
+
+# -- issue 40: a SIGKILL between each step of best/'s save, in a real `train --resume` ----------------------------
+# The process kills itself at one point of the save (no random timing): after the model is written into the
+# temporary folder (half a copy), after its manifest (a whole copy beside the old best/), after the old best/ is
+# renamed aside (no best/), after the new one is renamed in (the old one not yet removed), and midway through
+# removing the old one.
+_KILL_INSIDE_BEST_SAVE = r"""
+import os, shutil, signal, sys
+from pathlib import Path
+from sb3_aen.common import files
+from sb3_aen.workflows import training
+
+point = sys.argv[1]
+
+
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def into_best_tmp(path):
+    return Path(path).name.startswith(".best.tmp-")
+
+
+real_save_model, real_write_manifest = training.save_model, training.write_manifest
+
+
+def save_model(model, kind, folder, **kw):
+    out = real_save_model(model, kind, folder, **kw)
+    if point == "model" and into_best_tmp(folder):
+        die()
+    return out
+
+
+def write_manifest(folder, manifest):
+    real_write_manifest(folder, manifest)
+    if point == "manifest" and into_best_tmp(folder):
+        die()
+
+
+class Os:  # files.py's os, whose replace dies right after the rename of one step of the swap
+    def __getattr__(self, name):
+        return getattr(os, name)
+
+    @staticmethod
+    def replace(src, dst):
+        os.replace(src, dst)
+        if (point == "aside" and Path(dst).name.startswith(".best.old-")) or (
+                point == "swapped" and into_best_tmp(src) and Path(dst).name == "best"):
+            die()
+
+
+class Shutil:  # files.py's shutil, whose rmtree of the old best/ dies after removing one file
+    def __getattr__(self, name):
+        return getattr(shutil, name)
+
+    @staticmethod
+    def rmtree(path, **kw):
+        if point == "removing" and Path(path).name.startswith(".best.old-"):
+            next(p for p in Path(path).rglob("*") if p.is_file()).unlink()
+            die()
+        shutil.rmtree(path, **kw)
+
+
+training.save_model, training.write_manifest = save_model, write_manifest
+files.os, files.shutil = Os(), Shutil()
+from sb3_aen.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _best_is_whole(best: Path) -> int:
+    """best/ is a whole run folder: complete manifest, config, and a model of the step count it names."""
+    info = read_run(best)
+    assert info.status == "complete" and (best / "config.json").is_file()
+    # a model that loads (saved one env step past the evaluation it won: callbacks.PeriodicEvalCallback._on_step)
+    assert TD3.load(best / "model.zip", device="cpu").num_timesteps in (info.num_timesteps, info.num_timesteps + 1)
+    return info.num_timesteps
+
+
+@pytest.mark.parametrize("point", ["model", "manifest", "aside", "swapped", "removing"])
+def test_a_sigkill_at_each_step_of_the_best_save_leaves_a_whole_best_and_a_run_that_resumes(tmp_path, point):
+    import subprocess
+    import sys
+
+    run, model = interrupted_single_run(tmp_path)
+    save_model(model, "single", run, replay_buffer=True)  # checkpoint A at 40 of 60 steps
+    previous = _best_is_whole(run / "best")
+    # earlier evaluations rated low, so the resume's first evaluation (at 60 steps) is a new best and is saved
+    evaluations = json.loads((run / "evaluations.json").read_text())
+    for row in evaluations["evaluations"]:
+        row.update({"return": -1e9, "success": 0.0})
+    (run / "evaluations.json").write_text(json.dumps(evaluations))
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")]))}
+    killed = subprocess.run([sys.executable, "-c", _KILL_INSIDE_BEST_SAVE, point, "train", "--resume", str(run),
+                             "--no-progress-bar"], capture_output=True, text=True, env=env, timeout=300)
+    assert killed.returncode == -9, killed.stderr  # it died inside the save, at that point
+    if (run / "best").exists():  # between the two renames there is none until the resume restores it
+        assert _best_is_whole(run / "best") in (previous, 60)
+    else:
+        assert point == "aside"
+    notes = ckpt.repair_checkpoint(run, "single")
+    assert not list(run.glob(".best.*")), notes  # nothing of the cut save left beside it
+    kept = _best_is_whole(run / "best")
+    assert kept == {"model": previous, "manifest": previous}.get(point, 60), (point, kept, notes)
+    resume_run(run)  # the run resumes from checkpoint A to its total
+    info = read_run(run)
+    assert info.status == "complete" and info.num_timesteps == 60
+    assert _best_is_whole(run / "best") in (previous, 60) and not list(run.glob(".best.*"))
