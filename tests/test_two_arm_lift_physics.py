@@ -155,15 +155,30 @@ def test_start_bank_is_cached_on_disk(tmp_path, monkeypatch):
     nan_bank = {**arrays, "qpos": arrays["qpos"].copy()}
     nan_bank["qpos"][7, 0] = np.nan
     foreign = {**arrays, "key": np.array(env.start_bank.key.replace("|0.5|", "|1.0|"))}  # another init_noise's
+    # issue 40: fields of the wrong width (broadcast over the state by SimState.restore: one velocity for every
+    # joint), too few rows (an IndexError mid-load), or complex (a NaN dropped with the imaginary part) loaded
+    narrow = {**arrays, "qvel": arrays["qvel"][:, :1].copy()}
+    short = {**arrays, "time": arrays["time"][:10].copy()}
+    complex_nan = {**arrays, "qpos": arrays["qpos"].astype(complex)}
+    complex_nan["qpos"][3, 0] += complex(0, np.nan)
+    nan_velocity = {**arrays, "qacc_warmstart": arrays["qacc_warmstart"].copy()}
+    nan_velocity["qacc_warmstart"][0, 0] = np.inf
     for what, write in (("truncated", lambda: path.write_bytes(good[: len(good) // 2])),
                         ("bit-flipped", lambda: path.write_bytes(good[:300] + bytes([good[300] ^ 0xFF]) + good[301:])),
-                        ("NaN", lambda: np.savez(path, **nan_bank)), ("foreign", lambda: np.savez(path, **foreign))):
+                        ("NaN", lambda: np.savez(path, **nan_bank)), ("foreign", lambda: np.savez(path, **foreign)),
+                        ("narrow qvel", lambda: np.savez(path, **narrow)), ("short", lambda: np.savez(path, **short)),
+                        ("complex NaN", lambda: np.savez(path, **complex_nan)),
+                        ("inf warm start", lambda: np.savez(path, **nan_velocity))):
         write()
         assert env.start_bank._load(env.backend) is None, what
-    path.write_bytes(good[: len(good) // 2])
-    rebuilt = StartBank(env.backend, 0.5, env.start_bank.key.split("|", 3)[3])  # no exception: rebuilt and re-cached
-    np.testing.assert_array_equal(rebuilt[3].qpos, env.start_bank[3].qpos)
-    assert env.start_bank._load(env.backend) is not None
+    key = env.start_bank.key.split("|", 3)[3]
+    for damage in (lambda: path.write_bytes(good[: len(good) // 2]), lambda: np.savez(path, **narrow)):
+        damage()
+        rebuilt = StartBank(env.backend, 0.5, key)  # no exception: rebuilt and re-cached
+        for k in (3, 200):
+            np.testing.assert_array_equal(rebuilt[k].qpos, env.start_bank[k].qpos)
+            np.testing.assert_array_equal(rebuilt[k].qvel, env.start_bank[k].qvel)
+        assert env.start_bank._load(env.backend) is not None
 
 
 def test_a_hopeless_init_noise_is_refused_after_a_few_draws():

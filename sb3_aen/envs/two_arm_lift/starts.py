@@ -92,7 +92,8 @@ class StartBank:
 
     def _load(self, backend) -> list[SimState] | None:
         """The cached bank, or None (rebuilt) unless the file is whole, of this configuration and finite: a truncated
-        or bit-flipped file, another configuration's bank copied under this name, or NaN states are never used."""
+        or bit-flipped file, another configuration's bank copied under this name, arrays of another shape or type, or NaN
+        states are never used."""
         try:
             with np.load(self.path, allow_pickle=False) as f:
                 arrays = {k: f[k] for k in (*self._FIELDS, "time", "key")}
@@ -100,14 +101,22 @@ class StartBank:
             return None
         if str(arrays["key"]) != self.key:
             return None
-        if arrays["qpos"].shape != (BANK_SIZE, backend.model.nq) or arrays["act"].shape[1] != backend.model.na:
-            return None
-        if not all(np.all(np.isfinite(a)) for a in arrays.values() if a.dtype.kind == "f"):
+        if not self._fits(arrays, backend.model):
             return None
         return [
             SimState(**{k: arrays[k][i].copy() for k in self._FIELDS}, time=float(arrays["time"][i]))
             for i in range(BANK_SIZE)
         ]
+
+    @staticmethod
+    def _fits(arrays: dict[str, np.ndarray], model: mujoco.MjModel) -> bool:
+        """Every field is a finite float array of exactly one row per start and the model's width: a narrower
+        array would be broadcast over the state by ``SimState.restore`` (one velocity for every joint), a shorter
+        one would fail mid-load, and a complex or text one would be cast (dropping a NaN with the imaginary part)."""
+        widths = {"qpos": model.nq, "qvel": model.nv, "act": model.na, "ctrl": model.nu, "qacc_warmstart": model.nv}
+        shapes = {**{k: (BANK_SIZE, n) for k, n in widths.items()}, "time": (BANK_SIZE,)}
+        return all(arrays[k].shape == shape and arrays[k].dtype == np.float64 and bool(np.all(np.isfinite(arrays[k])))
+                   for k, shape in shapes.items())
 
     def _save(self, states: list[SimState]) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
