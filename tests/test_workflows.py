@@ -377,9 +377,22 @@ class _SignalAt(BaseCallback):
         return True
 
 
-@pytest.mark.parametrize("algo,signum", [("td3", signal.SIGTERM), ("aen_td3", signal.SIGINT)])
-def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
-    """A real SIGTERM / Ctrl-C stops either kind of learner at a step boundary with a resumable checkpoint."""
+def _buffer_sizes(learner) -> dict:
+    return {agent: model.replay_buffer.size() for agent, model in learner.models.items()}
+
+
+# issue 40: AEN-CrossQ (sb3-contrib's CrossQ per arm) too, Ctrl-C on the MuJoCo lift, and every kind keeps its
+# buffers through the resume
+LIFT = dict(env="two_arm_lift", env_kwargs={"horizon": 10}, model_kwargs=COOP["model_kwargs"])
+
+
+@pytest.mark.parametrize("algo,signum,where", [("td3", signal.SIGTERM, COOP), ("aen_td3", signal.SIGINT, COOP),
+                                               ("aen_crossq", signal.SIGINT, LIFT), ("aen_crossq", signal.SIGTERM, COOP)])
+def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum, where):
+    """A real SIGTERM / Ctrl-C stops either kind of learner at a step boundary with a resumable checkpoint, whose
+    replay buffers the resume loads whole and trains on to the requested total."""
+    if algo == "aen_crossq":
+        pytest.importorskip("sb3_contrib")
     from sb3_aen.common.interrupts import TrainingInterrupted
     from sb3_aen.workflows import training
     from sb3_aen.workflows.training import TrainingStopped, resume_run
@@ -392,7 +405,7 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
 
     monkeypatch.setattr(training, "_callbacks", with_signal)
     with pytest.raises(TrainingStopped) as stopped:
-        train_run(algo, 0, 80, tmp_path / "r", eval_freq=0, **COOP)
+        train_run(algo, 0, 80, tmp_path / "r", eval_freq=0, **where)
     assert isinstance(stopped.value, TrainingInterrupted) and stopped.value.signum == signum
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
     run = read_run(tmp_path / "r")
@@ -403,10 +416,25 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum):
         model = TD3.load(run.model_path, device="cpu")
         model.load_replay_buffer(run.path / "replay_buffer.pkl")
         assert model.num_timesteps == 40 and model.replay_buffer.size() == 40
+    else:
+        from sb3_aen.multiagent.checkpoint import load_team
+
+        manifest, _env, models = load_team(run.path / "team", load_replay_buffers=True)
+        assert manifest["num_timesteps"] == 40 and {m.replay_buffer.size() for m in models.values()} == {40}
     monkeypatch.setattr(training, "_callbacks", real)
+    loaded, real_load = [], training._load_learner
+
+    def recording(*args, **kwargs):
+        loaded.append(real_load(*args, **kwargs))
+        sizes_at_load.update(_buffer_sizes(loaded[-1]))
+        return loaded[-1]
+
+    sizes_at_load: dict = {}
+    monkeypatch.setattr(training, "_load_learner", recording)
     resume_run(tmp_path / "r", eval_freq=0)
     run = read_run(tmp_path / "r")
     assert run.status == "complete" and run.num_timesteps == 80
+    assert set(sizes_at_load.values()) == {40} and set(_buffer_sizes(loaded[0]).values()) == {80}, sizes_at_load
     assert not (tmp_path / "r" / "replay_buffer.pkl").exists()
     with pytest.raises(RunError, match="complete"):
         resume_run(tmp_path / "r")
