@@ -238,3 +238,26 @@ def test_a_sigkill_at_each_step_of_the_best_save_leaves_a_whole_best_and_a_run_t
     info = read_run(run)
     assert info.status == "complete" and info.num_timesteps == 60
     assert _best_is_whole(run / "best") in (previous, 60) and not list(run.glob(".best.*"))
+
+
+def test_a_best_saved_after_the_checkpoint_still_ranks_on_resume(tmp_path):
+    """A kill after a best/ save past the checkpoint: best/ (at 50 steps) is ahead of the evaluations the resume
+    keeps (trimmed to the checkpoint's 40). The resume used to rank only against those, and replaced best/ by the
+    first model better than them, though worse than best/'s; best/ and the run's best_evaluation then disagreed."""
+    run, model = interrupted_single_run(tmp_path)
+    save_model(model, "single", run, replay_buffer=True)  # checkpoint A at 40 of 60 steps
+    evaluations = json.loads((run / "evaluations.json").read_text())
+    for row in evaluations["evaluations"]:  # what the resume keeps: evaluations any new one beats
+        row.update({"return": -1e9, "success": 0.0})
+    ahead = {**evaluations["evaluations"][-1], "timesteps": 50, "return": 1e9}  # best/'s, trimmed on resume
+    evaluations["evaluations"].append(ahead)
+    (run / "evaluations.json").write_text(json.dumps(evaluations))
+    best = json.loads((run / "best" / "run.json").read_text())
+    best.update(num_timesteps=50, final_evaluation=ahead)
+    (run / "best" / "run.json").write_text(json.dumps(best))
+    resume_run(run)  # evaluations.json trimmed to 40 steps first (checkpoints.truncate_logs)
+    info = read_run(run)
+    assert info.status == "complete" and info.num_timesteps == 60
+    assert read_run(run / "best").num_timesteps == 50  # not replaced by the resume's worse evaluation at 60
+    assert info.manifest["best_evaluation"]["timesteps"] == 50
+    assert json.loads((run / "evaluations.json").read_text())["best_timesteps"] == 50

@@ -776,6 +776,18 @@ def check_resume_changes(run: RunInfo, fixed: Mapping[str, Any] | None,
         )
 
 
+def _best_on_disk(run_dir: Path) -> dict[str, Any] | None:
+    """The evaluation ``best/`` holds, for a resumed run to rank against. A kill after a best/ save past the
+    checkpoint leaves best/ ahead of the evaluations the resume keeps (trimmed to the checkpoint): ranked only
+    against those, the resume would replace it by any model better than them, even one worse than best/'s."""
+    try:
+        best = read_run(run_dir / BEST_DIR)
+    except (RunError, OSError, ValueError):
+        return None
+    row = best.manifest.get("final_evaluation")
+    return dict(row) if best.status == "complete" and isinstance(row, Mapping) and "timesteps" in row else None
+
+
 def _apply_resume_timesteps(run: RunInfo, learner: Learner, timesteps: int | None) -> int:
     """The run's total steps: its own, or ``timesteps`` where given (more than the steps it has; recorded)."""
     own = int(run.manifest["timesteps"])
@@ -839,6 +851,7 @@ def _resume_run(run_dir: str | os.PathLike, progress_bar: bool, eval_freq: int |
     callbacks, evaluator = _callbacks(run.path, learner.kind, eval_env, eval_freq, eval_episodes,
                                       snapshot_freq=int(run.manifest.get("snapshot_freq", 0)),
                                       starts_env=starts_env, eval_starts=eval_starts)
+    evaluator.best = _best_on_disk(run.path)
     _run_stages(learner, run.path, manifest, [_Stage(remaining, callbacks)], eval_env, progress_bar)
     learner.save(run.path)
     for done in (REPLAY_BUFFER, CHECKPOINT_JSON):  # complete: no longer a resumable checkpoint
