@@ -17,10 +17,11 @@ use disjoint starts (the evaluation's bank is drawn from another seed) and diffe
 
 The cost: each rule's share of a run's wall time, from the episode times measured here and the training rate of
 a short team training on the study's settings measured in the same process (``--train-steps``), for the study's
-evaluation schedule (``--eval-freq``, default 2000).
+evaluation schedules (``--eval-freq``, default 2000, the issue-25 study's, and 5000, the CLI's default).
 
     python benchmarks/eval_starts_choice.py --out docs/results/eval_starts      # all seeds, K up to 10
 
+The cost is timed side by side: ``--train-steps`` of training, then one snapshot's evaluation, in the same process.
 Per-checkpoint results are cached in ``<out>/eval_starts_cells.json`` (a rerun evaluates only what is missing).
 Writes ``<out>/eval_starts.md`` and ``.json``.
 """
@@ -122,10 +123,38 @@ def measure_train_rate(steps: int, seed: int = 0) -> float:
         return steps / (time.perf_counter() - t0)
 
 
+def calibration(cells: dict[str, dict[int, dict[str, Any]]], k: int) -> dict[int, dict[str, int]]:
+    """What the evaluation tells a user: per count of the first ``k`` starts held, how many snapshots the judge
+    says hold the lift."""
+    table: dict[int, dict[str, int]] = {}
+    for by_steps in cells.values():
+        for cell in by_steps.values():
+            if cell["holds"] is None:
+                continue
+            row = table.setdefault(sum(cell["starts_lifted_each"][:k]), {"snapshots": 0, "hold": 0})
+            row["snapshots"] += 1
+            row["hold"] += bool(cell["holds"])
+    return dict(sorted(table.items()))
+
+
+def nominal_calibration(cells: dict[str, dict[int, dict[str, Any]]]) -> dict[bool, dict[str, int]]:
+    """As :func:`calibration`, by the nominal start's success (what the evaluation said before issue 36)."""
+    table = {True: {"snapshots": 0, "hold": 0}, False: {"snapshots": 0, "hold": 0}}
+    for by_steps in cells.values():
+        for cell in by_steps.values():
+            if cell["holds"] is not None:
+                row = table[bool(cell["success"] >= 0.5)]
+                row["snapshots"] += 1
+                row["hold"] += bool(cell["holds"])
+    return {lifts: row for lifts, row in table.items() if row["snapshots"]}
+
+
 def report(cells: dict[str, dict[int, dict[str, Any]]], rules: list[int], budgets: list[int], train_rate: float | None,
-           eval_freq: int, command: str) -> tuple[str, dict[str, Any]]:
+           eval_freqs: list[int], command: str, episode_s: float | None = None) -> tuple[str, dict[str, Any]]:
+    """The tables; the cost from ``episode_s`` (timed beside ``train_rate``), else the cached episodes' mean."""
     times = [t for by_steps in cells.values() for c in by_steps.values() for t in c["episode_s"]]
-    episode_s = sum(times) / len(times)
+    if episode_s is None:
+        episode_s = sum(times) / len(times)
     table = []
     for k in rules:
         row: dict[str, Any] = {"rule": "nominal" if k == 0 else f"starts {k}", "k": k, "holding": {}}
@@ -136,7 +165,7 @@ def report(cells: dict[str, dict[int, dict[str, Any]]], rules: list[int], budget
                                       "judged": sum(v is not None for v in verdicts), "seeds": len(chosen)}
         per_eval_s = (1 + k) * episode_s
         if train_rate:
-            row["eval_share"] = per_eval_s / (eval_freq / train_rate + per_eval_s)
+            row["eval_share"] = {f: per_eval_s / (f / train_rate + per_eval_s) for f in eval_freqs}
         row["eval_s"] = per_eval_s
         table.append(row)
     snapshots = {budget: sum(c[budget]["holds"] is True for c in cells.values() if budget in c) for budget in budgets}
@@ -155,24 +184,40 @@ def report(cells: dict[str, dict[int, dict[str, Any]]], rules: list[int], budget
         f"judged by the study's record (reference physics, nominal start + starts 0-19 of the training bank, holds at "
         f">= {HOLD_STARTS}/20). Cells: seeds whose `best/` holds.",
         "",
-        "| rule | " + " | ".join(f"{b // 1000}k" for b in budgets) + " | one evaluation (s) | share of a run's wall time |",
-        "|---|" + "---|" * (len(budgets) + 2),
-        "| (the snapshot itself) | " + " | ".join(f"{snapshots[b]} of {len(cells)}" for b in budgets) + " | | |",
+        "| rule | " + " | ".join(f"{b // 1000}k" for b in budgets) + " | one evaluation (s) | "
+        + " | ".join(f"share of a run's wall time at `--eval-freq {f}`" for f in eval_freqs) + " |",
+        "|---|" + "---|" * (len(budgets) + 1 + len(eval_freqs)),
+        "| (the snapshot itself) | " + " | ".join(f"{snapshots[b]} of {len(cells)}" for b in budgets)
+        + " |" + " |" * (1 + len(eval_freqs)),
     ]
     for row in table:
-        share = f"{100 * row['eval_share']:.1f} %" if "eval_share" in row else "-"
+        share = " | ".join(f"{100 * row['eval_share'][f]:.1f} %" if "eval_share" in row else "-" for f in eval_freqs)
         lines.append(f"| {row['rule']} | " + " | ".join(f"{row['holding'][b]['holds']} of {row['holding'][b]['seeds']}"
                                                       for b in budgets) + f" | {row['eval_s']:.1f} | {share} |")
     lines += [
         "",
-        f"Mean episode {episode_s:.2f} s over {len(times)} episodes; "
+        f"Episode {episode_s:.2f} s; "
         + (f"training {train_rate:.1f} env steps/s (measured in the same process, one team, study settings); "
            if train_rate else "")
-        + f"share = one evaluation / ({eval_freq} steps of training + one evaluation), the study's schedule "
-          f"(`--eval-freq {eval_freq}`).",
+        + "share = one evaluation / (eval-freq steps of training + one evaluation).",
     ]
-    data = {"rules": table, "snapshot_holds": snapshots, "episode_s": episode_s, "train_rate": train_rate,
-            "eval_freq": eval_freq, "budgets": budgets}
+    k_max = max(rules)
+    calib = calibration(cells, k_max)
+    lines += [
+        "",
+        f"What one evaluation tells: snapshots by what the old evaluation said (the nominal start) and by the number "
+        f"of the {k_max} evaluation starts they held, and how many of them the judge says hold the lift:",
+        "",
+        "| evaluation | snapshots | judged holding |",
+        "|---|---|---|",
+        *(f"| nominal {'lifts' if lifts else 'fails'} | {row['snapshots']} | {row['hold']} "
+          f"({100 * row['hold'] / row['snapshots']:.0f} %) |" for lifts, row in nominal_calibration(cells).items()),
+        *(f"| {held}/{k_max} starts held | {row['snapshots']} | {row['hold']} "
+          f"({100 * row['hold'] / row['snapshots']:.0f} %) |" for held, row in sorted(calib.items(), reverse=True)),
+    ]
+    data = {"calibration": {str(k): v for k, v in calib.items()}, "rules": table,
+            "snapshot_holds": snapshots, "episode_s": episode_s, "train_rate": train_rate,
+            "eval_freqs": eval_freqs, "budgets": budgets}
     return "\n".join(lines) + "\n", data
 
 
@@ -183,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", default="0-9")
     p.add_argument("--k", type=int, default=10, help="starts evaluated per snapshot (rules use the first K of them)")
     p.add_argument("--rules", type=int, nargs="+", default=[0, 3, 5, 10], help="K of each rule (0: the old rule)")
-    p.add_argument("--eval-freq", type=int, default=2000)
+    p.add_argument("--eval-freq", type=int, nargs="+", default=[2000, 5000])
     p.add_argument("--train-steps", type=int, default=600, help="steps of the training-rate measurement (0: skip)")
     p.add_argument("--out", default="docs/results/eval_starts")
     args = p.parse_args(argv)
@@ -209,9 +254,14 @@ def main(argv: list[str] | None = None) -> None:
                 atomic_write(cache, json.dumps(stored, indent=1))
         cells[str(seed)] = dict(sorted(by_steps.items()))
     budgets = sorted({s for c in cells.values() for s in c})
-    rate = measure_train_rate(args.train_steps) if args.train_steps else None
+    rate = episode = None
+    if args.train_steps:  # side by side: the training rate, then one snapshot's evaluation timed right after it
+        rate = measure_train_rate(args.train_steps)
+        seed, steps = next((s, max(c)) for s, c in cells.items() if c)
+        timed = evaluate_cell(snapshots_of(Path(args.teams) / args.name.format(seed=seed))[steps], max(args.rules))
+        episode = sum(timed["episode_s"]) / len(timed["episode_s"])
     command = "python benchmarks/eval_starts_choice.py " + shlex.join(argv if argv is not None else sys.argv[1:])
-    text, data = report(cells, args.rules, budgets, rate, args.eval_freq, command.strip())
+    text, data = report(cells, args.rules, budgets, rate, args.eval_freq, command.strip(), episode_s=episode)
     atomic_write(out / "eval_starts.md", text)
     atomic_write(out / "eval_starts.json", json.dumps(data, indent=1))
     print(text)

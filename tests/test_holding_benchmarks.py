@@ -72,12 +72,12 @@ def test_eval_starts_choice_picks_best_so_far_by_each_rule():
     assert [bench.best_so_far(cells, b, 0) for b in (10000, 20000, 30000)] == [10000, 10000, 30000]
     assert [bench.best_so_far(cells, b, 3) for b in (10000, 20000, 30000)] == [10000, 20000, 20000]
     assert bench.best_so_far(cells, 30000, 1) == 10000  # one start: 10k and 20k tie, the earlier is kept
-    text, data = bench.report({"0": cells}, [0, 3], [10000, 20000, 30000], train_rate=20.0, eval_freq=2000,
+    text, data = bench.report({"0": cells}, [0, 3], [10000, 20000, 30000], train_rate=20.0, eval_freqs=[2000],
                               command="python benchmarks/eval_starts_choice.py")
     by_rule = {r["rule"]: r for r in data["rules"]}
     assert [by_rule["nominal"]["holding"][b]["holds"] for b in (10000, 20000, 30000)] == [0, 0, 0]
     assert [by_rule["starts 3"]["holding"][b]["holds"] for b in (10000, 20000, 30000)] == [0, 1, 1]
-    assert by_rule["starts 3"]["eval_share"] > by_rule["nominal"]["eval_share"] > 0
+    assert by_rule["starts 3"]["eval_share"][2000] > by_rule["nominal"]["eval_share"][2000] > 0
     assert "| starts 3 | 0 of 1 | 1 of 1 | 1 of 1 |" in text
 
 
