@@ -33,6 +33,7 @@ demo: install
 	$(BIN)/sb3-aen demo --out demo_out
 
 test: install
+	$(BIN)/ruff check sb3_aen tests benchmarks examples
 	# loadgroup: tests marked xdist_group (the Ray head of tests/test_cluster.py) run in one worker and share it
 	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadgroup
 
@@ -43,7 +44,7 @@ bench: install
 	$(BIN)/python benchmarks/bench_update.py
 
 lint: install
-	$(BIN)/pip install -q ruff && $(BIN)/ruff check sb3_aen tests benchmarks examples
+	$(BIN)/ruff check sb3_aen tests benchmarks examples
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache .numba_cache
