@@ -29,6 +29,7 @@ from typing import Any
 from sb3_aen.workflows.checkpoints import repair_checkpoint
 from sb3_aen.workflows.config import MAX_SEEDS, ConfigError, check_algo, check_backend, check_env, check_seed
 from sb3_aen.workflows.io import atomic_write_json, check_not_root_or_source, read_json
+from sb3_aen.workflows.holding_eval import resolve_eval_starts
 from sb3_aen.workflows.locks import LOCK_NAME, holder, run_lock
 from sb3_aen.workflows.runs import (
     CONFIG_JSON,
@@ -350,8 +351,6 @@ def run_seeds(
     from sb3_aen.workflows.training import resolve_run_config  # heavy: torch/SB3; importing seeds stays light
 
     cfg = resolve_run_config(algo, env, hyperparams, overrides, env_kwargs)
-    from sb3_aen.workflows.holding_eval import resolve_eval_starts
-
     eval_starts = resolve_eval_starts(eval_starts, env, backend)
     _check_owned(out_root, algo, seeds)
     plan: dict[int, str] = {}
