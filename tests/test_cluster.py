@@ -165,17 +165,22 @@ def test_a_stopped_seed_resumes_on_ray_as_it_does_locally_and_a_failing_one_leav
     local = run_seeds("td3", "1", tmp_path / "local", resume=True, **kwargs)
     assert local["complete"] == 1
     stamp = (root / "td3_seed0" / "run.json").stat().st_mtime_ns
-    (root / "td3_seed2").write_text("not a run folder")  # broken: restarted, and its training fails
+    # seed 2: an interrupted run of sb3-aen's (seed 1's checkpoint) whose config was edited to a learning rate the
+    # resume refuses: it fails on its worker. (A foreign file in its place is refused up front since issue 40.)
+    shutil.copytree(root / "td3_seed1", root / "td3_seed2")
+    config = json.loads((root / "td3_seed2" / "config.json").read_text())
+    config["hyperparams"]["learning_rate"] = -1.0
+    (root / "td3_seed2" / "config.json").write_text(json.dumps(config))
     monkeypatch.setattr(cluster, "PROGRESS_EVERY_S", 0.2)
     again = run_seeds("td3", "0-2", root, resume=True, ray=ray_head, **kwargs)
     rows = {r["seed"]: r for r in again["runs"]}
-    assert [rows[s]["status"] for s in (0, 1, 2)] == ["complete", "complete", "broken"]
+    assert [rows[s]["status"] for s in (0, 1)] == ["complete", "complete"] and rows[2]["status"] != "complete"
     assert (root / "td3_seed0" / "run.json").stat().st_mtime_ns == stamp  # a finished seed is never rerun
     assert read_run(root / "td3_seed1").manifest["resumed_from"] == summary["runs"][1]["num_timesteps"]
     assert_same_seed(tmp_path / "local" / "td3_seed1", root / "td3_seed1")
     # the failure: its seed, error and traceback on the driver and in the summary; the progress of the others
     captured = capsys.readouterr()
-    assert "is not a folder" in rows[2]["error"] and "seed 2: failed: RunError:" in captured.err
+    assert "learning_rate" in rows[2]["error"] and "seed 2: failed: ConfigError:" in captured.err
     assert "Traceback (most recent call last)" in captured.err
     assert "ray: td3: seed 1 " in captured.out
     assert json.loads((root / "seeds_td3.json").read_text())["runs"][2]["error"] == rows[2]["error"]

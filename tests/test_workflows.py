@@ -383,11 +383,12 @@ def _buffer_sizes(learner) -> dict:
 
 # issue 40: AEN-CrossQ (sb3-contrib's CrossQ per arm) too, Ctrl-C on the MuJoCo lift, and every kind keeps its
 # buffers through the resume
-LIFT = dict(env="two_arm_lift", env_kwargs={"horizon": 10}, model_kwargs=COOP["model_kwargs"])
+LIFT_WITH_COOP_MODEL = dict(env="two_arm_lift", env_kwargs={"horizon": 10}, model_kwargs=COOP["model_kwargs"])
 
 
 @pytest.mark.parametrize("algo,signum,where", [("td3", signal.SIGTERM, COOP), ("aen_td3", signal.SIGINT, COOP),
-                                               ("aen_crossq", signal.SIGINT, LIFT), ("aen_crossq", signal.SIGTERM, COOP)])
+                                               ("aen_crossq", signal.SIGINT, LIFT_WITH_COOP_MODEL),
+                                               ("aen_crossq", signal.SIGTERM, COOP)])
 def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum, where):
     """A real SIGTERM / Ctrl-C stops either kind of learner at a step boundary with a resumable checkpoint, whose
     replay buffers the resume loads whole and trains on to the requested total."""
