@@ -214,14 +214,15 @@ def _evaluate(args: argparse.Namespace) -> int:
                 out="" if args.json else None,
                 physics=args.physics,
                 starts=args.starts,
+                first_start=args.first_start,
             )
             if not args.json:
                 run = read_run(p)
                 name = evaluation_filename(run, args.backend or run.backend, args.delta, overrides,
-                                           physics=args.physics, starts=args.starts)
+                                           physics=args.physics, starts=args.starts, first_start=args.first_start)
                 written.append(str(p / name))
         else:  # a bare checkpoint: the env comes from the hyperparameter file's env_kwargs
-            if args.starts or args.physics:
+            if args.starts or args.physics or args.first_start:
                 raise ConfigError(f"{p}: --starts and --physics need a run folder (sb3-aen train / share output)")
             kwargs = {**load_hyperparams("td3" if p.suffix == ".zip" else "aen_td3", args.env).env_kwargs, **overrides}
             if args.delta is not None:
@@ -327,8 +328,9 @@ def _eval_starts_option(p: argparse.ArgumentParser) -> None:
         type=_nonnegative_int,
         default=None,
         metavar="K",
-        help="each evaluation also runs the last K perturbed starts of the bank, and best/ is the evaluation that "
-             "held the most (default: 5 for the two-arm lift on the mujoco backend, else 0; --resume: the run's own)",
+        help="each evaluation also runs K perturbed starts of a bank of their own (never a training start), and best/ "
+             "is the evaluation that held the most (default: 5 for the two-arm lift on the mujoco backend, else 0; "
+             "--resume: the run's own)",
     )
 
 
@@ -498,7 +500,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", choices=("reference", "fast"), default=None,
                    help="judge on this physics (default: the run's; 'reference' on --backend robosuite)")
     p.add_argument("--starts", type=_nonnegative_int, default=0, metavar="N",
-                   help="also judge on the perturbed starts 0..N-1 (init_noise=1.0, the same for every run)")
+                   help="also judge on N perturbed starts, F..F+N-1 (init_noise=1.0, the same for every run)")
+    p.add_argument("--first-start", type=_nonnegative_int, default=0, metavar="F",
+                   help="the first of the --starts (default 0; 20: issue 36's fresh judge, whose starts 20-69 no "
+                        "choice was tuned on)")
     p.add_argument("--env", choices=envs, default="two_arm_lift", help="env of a bare zip/team folder (default two_arm_lift)")
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[], help="env kwargs, e.g. horizon=100")
     p.add_argument("--json", metavar="FILE", help="write the results here instead of RUN/evaluation.json")

@@ -175,3 +175,28 @@ def test_a_run_trained_on_perturbed_starts_is_evaluated_from_the_nominal_start(t
     logged = read_run(run_dir).manifest["final_evaluation"]
     judged = evaluate_run(run_dir, out="")  # the run's physics, nominal start, noise-free
     assert logged["final_height"] == judged["final_height"] and logged["return"] == judged["return"]
+
+
+def test_evaluate_judges_the_starts_from_first_start_and_names_its_file(tmp_path, monkeypatch):
+    """`evaluate --starts N --first-start F`: the fresh judge's starts (20-69) from the CLI, in a file of their own."""
+    from sb3_aen.workflows import evaluation
+    from sb3_aen.workflows.evaluation import evaluate_run
+
+    run_dir = train_run("td3", 0, 20, tmp_path / "r", eval_freq=0, eval_starts=0, **LIFT)
+    asked, real = [], evaluation.evaluate_policy
+
+    def recording(*args, **kwargs):  # the real evaluation, noting which starts it was asked for
+        asked.append(None if kwargs.get("seeds") is None else list(kwargs["seeds"]))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "evaluate_policy", recording)
+    assert main(["evaluate", str(run_dir), "--starts", "2", "--first-start", "20"]) == 0
+    assert asked == [None, [20, 21]]  # the nominal start, then starts 20 and 21
+    written = json.loads((run_dir / "evaluation_mujoco_starts20-21.json").read_text())
+    assert written["starts"]["episodes"] == 2
+    assert not (run_dir / "evaluation_mujoco_starts2.json").exists()
+    for bad, match in [(dict(starts=0, first_start=20), "needs --starts"),
+                       (dict(starts=10, first_start=250), "the last one judged would be 259"),
+                       (dict(starts=2, first_start=-1), "--first-start must be")]:
+        with pytest.raises(ConfigError, match=match):
+            evaluate_run(run_dir, out="", **bad)

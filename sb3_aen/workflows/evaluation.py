@@ -191,6 +191,24 @@ def check_physics(physics: str) -> str:
     return physics
 
 
+def _check_starts(run: RunInfo, starts: int, first_start: int) -> None:
+    """``evaluate --starts N --first-start F``: refused up front unless the lift's bank holds starts F..F+N-1 once."""
+    if int(starts) != starts or starts < 0:
+        raise ConfigError(f"--starts must be an integer >= 0, got {starts!r}")
+    if starts and run.env != "two_arm_lift":
+        raise ConfigError(f"--starts needs the two_arm_lift env (the {run.env} env draws its own starts)")
+    from sb3_aen.envs.two_arm_lift.starts import BANK_SIZE  # the env package: only for the lift's starts
+    if int(first_start) != first_start or first_start < 0:
+        raise ConfigError(f"--first-start must be an integer >= 0, got {first_start!r}")
+    if first_start and not starts:
+        raise ConfigError("--first-start needs --starts N (the number of perturbed starts to judge)")
+    if first_start + starts > BANK_SIZE:  # start s is bank entry s % BANK_SIZE: more would judge some starts twice
+        if not first_start:
+            raise ConfigError(f"--starts {starts}: the bank holds {BANK_SIZE} perturbed starts; give at most {BANK_SIZE}")
+        raise ConfigError(f"--starts {starts} from --first-start {first_start}: the bank holds {BANK_SIZE} perturbed "
+                          f"starts (0-{BANK_SIZE - 1}); the last one judged would be {first_start + starts - 1}")
+
+
 def evaluate_run(
     run_dir: str | os.PathLike,
     episodes: int = 1,
@@ -201,6 +219,7 @@ def evaluate_run(
     out: str | os.PathLike | None = None,
     physics: str | None = None,
     starts: int = 0,
+    first_start: int = 0,
 ) -> dict[str, Any]:
     """Noise-free evaluation of a run folder's checkpoint; writes ``evaluation.json`` (or ``out``).
 
@@ -214,8 +233,9 @@ def evaluate_run(
         evaluated on another backend, physics, delta, env kwargs or with starts; ``""`` writes nothing).
     :param physics: judge on this physics (``"reference"`` / ``"fast"``); default the run's (``"reference"`` on
         the robosuite backend).
-    :param starts: also run one episode from each of the perturbed starts ``0 .. starts-1``
+    :param starts: also run one episode from each of the perturbed starts ``first_start .. first_start+starts-1``
         (``init_noise=``:data:`JUDGE_INIT_NOISE`, the same starts for every run), reported under ``"starts"``.
+    :param first_start: the first of them (issue 36's fresh judge: 20, as 0-19 have steered earlier choices).
     :return: the summary of the nominal start: ``success`` (rate), ``successes``, ``final_height``, ``max_height``,
         ``max_tilt``, ``safety_violations``, ..., ``episode_records`` with each episode's height trajectory; and with
         ``starts`` a ``"starts"`` entry with the same summary over the perturbed starts.
@@ -223,14 +243,7 @@ def evaluate_run(
     run = read_run(run_dir)
     if int(episodes) != episodes or episodes < 1:
         raise ConfigError(f"--episodes must be a positive integer, got {episodes!r}")
-    if int(starts) != starts or starts < 0:
-        raise ConfigError(f"--starts must be an integer >= 0, got {starts!r}")
-    if starts and run.env != "two_arm_lift":
-        raise ConfigError(f"--starts needs the two_arm_lift env (the {run.env} env draws its own starts)")
-    from sb3_aen.envs.two_arm_lift.starts import BANK_SIZE  # the env package: only for the lift's starts
-
-    if starts > BANK_SIZE:  # start s is bank entry s % BANK_SIZE: more would judge some starts twice
-        raise ConfigError(f"--starts {starts}: the bank holds {BANK_SIZE} perturbed starts; give at most {BANK_SIZE}")
+    _check_starts(run, starts, first_start)
     backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides, physics)
     env = make_eval_env(run, backend, kwargs)
     try:
@@ -245,7 +258,8 @@ def evaluate_run(
         env = make_eval_env(run, backend, start_kwargs)
         try:
             policy = load_run_policy(run, env)
-            result["starts"] = evaluate_policy(policy, env, run.kind, seeds=range(int(starts)))
+            result["starts"] = evaluate_policy(policy, env, run.kind,
+                                               seeds=range(int(first_start), int(first_start) + int(starts)))
         finally:
             env.close()
     result.update(
@@ -260,7 +274,8 @@ def evaluate_run(
         env_kwargs=kwargs,
     )
     if out != "":
-        name = evaluation_filename(run, backend, delta, env_overrides, physics=physics, starts=starts)
+        name = evaluation_filename(run, backend, delta, env_overrides, physics=physics, starts=starts,
+                                   first_start=first_start)
         atomic_write_json(Path(out) if out else run.path / name, result)
     return result
 
@@ -272,16 +287,18 @@ def evaluation_filename(
     env_overrides: Mapping[str, Any] | None = None,
     physics: str | None = None,
     starts: int = 0,
+    first_start: int = 0,
 ) -> str:
     """``evaluation.json`` for the run's own env; ``evaluation_<backend>[_<physics>][_delta<d>][_starts<n>][_custom].json``
     otherwise, so that evaluating on another backend, physics, limit or set of starts never replaces the run's own
-    evaluation."""
+    evaluation (starts from ``first_start`` > 0: ``_starts<first>-<last>``)."""
     own_physics = run.env_kwargs.get("physics", "reference")
     other_physics = physics is not None and physics != own_physics
     if backend == run.backend and delta is None and not env_overrides and not other_physics and not starts:
         return EVALUATION_JSON
     parts = [backend] + ([physics] if other_physics else []) + ([f"delta{delta:g}"] if delta is not None else [])
-    parts += ([f"starts{starts}"] if starts else []) + (["custom"] if env_overrides else [])
+    which = f"starts{first_start}-{first_start + starts - 1}" if first_start else f"starts{starts}"
+    parts += ([which] if starts else []) + (["custom"] if env_overrides else [])
     return f"evaluation_{'_'.join(parts)}.json"
 
 
