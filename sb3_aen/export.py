@@ -358,13 +358,20 @@ def _check_whole_team(name: str, model: Any, agents: list[str]) -> None:
     raise ExportError(
         f"policy '{name}' is one agent of a team{seen}, but the export holds only {agents}: export the whole team "
         "into one folder (export_team({'left': 'left.zip', 'right': 'right.zip'}, ...), or `sb3-aen export` of the "
-        "team folder), or export it with generic fields (fields=None) as a graph that cannot drive a robot")
+        "team folder), or export it with generic fields (fields='generic') as a graph that cannot drive a robot")
+
+
+FIELDS = ("auto", "two_arm_lift", "generic")
+"""The ``fields`` :func:`export_team` takes by name, the choices of ``sb3-aen export --fields`` ("generic" is
+``fields=None``)."""
 
 
 def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_dim: int,
                    model: Any = None) -> tuple[Any, Any]:
     """``(observation_fields, action_fields)`` of member ``name`` under :func:`export_team`'s ``fields``."""
-    if fields in ("two_arm_lift", "auto"):
+    if fields is None or (isinstance(fields, str) and fields == "generic"):
+        return None, None
+    if isinstance(fields, str) and fields in ("two_arm_lift", "auto"):
         try:
             out = lift_fields(None if name == "team" else name, agents, obs_dim, act_dim)
         except ExportError:
@@ -376,9 +383,24 @@ def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_
         return out
     if isinstance(fields, Mapping):
         return fields.get(name, (None, None))
-    if fields is None:
-        return None, None
-    raise ExportError(f"fields must be 'two_arm_lift', 'auto', a mapping or None, got {fields!r}")
+    raise ExportError(f"fields must be {', '.join(repr(f) for f in FIELDS)} (the choices of `sb3-aen export --fields`; "
+                      f"'generic' is None), or a mapping name -> (observation_fields, action_fields), got {fields!r}")
+
+
+def team_members(folder: str | os.PathLike) -> dict[str, Path]:
+    """``{agent: zip}`` of a team checkpoint folder (what ``Coordinator.save`` writes), in the team's agent order,
+    read from its ``manifest.json``: the agents may have any names (``a.zip``, ``b.zip``; ``left.zip``, ...)."""
+    from sb3_aen.multiagent import checkpoint as team_ckpt  # the team format's one reader
+
+    folder = Path(folder)
+    try:
+        manifest = team_ckpt.read_manifest(folder)
+        return {agent: folder / manifest["files"][agent]["model"] for agent in manifest["agents"]}
+    except FileNotFoundError as exc:
+        raise ExportError(f"{exc}; pass a team folder (Coordinator.save / sb3-aen train output) or a mapping "
+                          "{agent: zip}") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ExportError(f"{folder / team_ckpt.MANIFEST}: not a readable team manifest ({exc})") from None
 
 
 def _check_team_files(members: Mapping[str, Any]) -> None:
@@ -402,11 +424,14 @@ def _check_team_files(members: Mapping[str, Any]) -> None:
             if isinstance(src, (str, os.PathLike)) and Path(src).parent == folder:
                 owner = files.get(Path(src).name)
                 if owner is not None and owner != name:
-                    raise ExportError(f"{src} is agent {owner!r}'s model in {folder}/manifest.json, exported as {name!r}")
+                    raise ExportError(
+                        f"{src} is the model of agent {owner!r} in {folder}/manifest.json, not of {name!r}: export it "
+                        f"as {owner!r} ({{{owner!r}: {str(src)!r}}}) or export the team folder "
+                        f"(export_team({str(folder)!r}, ...), `sb3-aen export {folder}`)")
 
 
 def export_team(
-    members: Mapping[str, Any],
+    members: Mapping[str, Any] | str | os.PathLike,
     out_dir: str | Path,
     *,
     policy_rate_hz: float = 4.0,
@@ -422,14 +447,17 @@ def export_team(
 ) -> Path:
     """Export several policies (a decentralized team, or one centralized policy) into one folder.
 
-    :param members: policy name -> model or zip path, e.g. ``{"left": "left.zip", "right": "right.zip"}``;
-        the name ``"team"`` with one member is a centralized policy over all arms.
+    :param members: a team checkpoint folder (``Coordinator.save``'s, or a run's ``team/``: every agent, of any
+        name, in the team's order; :func:`team_members`), or policy name -> model or zip path, e.g.
+        ``{"left": "left.zip", "right": "right.zip"}``; the name ``"team"`` with one member is a centralized
+        policy over all arms.
     :param out_dir: destination folder (created atomically).
     :param policy_rate_hz: the control frequency the policies were trained at.
-    :param fields: ``"two_arm_lift"`` to derive robot fields for the lift task (arms = the member names,
-        or ``left``/``right`` for a centralized policy), ``"auto"`` for those where the shapes fit and
-        generic fields otherwise, name -> ``(observation_fields, action_fields)``, or ``None`` for
-        generic ``obs``/``action`` fields (exported policies then cannot drive a robot).
+    :param fields: what ``sb3-aen export --fields`` takes: ``"two_arm_lift"`` to derive robot fields for the lift
+        task (arms = the member names, or ``left``/``right`` for a centralized policy), ``"auto"`` for those where
+        the shapes fit and generic fields otherwise, ``"generic"`` (or ``None``) for generic ``obs``/``action``
+        fields (exported policies then cannot drive a robot: any env's team); or name ->
+        ``(observation_fields, action_fields)``.
     :param arms: arm name -> joint names (default UR5e joints for every arm the fields command).
     :param vec_normalize: name -> ``VecNormalize`` (or its pickle path) for policies trained with one.
     :param algo: algorithm class to load zips with (default: read from the zip).
@@ -441,6 +469,8 @@ def export_team(
         ``None``: none.
     :return: the export folder.
     """
+    if isinstance(members, (str, os.PathLike)):
+        members = team_members(members)
     if not members:
         raise ExportError("nothing to export: no members given")
     if isinstance(policy_rate_hz, bool) or not isinstance(policy_rate_hz, numbers.Real) \

@@ -275,7 +275,6 @@ def test_a_team_manifest_whose_actor_views_were_edited_is_refused(small_team_run
     manifest_file.write_text(json.dumps(manifest))
     assert cli_main(["evaluate", str(run), "--json", str(tmp_path / "ev.json")]) == 2
     assert message in one_error_line(capsys)
-    # a cooperative team exports per agent (the lift's exports take the run folder): the manifest beside the zip is read
-    assert cli_main(["export", str(run / "team" / "agent_0.zip"), "--out", str(tmp_path / "exp"),
-                     "--parity-samples", "0"]) == 2
+    # a team of any agent names exports from its run folder (issue 39), as the lift's do
+    assert cli_main(["export", str(run), "--out", str(tmp_path / "exp"), "--parity-samples", "0"]) == 2
     assert message in one_error_line(capsys) and not (tmp_path / "exp").exists()

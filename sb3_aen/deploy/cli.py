@@ -38,6 +38,7 @@ from sb3_aen.deploy.runlog import plot_runs
 from sb3_aen.deploy.safety import SafetyLimits
 
 AGENT_NAMES = ("left", "right")
+TEAM_MANIFEST_FORMAT = "sb3_aen.team"  # sb3_aen.multiagent.checkpoint.MANIFEST_FORMAT (that module imports SB3)
 
 
 class CliError(Exception):
@@ -55,11 +56,14 @@ def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "export",
         help="turn trained zip checkpoints into ONNX + manifest for the standalone controller",
-        description="Export the actor of a TD3/AEN-TD3 checkpoint (a zip), or of every agent of a team run "
-        "folder (left.zip, right.zip, ...), to ONNX plus a JSON manifest that `sb3-aen deploy` loads "
-        "without torch or SB3. The export is checked against model.predict on random observations.",
+        description="Export the actor of a TD3/AEN-TD3 checkpoint (a zip), or of every agent of a team "
+        "(a run folder, or any team folder Coordinator.save wrote, whatever its agents are called), to ONNX plus a "
+        "JSON manifest that `sb3-aen deploy` loads without torch or SB3. The export is checked against "
+        "model.predict on random observations. Python: sb3_aen.export.export_team(FOLDER, OUT, fields=...) takes "
+        "the same folder and --fields values.",
     )
-    p.add_argument("run", help="a zip checkpoint, or a run folder with one zip per agent (left.zip, right.zip) or one zip")
+    p.add_argument("run", help="a zip checkpoint, a team folder (Coordinator.save's: manifest.json and one zip per agent, "
+                   "of any names), a run folder holding one (team/), a folder with left.zip and right.zip, or one zip")
     p.add_argument("--out", required=True, help="destination folder (must not exist unless --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing export folder")
     p.add_argument("--policy-rate", type=float, default=4.0, help="rate the policy was trained at, Hz (default 4)")
@@ -95,24 +99,65 @@ def _trained_env_kwargs(run: Path) -> dict[str, Any]:
     return {}
 
 
+def _team_checkpoint_members(folder: Path) -> dict[str, Path] | None:
+    """``{agent: zip}`` of a team checkpoint folder (``manifest.json`` of the team format, as ``Coordinator.save``
+    and ``sb3-aen train`` write it: agents of any name), or None for a folder that is not one."""
+    try:
+        data = json.loads((folder / MANIFEST_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("format") != TEAM_MANIFEST_FORMAT:
+        return None  # an export's manifest.json, or a user's file
+    from sb3_aen.export import team_members  # heavy: torch (only once a team folder is found)
+
+    return team_members(folder)
+
+
+def _zip_of_a_team(run: Path, generic: bool) -> dict[str, Path] | None:
+    """``{agent: zip}`` for one agent's zip inside a team checkpoint, named as its manifest names it; refused
+    unless ``generic`` when its team has partners (one agent alone is not a controller)."""
+    team = _team_checkpoint_members(run.parent)
+    owner = next((a for a, z in (team or {}).items() if z.name == run.name), None)
+    if owner is None:
+        return None
+    if len(team) > 1 and not generic:
+        raise CliError(
+            f"{run} is agent {owner!r} of the team in {run.parent}; export the team folder instead "
+            f"(`sb3-aen export {run.parent} --out ...`, which exports {', '.join(team)} together), or pass --fields "
+            "generic for a graph of this agent alone that cannot drive a robot")
+    return {owner: run}
+
+
+def _zip_members(run: Path, generic: bool) -> dict[str, Path]:
+    """``{name: zip}`` for one zip: its agent's name inside a team, ``"team"`` for a centralized policy."""
+    if run.suffix != ".zip":
+        raise CliError(f"{run}: not a .zip checkpoint")
+    in_team = _zip_of_a_team(run, generic)
+    if in_team is not None:
+        return in_team
+    if run.stem in AGENT_NAMES and not generic:
+        # One agent alone is not a controller: its partner's joints would have no name and its
+        # partner's arm no command. The team folder exports all agents into one manifest.
+        raise CliError(
+            f"{run} is one agent of a team run; export the team folder instead "
+            f"(`sb3-aen export {run.parent} --out ...`, which exports {' and '.join(a + '.zip' for a in AGENT_NAMES)} "
+            "together), or pass --fields generic for a graph that cannot drive a robot")
+    name = run.stem if run.stem in AGENT_NAMES else "team"
+    return {name: run}
+
+
 def _find_members(run: Path, generic: bool = False) -> dict[str, Path]:
     if run.is_file():
-        if run.suffix != ".zip":
-            raise CliError(f"{run}: not a .zip checkpoint")
-        if run.stem in AGENT_NAMES and not generic:
-            # One agent alone is not a controller: its partner's joints would have no name and its
-            # partner's arm no command. The team folder exports all agents into one manifest.
-            raise CliError(
-                f"{run} is one agent of a team run; export the team folder instead "
-                f"(`sb3-aen export {run.parent} --out ...`, which exports {' and '.join(a + '.zip' for a in AGENT_NAMES)} "
-                "together), or pass --fields generic for a graph that cannot drive a robot")
-        name = run.stem if run.stem in AGENT_NAMES else "team"
-        return {name: run}
+        return _zip_members(run, generic)
     if not run.is_dir():
         raise CliError(f"{run}: no such file or folder")
     # A team run: one zip per agent, named after the agent (what the coordinator writes), top level or
-    # one folder down (``models/left.zip``); agent order = the order of AGENT_NAMES.
+    # one folder down (``team/``, ``models/left.zip``). A team checkpoint's manifest names its agents and their
+    # order; without one, the zips must be left.zip and right.zip (agent order = the order of AGENT_NAMES).
     for folder in (run, *sorted(p for p in run.iterdir() if p.is_dir())):
+        members = _team_checkpoint_members(folder)
+        if members:
+            return members
         team = {a: folder / f"{a}.zip" for a in AGENT_NAMES if (folder / f"{a}.zip").is_file()}
         if team:
             if len(team) != len(AGENT_NAMES):
@@ -123,8 +168,10 @@ def _find_members(run: Path, generic: bool = False) -> dict[str, Path]:
     if len(zips) == 1:
         return {"team": zips[0]}
     if not zips:
-        raise CliError(f"{run}: no zip checkpoint found (expected left.zip/right.zip or a single model zip)")
-    raise CliError(f"{run}: several checkpoints ({', '.join(z.name for z in zips[:5])}); pass the zip to export")
+        raise CliError(f"{run}: no zip checkpoint found (expected a team folder, left.zip/right.zip or a single model "
+                       "zip)")
+    raise CliError(f"{run}: several checkpoints ({', '.join(z.name for z in zips[:5])}) and no team manifest.json naming "
+                   "their agents; save the team with Coordinator.save, or pass one zip to export")
 
 
 def run_export(args: argparse.Namespace) -> int:
@@ -138,7 +185,6 @@ def run_export(args: argparse.Namespace) -> int:
             stats = path.parent / "vecnormalize.pkl"  # rl-zoo3's name for VecNormalize statistics
             if stats.is_file():
                 vec_normalize[name] = stats
-        fields = None if args.fields == "generic" else args.fields
         trained = _trained_env_kwargs(Path(args.run))
         extra: dict[str, Any] = {"run": str(Path(args.run).absolute())}
         if _is_positive(trained.get("delta")):
@@ -146,7 +192,7 @@ def run_export(args: argparse.Namespace) -> int:
         force_limit = args.force_limit
         if force_limit is None:
             force_limit = float(trained["force_limit"]) if _is_positive(trained.get("force_limit")) else None
-        out = export_team(members, args.out, policy_rate_hz=args.policy_rate, fields=fields, overwrite=args.overwrite,
+        out = export_team(members, args.out, policy_rate_hz=args.policy_rate, fields=args.fields, overwrite=args.overwrite,
                           vec_normalize=vec_normalize or None, parity_samples=args.parity_samples, extra=extra,
                           force_limit_n=None if force_limit == _OFF else force_limit)
     except (CliError, ManifestError, ValueError, OSError) as exc:
