@@ -118,6 +118,14 @@ def test_evaluate_prints_a_table_and_writes_json(lift_run, coop_run, capsys, tmp
     assert len(json.loads(target.read_text())["evaluations"]) == 2
 
 
+def test_the_evaluation_table_names_the_cooperative_envs_backend_as_numpy(lift_run, coop_run, capsys, tmp_path):
+    """Issue 39: the demo's and evaluate's table labelled the numpy cooperative env "mujoco"."""
+    assert main(["evaluate", str(lift_run), str(coop_run), "--json", str(tmp_path / "ev.json")]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()]
+    backend = {row[0]: row[1] for row in rows if row and row[0] in (str(lift_run), str(coop_run))}
+    assert backend == {str(lift_run): "mujoco", str(coop_run): "numpy"}
+
+
 def test_finetune_plot_video(lift_run, coop_run, tmp_path, capsys):
     ft = tmp_path / "ft"
     assert (

@@ -349,6 +349,14 @@ def _check_zip_is_single(path: Path) -> None:
         raise RunError(f"{path} is one agent of a team (AENTD3); evaluate its team folder (with manifest.json) instead")
 
 
+def _backend_label(row: Mapping[str, Any]) -> str:
+    """The simulator an evaluation ran on: the lift's backend; the cooperative bar-lift is plain numpy whatever
+    backend its run recorded (``backend`` only picks the two-arm lift's simulator)."""
+    if row.get("env", "two_arm_lift") != "two_arm_lift":
+        return "numpy"
+    return str(row.get("backend", ""))
+
+
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The evaluation table printed by ``sb3-aen evaluate``."""
     with_starts = any(r.get("starts") for r in rows)
@@ -360,7 +368,7 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
         tilt = r.get("max_tilt")
         line = [
             str(r.get("run", "")),
-            str(r.get("backend", "")),
+            _backend_label(r),
             str(r.get("physics") or "-"),
             str(r.get("episodes", "")),
             _rate(r),
