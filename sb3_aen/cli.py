@@ -191,36 +191,33 @@ def _finetune(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.config import ConfigError, load_hyperparams, parse_overrides
-    from sb3_aen.workflows.evaluation import evaluate_checkpoint, evaluate_run, evaluation_filename, format_table
+    from sb3_aen.workflows.evaluation import check_evaluation_record, evaluate_checkpoint, evaluate_run, format_table
     from sb3_aen.workflows.io import atomic_write_json
-    from sb3_aen.workflows.runs import RUN_MANIFEST, read_run
+    from sb3_aen.workflows.runs import RUN_MANIFEST
 
     overrides = parse_overrides(args.set)
     if args.json:
         from sb3_aen.workflows.io import check_output_file, is_evaluation_json
 
         check_output_file(args.json, args.overwrite, (".json",), "evaluation JSON", is_evaluation_json)
+    judge = dict(episodes=args.episodes, backend=args.backend, delta=args.delta, env_overrides=overrides,
+                 physics=args.physics, starts=args.starts, first_start=args.first_start)
+
+    def is_bare(p: Path) -> bool:
+        return p.suffix == ".zip" or ((p / "manifest.json").is_file() and not (p / RUN_MANIFEST).is_file())
+
+    # every run's own record checked before the first evaluation: a refusal leaves no run half-done
+    records = {} if args.json else {
+        target: check_evaluation_record(target, overwrite=args.overwrite, **judge)
+        for target in args.runs if not is_bare(Path(target))
+    }
     rows, written = [], []
     for target in args.runs:
         p = Path(target)
-        bare = p.suffix == ".zip" or ((p / "manifest.json").is_file() and not (p / RUN_MANIFEST).is_file())
-        if not bare:  # a run folder (read_run names what is wrong with it otherwise)
-            result = evaluate_run(
-                p,
-                episodes=args.episodes,
-                backend=args.backend,
-                delta=args.delta,
-                env_overrides=overrides,
-                out="" if args.json else None,
-                physics=args.physics,
-                starts=args.starts,
-                first_start=args.first_start,
-            )
+        if not is_bare(p):  # a run folder (read_run names what is wrong with it otherwise)
+            result = evaluate_run(p, out="" if args.json else None, overwrite=args.overwrite, **judge)
             if not args.json:
-                run = read_run(p)
-                name = evaluation_filename(run, args.backend or run.backend, args.delta, overrides,
-                                           physics=args.physics, starts=args.starts, first_start=args.first_start)
-                written.append(str(p / name))
+                written.append(str(records[target]))
         else:  # a bare checkpoint: the env comes from the hyperparameter file's env_kwargs
             if args.starts or args.physics or args.first_start:
                 raise ConfigError(f"{p}: --starts and --physics need a run folder (sb3-aen train / share output)")
@@ -507,7 +504,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", choices=envs, default="two_arm_lift", help="env of a bare zip/team folder (default two_arm_lift)")
     p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[], help="env kwargs, e.g. horizon=100")
     p.add_argument("--json", metavar="FILE", help="write the results here instead of RUN/evaluation.json")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file (an earlier evaluation)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file (an earlier evaluation), "
+                   "or the run's own record (RUN/evaluation*.json) when another sb3_aen version or other settings wrote "
+                   "it (a shipped run's committed judge record): without it that record is kept and evaluate refused; "
+                   "the same evaluation rerun replaces its record")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser(

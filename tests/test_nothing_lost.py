@@ -176,6 +176,33 @@ def test_evaluate_json_and_video_out_never_overwrite_silently(tmp_path, capsys):
     assert video.read_bytes() == b"GIF89a"
 
 
+def test_evaluate_keeps_a_run_record_another_evaluation_wrote_unless_overwrite(tmp_path, capsys):
+    """Issue 39: `evaluate` of a copied shipped folder replaced its committed judge record without a word. The run's
+    own record is now replaced only by the same evaluation rerun; one another version or other settings wrote is
+    kept (refused in one line, before anything runs) unless --overwrite, as `--json FILE` is."""
+    from sb3_aen.cli import main
+
+    run = tmp_path / "td3"
+    shutil.copytree(ROOT / "checkpoints" / "td3", run)
+    committed = run / "evaluation_mujoco_reference.json"
+    before = committed.read_bytes()
+    assert main(["evaluate", str(run), "--physics", "reference"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{committed} holds an evaluation written without a judge record" in err[0], err
+    assert "it is kept: pass --overwrite" in err[0] and committed.read_bytes() == before
+    # a record this version wrote: rerun with the same settings, replaced as before; with others, kept
+    args = ["evaluate", str(run), "--set", "horizon=2"]
+    record = run / "evaluation_mujoco_custom.json"
+    assert main(args) == 0 and json.loads(record.read_text())["judge"]["episodes"] == 1
+    assert main(args) == 0 and f"written: {record}" in capsys.readouterr().out
+    for other, why in ((["--episodes", "2"], "of other settings (episodes)"),
+                       (["--set", "horizon=3"], "of other settings (env_kwargs)")):
+        assert main([*args, *other]) == 2 and why in capsys.readouterr().err
+        assert json.loads(record.read_text())["judge"]["episodes"] == 1
+    assert main([*args, "--episodes", "2", "--overwrite"]) == 0
+    assert json.loads(record.read_text())["judge"]["episodes"] == 2
+
+
 def test_deploy_logs_are_a_fresh_folder_replaced_only_when_it_is_a_deploy_output(tmp_path, capsys):
     from sb3_aen.cli import main
 

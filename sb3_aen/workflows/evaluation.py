@@ -23,9 +23,10 @@ from sb3_aen.multiagent import Coordinator, make_view_specs
 from sb3_aen.td3 import TD3
 from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
 from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
-from sb3_aen.workflows.io import atomic_write_json, read_json
+from sb3_aen.workflows.io import atomic_write_json, read_json, to_plain
 from sb3_aen.workflows.rollout import measure_episode
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
+from sb3_aen.version import __version__
 
 SUMMARY_KEYS = ("success", "return", "length", "final_height", "max_height", "max_tilt", "max_gripper_dist_dev", "safety_stop",
                 "peak_handle_force", "mean_handle_force", "force_stop")
@@ -209,6 +210,73 @@ def _check_starts(run: RunInfo, starts: int, first_start: int) -> None:
                           f"starts (0-{BANK_SIZE - 1}); the last one judged would be {first_start + starts - 1}")
 
 
+def _judge(episodes: int, seed: int | None, starts: int, first_start: int) -> dict[str, Any]:
+    """What an evaluation record says of the evaluation that wrote it, besides its env (recorded beside it)."""
+    return {"sb3_aen_version": __version__, "episodes": int(episodes), "seed": seed, "starts": int(starts),
+            "first_start": int(first_start)}
+
+
+_SAME_EVALUATION_KEYS = ("judge", "backend", "physics", "delta", "env_kwargs")
+
+
+def _other_evaluation(existing: Any, planned: Mapping[str, Any]) -> str | None:
+    """How the record ``existing`` differs from the evaluation about to be written (None: the same one, rerun)."""
+    if not isinstance(existing, Mapping) or not isinstance(existing.get("judge"), Mapping):
+        return "written without a judge record (by an older sb3_aen, or committed with a shipped run)"
+    version = existing["judge"].get("sb3_aen_version")
+    if version != __version__:
+        return f"written by sb3_aen {version} (this is {__version__})"
+    plain = to_plain(planned)
+    differs = [k for k in _SAME_EVALUATION_KEYS if to_plain(existing.get(k)) != plain.get(k)]
+    if differs:
+        judge_keys = [k for k in plain["judge"] if to_plain(existing["judge"].get(k)) != plain["judge"][k]]
+        return f"of other settings ({', '.join([*judge_keys, *(k for k in differs if k != 'judge')])})"
+    return None
+
+
+def check_evaluation_record(
+    run_dir: str | os.PathLike,
+    episodes: int = 1,
+    backend: str | None = None,
+    delta: float | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    seed: int | None = 0,
+    physics: str | None = None,
+    starts: int = 0,
+    first_start: int = 0,
+    overwrite: bool = False,
+) -> Path:
+    """The record :func:`evaluate_run` writes into the run by default (``RUN/evaluation*.json``), refused
+    (``ConfigError``, one line) when it exists and another evaluation wrote it (another sb3_aen version, other
+    settings, a shipped run's committed judge record) unless ``overwrite``: rerunning the same evaluation replaces
+    it, as ``evaluate --json FILE --overwrite`` replaces only an earlier evaluation. Called before anything runs."""
+    run = read_run(run_dir)
+    backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides, physics)
+    path = run.path / evaluation_filename(run, backend, delta, env_overrides, physics=physics, starts=starts,
+                                          first_start=first_start)
+    if overwrite or not path.exists():
+        return path
+    try:
+        existing = read_json(path)
+    except (OSError, ValueError):
+        existing = None
+    why = _other_evaluation(existing, {"judge": _judge(episodes, seed, starts, first_start), "backend": backend,
+                                       "physics": _physics_of(run, kwargs), "delta": _delta_of(run, kwargs),
+                                       "env_kwargs": kwargs})
+    if why is not None:
+        raise ConfigError(f"{path} holds an evaluation {why}; it is kept: pass --overwrite (overwrite=True) to "
+                          "replace it, or --json FILE to write this one elsewhere")
+    return path
+
+
+def _physics_of(run: RunInfo, kwargs: Mapping[str, Any]) -> str | None:
+    return kwargs.get("physics", "reference") if run.env == "two_arm_lift" else None
+
+
+def _delta_of(run: RunInfo, kwargs: Mapping[str, Any]) -> float | None:
+    return kwargs.get("delta", 0.02 if run.env == "two_arm_lift" else None)
+
+
 def evaluate_run(
     run_dir: str | os.PathLike,
     episodes: int = 1,
@@ -220,6 +288,7 @@ def evaluate_run(
     physics: str | None = None,
     starts: int = 0,
     first_start: int = 0,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Noise-free evaluation of a run folder's checkpoint; writes ``evaluation.json`` (or ``out``).
 
@@ -236,6 +305,9 @@ def evaluate_run(
     :param starts: also run one episode from each of the perturbed starts ``first_start .. first_start+starts-1``
         (``init_noise=``:data:`JUDGE_INIT_NOISE`, the same starts for every run), reported under ``"starts"``.
     :param first_start: the first of them (issue 36's fresh judge: 20, as 0-19 have steered earlier choices).
+    :param overwrite: replace the default record even when another evaluation wrote it (another sb3_aen version,
+        other settings, a shipped run's committed record); without it such a record is kept and the call refused
+        before anything runs (:func:`check_evaluation_record`). The same evaluation rerun replaces its record.
     :return: the summary of the nominal start: ``success`` (rate), ``successes``, ``final_height``, ``max_height``,
         ``max_tilt``, ``safety_violations``, ..., ``episode_records`` with each episode's height trajectory; and with
         ``starts`` a ``"starts"`` entry with the same summary over the perturbed starts.
@@ -244,6 +316,10 @@ def evaluate_run(
     if int(episodes) != episodes or episodes < 1:
         raise ConfigError(f"--episodes must be a positive integer, got {episodes!r}")
     _check_starts(run, starts, first_start)
+    record = None
+    if out is None:
+        record = check_evaluation_record(run_dir, episodes, backend, delta, env_overrides, seed, physics, starts,
+                                         first_start, overwrite)
     backend, kwargs = run_env_kwargs(run, backend, delta, env_overrides, physics)
     env = make_eval_env(run, backend, kwargs)
     try:
@@ -267,16 +343,15 @@ def evaluate_run(
         algo=run.algo,
         env=run.env,
         backend=backend,
-        physics=kwargs.get("physics", "reference") if run.env == "two_arm_lift" else None,
+        physics=_physics_of(run, kwargs),
         seed=run.seed,
         num_timesteps=run.num_timesteps,
-        delta=kwargs.get("delta", 0.02 if run.env == "two_arm_lift" else None),
+        delta=_delta_of(run, kwargs),
         env_kwargs=kwargs,
+        judge=_judge(episodes, seed, starts, first_start),  # which evaluation wrote the record (check_evaluation_record)
     )
     if out != "":
-        name = evaluation_filename(run, backend, delta, env_overrides, physics=physics, starts=starts,
-                                   first_start=first_start)
-        atomic_write_json(Path(out) if out else run.path / name, result)
+        atomic_write_json(Path(out) if out else record, result)
     return result
 
 
