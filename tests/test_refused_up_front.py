@@ -53,27 +53,18 @@ def test_a_rate_that_is_no_multiple_is_refused_before_connecting(team_export, mo
     assert "not a whole multiple" in one_error_line(capsys) and connected == []
 
 
-def test_an_export_edited_down_to_one_arm_is_refused(team_export, tmp_path, monkeypatch, capsys):  # noqa: F811
+@pytest.mark.parametrize("arms_too", [True, False], ids=["arms_edited_too", "only_policies_edited"])
+def test_an_export_whose_policies_command_one_arm_of_two_is_refused(team_export, tmp_path, monkeypatch, capsys,  # noqa: F811
+                                                                    arms_too):
+    """`policies` cut down to left's deployed with right held still, whether or not `arms` was cut too (issue 40
+    item 7: the check read `arms`, so an export that kept both there went through)."""
     export = shutil.copytree(team_export, tmp_path / "exp")
     manifest = json.loads((export / "manifest.json").read_text())
     manifest["policies"] = [p for p in manifest["policies"] if p["name"] == "left"]
-    manifest["arms"] = {"left": manifest["arms"]["left"]}
-    (export / "manifest.json").write_text(json.dumps(manifest))
-    connected = patch_ur_backend(monkeypatch)
-    assert deploy_main(["deploy", str(export), "--ur", "left=10.0.0.1", "right=10.0.0.2", "--gripper-delta", "off"]) == 2
-    line = one_error_line(capsys)
-    assert "the export commands ['left'] but the cell has ['left', 'right']: right would be held still" in line
-    assert connected == []
-    assert deploy_main(["deploy", str(export), "--sim", "--out", str(tmp_path / "o")]) == 2
-    assert "right would be held still" in one_error_line(capsys) and not (tmp_path / "o").exists()
-
-
-def test_an_export_whose_policies_command_one_arm_of_two_is_refused(team_export, tmp_path, monkeypatch, capsys):  # noqa: F811
-    """Issue 40 item 7: `policies` cut down to left's while `arms` keeps both deployed with right held still."""
-    export = shutil.copytree(team_export, tmp_path / "exp")
-    manifest = json.loads((export / "manifest.json").read_text())
-    manifest["policies"] = [p for p in manifest["policies"] if p["name"] == "left"]
-    assert sorted(manifest["arms"]) == ["left", "right"]  # the cell still lists both arms
+    if arms_too:
+        manifest["arms"] = {"left": manifest["arms"]["left"]}
+    else:
+        assert sorted(manifest["arms"]) == ["left", "right"]  # the cell still lists both arms
     (export / "manifest.json").write_text(json.dumps(manifest))
     connected = patch_ur_backend(monkeypatch)
     assert deploy_main(["deploy", str(export), "--ur", "left=10.0.0.1", "right=10.0.0.2", "--gripper-delta", "off"]) == 2
