@@ -199,12 +199,14 @@ def test_ctrl_c_on_the_driver_leaves_every_running_seed_resumable(ray_head, tmp_
 
     monkeypatch.setattr(cluster, "_wait", ctrl_c_once_both_train)
     with pytest.raises(KeyboardInterrupt):
-        run_seeds("aen_td3", "0-1", tmp_path, timesteps=200, eval_freq=0, ray=ray_head, **COOP)
+        # a budget neither seed can finish between the Ctrl-C and its stop request reaching it, even on a loaded
+        # machine (with 200 steps one seed once completed first); the stop comes after their first episode
+        run_seeds("aen_td3", "0-1", tmp_path, timesteps=5000, eval_freq=0, ray=ray_head, **COOP)
     assert "asking 2 aen_td3 seeds to save resumable checkpoints" in capsys.readouterr().err
     summary = json.loads((tmp_path / "seeds_aen_td3.json").read_text())
     # both stopped at a step boundary with a checkpoint --resume takes (the test above resumes one)
     assert [r["status"] for r in summary["runs"]] == ["interrupted", "interrupted"]
-    assert all(0 < r["num_timesteps"] < 200 for r in summary["runs"])
+    assert all(0 < r["num_timesteps"] < 5000 for r in summary["runs"])
 
 
 def test_sigterm_on_the_driver_is_taken_as_ctrl_c():
