@@ -23,6 +23,7 @@ from sb3_aen.multiagent import Coordinator, make_view_specs
 from sb3_aen.td3 import TD3
 from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
 from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
+from sb3_aen.workflows.holding_eval import EVAL_INIT_NOISE, NOISE_FREE
 from sb3_aen.workflows.io import atomic_write_json, read_json, to_plain
 from sb3_aen.workflows.rollout import measure_episode
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
@@ -159,7 +160,7 @@ def run_env_kwargs(
     backend = check_backend(backend) if backend else run.backend
     judge: dict[str, Any] = {}
     if run.env == "two_arm_lift":
-        judge = {"init_noise": 0.0, "randomize": None}
+        judge = dict(NOISE_FREE)
         if physics is not None:
             judge["physics"] = check_physics(physics)
         elif backend == "robosuite":
@@ -182,7 +183,7 @@ def make_eval_env(run: RunInfo, backend: str, env_kwargs: Mapping[str, Any], ren
     return make_single_env(run.env, backend, env_kwargs, **extra)
 
 
-JUDGE_INIT_NOISE = 1.0
+JUDGE_INIT_NOISE = EVAL_INIT_NOISE  # one scale for the judges and the periodic evaluation's starts
 """``init_noise`` of the perturbed starts ``evaluate --starts N`` judges on (the same for every run)."""
 
 

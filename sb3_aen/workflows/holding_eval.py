@@ -25,7 +25,8 @@ docs/results/eval_starts.md (cost per evaluation and how often the chosen ``best
 MAX_EVAL_STARTS = 64
 """At most this many (each costs one episode per evaluation)."""
 EVAL_INIT_NOISE = 1.0
-"""``init_noise`` of the evaluation's starts: the judge's (``JUDGE_INIT_NOISE`` of ``sb3-aen evaluate``)."""
+"""``init_noise`` of the evaluation's starts, and of the judges' (``sb3-aen evaluate --starts`` reads it here as
+``JUDGE_INIT_NOISE``): the documented ranges of :mod:`sb3_aen.envs.two_arm_lift.starts`."""
 
 
 def resolve_eval_starts(eval_starts: int | None, env: str, backend: str) -> int:
@@ -51,8 +52,8 @@ def eval_start_indices(k: int) -> range:
 
 
 NOISE_FREE = {"init_noise": 0.0, "randomize": None}
-"""What the lift's evaluations turn off of the training env: its perturbed starts and domain randomization (as the
-judge, ``sb3_aen.workflows.evaluation.run_env_kwargs``, does)."""
+"""What every evaluation of the lift turns off of the training env: its perturbed starts and domain randomization
+(the periodic one here, the judge's in ``sb3_aen.workflows.evaluation.run_env_kwargs``)."""
 
 
 def nominal_env_kwargs(env: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
