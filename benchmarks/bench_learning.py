@@ -499,7 +499,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="keep RUN/snapshots/<steps>/ at every multiple of this many steps (a multiple of --eval-freq)")
     parser.add_argument("--out", default="runs/study")
     parser.add_argument("--resume", action="store_true", help="keep finished seeds, continue interrupted ones")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
+    parser.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     parser.add_argument("--tag", default="", help="folder suffix for a variant (e.g. observed)")
     parser.add_argument("--report", action="store_true", help="only write the table and figure")
     parser.add_argument("--finetune", nargs=2, metavar=("BASE_RUN", "FINETUNED_RUN"),

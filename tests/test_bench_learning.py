@@ -25,8 +25,11 @@ TINY = ["env_kwargs.horizon=10", "learning_starts=10", "batch_size=16", "buffer_
 
 def test_study_writes_both_tables_and_never_reruns_a_finished_seed(bench, tmp_path, capsys):
     args = ["--algos", "aen_td3", "td3", "--seeds", "0", "--jobs", "2", "--timesteps", "50", "--eval-freq", "25",
-            "--out", str(tmp_path), "--set", *TINY]
+            "--out", str(tmp_path), "--set", *TINY[:2], "--set", *TINY[2:]]
     bench.main(args)
+    # two --set lists add up (a wrapper script's --set and its caller's: the second used to replace the first)
+    config = (tmp_path / "aen_td3" / "aen_td3_seed0" / "config.yml").read_text()
+    assert "horizon: 10" in config and "batch_size: 16" in config
     data = json.loads((tmp_path / "learning_table.json").read_text())
     by_algo = {row["algo"]: row for row in data["algorithms"]}
     assert by_algo["aen_td3"]["trained"] == 1 and by_algo["td3"]["complete"] == 1
