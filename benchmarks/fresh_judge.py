@@ -36,6 +36,7 @@ from typing import Any
 from probe_robustness import CONDITIONS, _evaluate
 from sb3_aen.common.files import atomic_write
 from sb3_aen.workflows.evaluation import (
+    ACTORS,
     JUDGE_INIT_NOISE,
     evaluate_policy,
     load_run_policy,
@@ -49,8 +50,11 @@ FRESH_CONDITIONS = ("noise0.01", "delay1", "friction0.7")
 
 
 def settings_of(args: argparse.Namespace) -> dict[str, Any]:
-    return {"physics": "reference", "first": args.first, "starts": args.starts, "hold": args.hold,
-            "conditions": list(args.conditions), "early_exit": bool(args.early_exit)}
+    settings = {"physics": "reference", "first": args.first, "starts": args.starts, "hold": args.hold,
+                "conditions": list(args.conditions), "early_exit": bool(args.early_exit)}
+    if args.actor != "average":  # only then: verdicts cached before the option keep matching
+        settings["actor"] = args.actor
+    return settings
 
 
 def judge(checkpoint: Path, settings: dict[str, Any]) -> dict[str, Any]:
@@ -61,6 +65,7 @@ def judge(checkpoint: Path, settings: dict[str, Any]) -> dict[str, Any]:
     record: dict[str, Any] = {"checkpoint": _portable(checkpoint), "settings": settings, "nominal": None,
                               "starts_lifted": None, "starts_judged": 0, "conditions": {}}
     need_fail = settings["starts"] - settings["hold"]  # more failed starts than this: it cannot hold
+    actor = settings.get("actor", "average")
 
     def finish(holds: bool) -> dict[str, Any]:
         record.update(holds=holds, wall_s=round(time.perf_counter() - t0, 1))
@@ -68,14 +73,14 @@ def judge(checkpoint: Path, settings: dict[str, Any]) -> dict[str, Any]:
 
     env = make_eval_env(run, backend, kwargs)
     try:
-        record["nominal"] = bool(evaluate_policy(load_run_policy(run, env), env, run.kind, 1, seed=0)["successes"])
+        record["nominal"] = bool(evaluate_policy(load_run_policy(run, env, actor), env, run.kind, 1, seed=0)["successes"])
     finally:
         env.close()
     if not record["nominal"] and settings["early_exit"]:
         return finish(False)
     env = make_eval_env(run, backend, {**kwargs, "init_noise": JUDGE_INIT_NOISE})
     try:
-        policy = load_run_policy(run, env)
+        policy = load_run_policy(run, env, actor)
         lifted = failed = 0
         for start in range(settings["first"], settings["first"] + settings["starts"]):
             ok = bool(evaluate_policy(policy, env, run.kind, seeds=[start])["successes"])
@@ -93,7 +98,7 @@ def judge(checkpoint: Path, settings: dict[str, Any]) -> dict[str, Any]:
             break
         cond = by_name[name]
         _, cond_kwargs = run_env_kwargs(run, None, env_overrides=dict(cond.env_overrides or {}), physics="reference")
-        ok = bool(_evaluate(run, backend, cond_kwargs, cond, [0], noise_seed=0)["successes"])
+        ok = bool(_evaluate(run, backend, cond_kwargs, cond, [0], noise_seed=0, actor=actor)["successes"])
         record["conditions"][name] = ok
         holds = holds and ok
     return finish(bool(holds))
@@ -107,8 +112,13 @@ def _portable(path: Path) -> str:
         return str(path)
 
 
+def record_name(settings: dict[str, Any]) -> str:
+    """Where a checkpoint's verdict is cached: ``judge_fresh.json``, ``judge_fresh_online.json`` for ``--actor online``."""
+    return RECORD if settings.get("actor", "average") == "average" else RECORD.replace(".json", f"_{settings['actor']}.json")
+
+
 def cached_or_judged(checkpoint: Path, settings: dict[str, Any], rejudge: bool) -> dict[str, Any]:
-    path = checkpoint / RECORD
+    path = checkpoint / record_name(settings)
     if path.is_file() and not rejudge:
         record = json.loads(path.read_text())
         if record.get("settings") == settings:
@@ -163,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--conditions", nargs="*", default=list(FRESH_CONDITIONS),
                    choices=[c.name for c in CONDITIONS if c.name != "none"])
     p.add_argument("--early-exit", action="store_true", help="stop judging a checkpoint once it cannot hold")
+    p.add_argument("--actor", choices=ACTORS, default="average",
+                   help="average (default): the actor a run hands out; online: a run with actor_average_rate judged "
+                        "as if trained without it (its training is the same)")
     p.add_argument("--rejudge", action="store_true", help="ignore cached verdicts")
     p.add_argument("--out", type=Path, help="write the table here (markdown) and its records beside it (.json)")
     args = p.parse_args(argv)

@@ -228,13 +228,13 @@ def run_episodes(policy: Any, env: Any, kind: str, seeds: Iterable[int]) -> dict
 
 
 def _evaluate(run: RunInfo, backend: str, kwargs: Mapping[str, Any], cond: Condition, seeds: Sequence[int],
-              noise_seed: int) -> dict[str, Any]:
+              noise_seed: int, actor: str = "average") -> dict[str, Any]:
     """``cond`` on a fresh env (and policy) for ``kwargs``, so that a condition's result does not depend on which
     conditions ran before it (a reused env is not history-free: on td3's delayed starts one failing start's safety
     stop came and went with the env's earlier episodes)."""
     env = make_eval_env(run, backend, kwargs)
     try:
-        policy = load_run_policy(run, env)
+        policy = load_run_policy(run, env, actor)
         if cond.wrap is not None:
             policy = cond.wrap(policy, run.kind, noise_seed)
         return run_episodes(policy, env, run.kind, seeds)

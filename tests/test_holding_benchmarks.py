@@ -54,6 +54,15 @@ def test_the_fresh_judge_judges_starts_20_on_and_its_conditions_and_caches_the_v
         assert again["starts_judged"] == 0 and again["conditions"] == {} and not again["holds"]
 
 
+def test_the_fresh_judge_caches_an_online_actor_verdict_apart(fresh_judge, tiny_run):
+    argv = [str(tiny_run), "--starts", "1", "--hold", "1", "--conditions", "delay1", "--early-exit"]
+    fresh_judge.main([*argv, "--actor", "online"])
+    online = json.loads((tiny_run / "judge_fresh_online.json").read_text())
+    assert online["settings"]["actor"] == "online"
+    fresh_judge.main(argv)
+    assert "actor" not in json.loads((tiny_run / fresh_judge.RECORD).read_text())["settings"]
+
+
 def test_the_fresh_judge_refuses_a_hold_above_its_starts(fresh_judge, tiny_run):
     with pytest.raises(SystemExit):
         fresh_judge.main([str(tiny_run), "--starts", "3", "--hold", "4"])

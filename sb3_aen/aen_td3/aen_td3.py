@@ -18,6 +18,7 @@ from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 
 from sb3_aen.aen_td3.policies import AENTD3Policy, MlpPolicy
+from sb3_aen.common.actor_average import check_rate, sync_average, update_average
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
@@ -66,6 +67,10 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
     :param compile_update: run each gradient step as one ``torch.compile``d program (the same math at float
         tolerance, ~0.6x the CPU time of a step; the first steps compile for about a minute; needs a C++
         compiler). Saved in the zip. See :mod:`sb3_aen.common.compiled_update` for what it covers.
+    :param actor_average_rate: keep a running average of the actor's weights, moved by this rate after every
+        gradient step (e.g. 0.0005: a memory of ~2,000 steps), and act with it whenever actions are
+        deterministic (evaluation, ``best/``, export); training is unchanged. None (default): no average.
+        See :mod:`sb3_aen.common.actor_average`.
     :param learning_rate: Adam learning rate for actor, AEN and critics (a float or a schedule).
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of uniform-random actions before learning starts.
@@ -109,6 +114,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
         compile_update: bool = False,
+        actor_average_rate: float | None = None,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -167,14 +173,28 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         self._set_compile_update(compile_update)
+        self.actor_average_rate = check_rate(actor_average_rate)
         if _init_setup_model:
             self._setup_model()
 
     # -- setup (the AEN's part is AENMixin._setup_model) ---------------------------------------------
     def _setup_model(self) -> None:
+        self.actor_average_rate = check_rate(self.actor_average_rate)
+        given = self.policy_kwargs.get("actor_average", self.actor_average_rate is not None)
+        if given != (self.actor_average_rate is not None):
+            raise ValueError(
+                f"policy_kwargs actor_average={given!r} contradicts actor_average_rate={self.actor_average_rate!r}; "
+                "set the algorithm's actor_average_rate alone"
+            )
+        self.policy_kwargs = {**self.policy_kwargs, "actor_average": self.actor_average_rate is not None}
         super()._setup_model()
         self._apply_actor_init_scale()
+        sync_average(self.policy.actor_average, self.actor)  # the average starts as the (scaled) actor
         self._setup_compiled_update_check()
+
+    def _update_actor_average(self, gradient_steps: int) -> None:
+        if self.actor_average_rate is not None and self.policy.actor_average is not None:
+            update_average(self.policy.actor_average, self.actor, self.actor_average_rate, gradient_steps)
 
     # -- training: Algorithm 1 ------------------------------------------------------------------------
     def td_target(self, batch: AENReplayBufferSamples) -> th.Tensor:
@@ -241,7 +261,9 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
         if self.compile_update:
-            return self._compiled_train(gradient_steps, batch_size, optimizers)
+            self._compiled_train(gradient_steps, batch_size, optimizers)
+            self._update_actor_average(gradient_steps)
+            return
         self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)
 
@@ -273,6 +295,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
                 self._soft_update_targets()
 
         self._record_train_losses(critic_loss=critic_losses, actor_loss=actor_losses, aen_loss=aen_losses)
+        self._update_actor_average(gradient_steps)
 
     def learn(
         self: SelfAENTD3,

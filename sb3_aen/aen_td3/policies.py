@@ -11,6 +11,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
+from sb3_aen.common.actor_average import make_average
 from sb3_aen.common.aen_policy import ActionEstimator, AENPolicyMixin, SliceExtractor
 from sb3_aen.common.layout import ObservationLayout
 
@@ -30,6 +31,9 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         128-unit layers for the decentralized agents.
     :param actor_view: what the actor reads: ``"own"`` (s^i, the paper's pi(s^i)) or ``"local"`` (all of x).
     :param aen_net_arch: hidden layers of the AEN; defaults to the actor's (the paper: same structure).
+    :param actor_average: keep ``actor_average``, a running average of the actor's weights that deterministic
+        actions use (the algorithm's ``actor_average_rate`` sets it and moves it; see
+        :mod:`sb3_aen.common.actor_average`).
     Other parameters as in :class:`stable_baselines3.td3.policies.TD3Policy`.
     """
 
@@ -52,6 +56,7 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         n_critics: int = 2,
         share_features_extractor: bool = False,
         actor_view: str = "own",
+        actor_average: bool = False,
     ):
         self._init_aen_policy(
             observation_space, observation_layout, partner_action_space, independent, aen_net_arch,
@@ -71,6 +76,16 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
             n_critics=n_critics,
             share_features_extractor=False,
         )
+        self.keeps_actor_average = bool(actor_average)
+        self.actor_average = make_average(self.actor) if self.keeps_actor_average else None
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        # Exploration (deterministic=False) and every loss read the online actor; what a run hands out, the average.
+        actor = self.actor_average if deterministic and self.actor_average is not None else self.actor
+        return actor(observation)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "actor_average": self.keeps_actor_average}
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.actor_extractor())

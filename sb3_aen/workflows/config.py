@@ -343,11 +343,12 @@ _NUMBERS: dict[str, tuple[Any, str]] = {
     "warmup_action_std": (lambda x: x >= 0, ">= 0"),
     "actor_init_scale": (lambda x: x > 0, "> 0"),
     "actor_bc_weight": (lambda x: x >= 0, ">= 0"),
+    "actor_average_rate": (lambda x: 0 < x <= 1, "in (0, 1]"),
 }
 
 
 # options whose None means "off" (PyTorch's default initialisation, no warm-up noise, no behaviour cloning)
-_NONE_IS_OFF = {"warmup_action_std", "actor_init_scale", "actor_bc_weight"}
+_NONE_IS_OFF = {"warmup_action_std", "actor_init_scale", "actor_bc_weight", "actor_average_rate"}
 
 
 def _is_number(value: Any) -> bool:

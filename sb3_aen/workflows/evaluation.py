@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_aen.common.actor_average import use_online_actor
 from sb3_aen.common.imports import import_object
 from sb3_aen.envs.two_arm_lift.physics import PHYSICS
 from sb3_aen.multiagent import Coordinator, make_view_specs
@@ -171,9 +172,23 @@ def run_env_kwargs(
     return backend, kwargs
 
 
-def load_run_policy(run: RunInfo, env: Any) -> Any:
-    """The run's trained policy (SB3 model or team coordinator) for ``env``."""
-    return load_team(run.model_path, env) if run.kind == "team" else load_single(run.model_path, env)
+ACTORS = ("average", "online")
+"""Which actor a judge runs: the one the run hands out (its actor average where it keeps one), or the online one."""
+
+
+def load_run_policy(run: RunInfo, env: Any, actor: str = "average") -> Any:
+    """The run's trained policy (SB3 model or team coordinator) for ``env``.
+
+    ``actor="online"``: models that keep a running average of their actor (``actor_average_rate``) act with the
+    online actor instead, i.e. as the same run trained without the option would (its training is the same).
+    """
+    if actor not in ACTORS:
+        raise ConfigError(f"actor must be one of {', '.join(ACTORS)}, got {actor!r}")
+    policy = load_team(run.model_path, env) if run.kind == "team" else load_single(run.model_path, env)
+    if actor == "online":
+        for model in policy.models.values() if run.kind == "team" else [policy]:
+            use_online_actor(model)
+    return policy
 
 
 def make_eval_env(run: RunInfo, backend: str, env_kwargs: Mapping[str, Any], render_mode: str | None = None) -> Any:
