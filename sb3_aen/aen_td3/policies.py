@@ -34,6 +34,8 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
     :param actor_average: keep ``actor_average``, a running average of the actor's weights that deterministic
         actions use (the algorithm's ``actor_average_rate`` sets it and moves it; see
         :mod:`sb3_aen.common.actor_average`).
+    :param critic_layer_norm: layer normalisation after every hidden layer of the critics
+        (:class:`~sb3_aen.common.critic_norm.LayerNormCritic`).
     Other parameters as in :class:`stable_baselines3.td3.policies.TD3Policy`.
     """
 
@@ -57,7 +59,11 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         share_features_extractor: bool = False,
         actor_view: str = "own",
         actor_average: bool = False,
+        critic_layer_norm: bool = False,
     ):
+        if not isinstance(critic_layer_norm, bool):
+            raise ValueError(f"critic_layer_norm must be True or False, got {critic_layer_norm!r}")
+        self.critic_layer_norm = critic_layer_norm  # read by make_critic, which the SB3 constructor calls
         self._init_aen_policy(
             observation_space, observation_layout, partner_action_space, independent, aen_net_arch,
             share_features_extractor, actor_view,
@@ -85,7 +91,8 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         return actor(observation)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "actor_average": self.keeps_actor_average}
+        return {**super()._get_constructor_parameters(), "actor_average": self.keeps_actor_average,
+                "critic_layer_norm": self.critic_layer_norm}
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, self.actor_extractor())

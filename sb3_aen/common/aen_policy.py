@@ -18,6 +18,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.td3.policies import Actor
 
+from sb3_aen.common.critic_norm import LayerNormCritic
 from sb3_aen.common.fast_update import set_training_mode
 from sb3_aen.common.layout import ObservationLayout
 
@@ -183,7 +184,9 @@ class AENPolicyMixin:
         return critic_kwargs
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
-        return ContinuousCritic(**self.aen_critic_kwargs(features_extractor)).to(self.device)  # type: ignore[attr-defined]
+        # critic_layer_norm: a policy keyword of the policies that offer it (AEN-TD3's); the others have plain MLPs
+        critic_class = LayerNormCritic if getattr(self, "critic_layer_norm", False) else ContinuousCritic
+        return critic_class(**self.aen_critic_kwargs(features_extractor)).to(self.device)  # type: ignore[attr-defined]
 
     # -- helpers used by the algorithm ----------------------------------------------------------------
     def critic_input(self, actions: th.Tensor, partner_actions: th.Tensor | None) -> th.Tensor:

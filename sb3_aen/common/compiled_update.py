@@ -57,6 +57,8 @@ def compile_update_problem(model: Any) -> str | None:
             return f"aen_objective={model.aen_objective!r} (the compiled step covers the paper's 'q')"
         if getattr(model, "critic_partner_action", "estimate") != "estimate":
             return f"critic_partner_action={model.critic_partner_action!r} (the compiled step covers 'estimate')"
+    if getattr(getattr(model, "policy", None), "critic_layer_norm", False):
+        return "critic_layer_norm=True (the compiled step is checked against eager for plain MLP critics only)"
     for key in ("critic_batch_norm_stats", "actor_batch_norm_stats"):
         if getattr(model, key, None):
             return "batch-normalised networks"
