@@ -28,6 +28,8 @@ _LAZY = {
     "AENCrossQPolicy": "sb3_aen.aen_crossq",
     "ObservationLayout": "sb3_aen.aen_td3.layout",
     "Coordinator": "sb3_aen.multiagent",
+    "make_team": "sb3_aen.multiagent",
+    "preset_team": "sb3_aen.workflows.recipe",  # a shipped preset's whole recipe (what sb3-aen train runs)
     "TD3": "sb3_aen.td3",
 }
 
@@ -42,6 +44,8 @@ __all__ = [
     "Coordinator",
     "ObservationLayout",
     "__version__",
+    "make_team",
+    "preset_team",
 ]
 # ``from sb3_aen import *`` imports every name in __all__: without sb3-contrib the contrib algorithms would make
 # it fail, so they are listed only where they can be imported (named directly, they say which extra to install).

@@ -76,8 +76,9 @@ def test_overrides_parse_yaml_values_and_reach_nested_keys():
 def test_scripted_warmup_fills_the_buffer_with_lifts(tmp_path, algo):
     # warmup_policy: scripted, on the real lift: one full 200-step warm-up episode per learner layout
     small = {"buffer_size": 1000, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
+    # from the nominal start (the presets train from perturbed ones, init_noise 1.0, where the tilt bound is looser)
     run = train_run(algo, 0, 200, tmp_path / algo, model_kwargs=small, eval_freq=0,
-                    overrides=["warmup_policy=scripted", "learning_starts=200"])
+                    overrides=["warmup_policy=scripted", "learning_starts=200", "env_kwargs.init_noise=0"])
     episode = read_csv(run / "episodes.csv")[0]
     assert int(episode["length"]) == 200 and not int(episode["safety_stop"])
     assert float(episode["max_height"]) > 1.3  # the pot is lifted, with N(0, 0.1) noise on every action

@@ -82,6 +82,11 @@ def make_team(
         team = make_team(parallel_env(), "AENTD3", seed=0, learning_starts=200, policy_kwargs={"net_arch": [64, 64]})
         team.learn(5_000)
 
+    The recipe the results were measured with (a preset's hyperparameters, per-agent noise, the scripted warm-up
+    and the env's settings, exactly as ``sb3-aen train --algo aen_td3``) is :func:`sb3_aen.preset_team`::
+
+        team = sb3_aen.preset_team("two_arm_lift", "aen_td3", seed=0)
+
     :param env: a PettingZoo ``ParallelEnv`` with flat Box spaces.
     :param algo: an SB3 off-policy algorithm class or name (``"AENTD3"``, ``"ITD3"``, ``"AENSAC"``, ``"AENTQC"``,
         ``"AENCrossQ"``, ``"TD3"``, ``"SAC"``, ...).

@@ -8,7 +8,8 @@
 # 512 (AEN-SAC's: 9.5 ms; measured for issue 29). Not tuned on the lift;
 # with them 2 of 3 seeds hold it at 50k (docs/RESULTS.md, issue 29; AEN-TD3: 3 of 3).
 sb3_aen/TwoArmLift-v0:
-  n_timesteps: 150000
+  # the studies' budget: every holding result on docs/RESULTS.md was measured at 50k steps
+  n_timesteps: 50000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 200000
@@ -32,6 +33,11 @@ sb3_aen/TwoArmLift-v0:
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[256, 256]))"
   env_kwargs:
     shared_features: 'height,tilt,gap'
+    # the studies' env (issues 14-36): 10 ms implicitfast physics (judged on the reference physics
+    # afterwards) and training episodes from the perturbed starts of the training bank. The robosuite
+    # backend runs neither: --set env_kwargs.physics=reference env_kwargs.init_noise=0 there.
+    physics: 'fast'
+    init_noise: 1.0
 
 # The fast cooperative bar-lift (sb3_aen.envs.cooperative): aen_sac.yml's entry, CrossQ's own settings at their defaults.
 sb3_aen/CooperativeLift-v0:

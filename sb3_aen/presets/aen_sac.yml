@@ -7,7 +7,8 @@
 # ('auto_0.01'), not SAC's 1.0, measured on the cooperative env below (docs/RESULTS.md, "AEN-SAC's entropy
 # coefficient"); the lift takes the same start, untuned beyond it.
 sb3_aen/TwoArmLift-v0:
-  n_timesteps: 150000
+  # the studies' budget: every holding result on docs/RESULTS.md was measured at 50k steps
+  n_timesteps: 50000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 200000
@@ -35,6 +36,11 @@ sb3_aen/TwoArmLift-v0:
   policy_kwargs: "dict(net_arch=[128, 128])"
   env_kwargs:
     shared_features: 'height,tilt,gap'
+    # the studies' env (issues 14-36): 10 ms implicitfast physics (judged on the reference physics
+    # afterwards) and training episodes from the perturbed starts of the training bank. The robosuite
+    # backend runs neither: --set env_kwargs.physics=reference env_kwargs.init_noise=0 there.
+    physics: 'fast'
+    init_noise: 1.0
 
 # The fast cooperative bar-lift (sb3_aen.envs.cooperative): the settings of aen_td3.yml's entry, SAC's own
 # ones at SB3's defaults.

@@ -2,7 +2,8 @@
 # rl-zoo3 format, keyed by env id. Read by sb3_aen.workflows.config.load_hyperparams; --set key=value overrides.
 # noise_std is in SB3's rescaled [-1, 1] action units (0.1 = 10 % of the +-0.04 rad/s range).
 sb3_aen/TwoArmLift-v0:
-  n_timesteps: 150000
+  # the studies' budget: every holding result on docs/RESULTS.md was measured at 50k steps
+  n_timesteps: 50000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   # >= the 150k-step study budget, so nothing is forgotten; 1e6 would make each resumable checkpoint ~120 MB
@@ -36,6 +37,11 @@ sb3_aen/TwoArmLift-v0:
     # pot height and tilt (the paper's shared features) plus 'gap' = (d_t - d_0) / delta, the safety margin,
     # which is locally observable (forward kinematics of both arms) and lets the critic see the limit coming
     shared_features: 'height,tilt,gap'
+    # the studies' env (issues 14-36): 10 ms implicitfast physics (judged on the reference physics
+    # afterwards) and training episodes from the perturbed starts of the training bank. The robosuite
+    # backend runs neither: --set env_kwargs.physics=reference env_kwargs.init_noise=0 there.
+    physics: 'fast'
+    init_noise: 1.0
 
 # The fast cooperative bar-lift (sb3_aen.envs.cooperative), centralized view registered as a gymnasium id by
 # sb3_aen.zoo (`python -m sb3_aen.zoo train --env sb3_aen/CooperativeLift-v0`) and known to sb3-aen's

@@ -29,6 +29,7 @@ from sb3_aen.workflows.config import ConfigError, ResolvedConfig
 from sb3_aen.multiagent import Coordinator, make_team
 from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import SpaceMismatchError, load_team
+from sb3_aen.workflows.recipe import attach_scripted_warmup, preset_agent_kwargs, scene_and_start
 from sb3_aen.workflows.runs import TEAM_DIR, RunInfo
 
 
@@ -108,12 +109,7 @@ class Learner:
             return
         if env != "two_arm_lift":
             raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env!r}")
-        # imported here: the scripted lift builds IK helpers on the MuJoCo model, needed by this option only
-        from sb3_aen.envs.two_arm_lift.scripted import scripted_warmup_policy
-
-        scene, start = self._scene_and_start()
-        for agent, model in self.models.items():
-            model.warmup_policy = scripted_warmup_policy(scene, agent, start=start)
+        attach_scripted_warmup(self.models, *self._scene_and_start())
 
     def set_random_seed(self, seed: int | None) -> None:
         """Seed a loaded learner (``Coordinator.set_random_seed`` / SB3's ``set_random_seed``): a checkpoint holds no
@@ -161,10 +157,7 @@ class TeamLearner(Learner):
                 "only single-model algorithms (--algo td3) support several envs"
             )
         penv = make_parallel_env(env, backend, cfg.env_kwargs)
-        noise = {}
-        if "action_noise" not in kwargs:
-            for agent in penv.possible_agents:
-                noise[agent] = {"action_noise": cfg.make_action_noise(int(penv.action_space(agent).shape[0]))}
+        noise = preset_agent_kwargs(cfg, penv, kwargs)  # the Python API's make_team(preset=...) calls the same
         team = cls._built(
             lambda: make_team(
                 penv, registry.get(cfg.algo).team_name, policy=cfg.policy, seed=seed, agent_kwargs=noise,
@@ -213,8 +206,7 @@ class TeamLearner(Learner):
         )
 
     def _scene_and_start(self):
-        obs, _ = self.train_env.reset()
-        return self.train_env.model, {agent: obs[agent][:6] for agent in self.train_env.possible_agents}
+        return scene_and_start(self.train_env)
 
 
 class SingleLearner(Learner):
