@@ -84,3 +84,13 @@ def test_preset_overrides_and_refusals():
         preset_team("cooperative", "td3")
     with pytest.raises(KeyError, match="aen_td3"):
         preset_team("cooperative", "aen_td4")
+
+
+def test_the_robosuite_backend_is_told_how_to_run_a_preset(tmp_path, capsys):
+    from sb3_aen.cli import main as cli_main
+
+    rc = cli_main(["train", "--algo", "aen_td3", "--backend", "robosuite", "--timesteps", "10", "--out", str(tmp_path / "r"),
+                   "--eval-freq", "0", "--no-progress-bar"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "add --set env_kwargs.physics=reference env_kwargs.init_noise=0" in err
+    assert not (tmp_path / "r").exists()

@@ -28,7 +28,7 @@ def make_parallel_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"bad env_kwargs for the {env} env: {exc}") from None
+        raise ConfigError(f"bad env_kwargs for the {env} env: {exc}{_robosuite_hint(backend, kwargs)}") from None
 
 
 def make_single_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, Any] | None = None, **extra: Any) -> Any:
@@ -46,11 +46,18 @@ def make_single_env(env: str, backend: str = "mujoco", env_kwargs: Mapping[str, 
         except ValueError as exc:
             if isinstance(exc, ConfigError):
                 raise
-            raise ConfigError(f"bad env_kwargs for the two_arm_lift env: {exc}") from None
+            raise ConfigError(f"bad env_kwargs for the two_arm_lift env: {exc}{_robosuite_hint(backend, kwargs)}") from None
     from sb3_aen.multiagent import CentralizedEnv  # heavy: torch/SB3 (the multi-agent layer)
 
     include_shared = bool(kwargs.get("shared_features", True))
     return CentralizedEnv(make_parallel_env(env, backend, kwargs), include_shared=include_shared)
+
+
+def _robosuite_hint(backend: str, kwargs: Mapping[str, Any]) -> str:
+    """How to run a preset's lift settings (fast physics, perturbed starts) on the robosuite backend, which has neither."""
+    if backend != "robosuite" or (kwargs.get("physics", "reference") == "reference" and not kwargs.get("init_noise")):
+        return ""
+    return "; the presets train on physics='fast' with init_noise=1.0: add --set env_kwargs.physics=reference env_kwargs.init_noise=0"
 
 
 def env_factory(env: str, backend: str, env_kwargs: Mapping[str, Any] | None) -> Any:
