@@ -57,7 +57,8 @@ def _robosuite_hint(backend: str, kwargs: Mapping[str, Any]) -> str:
     """How to run a preset's lift settings (fast physics, perturbed starts) on the robosuite backend, which has neither."""
     if backend != "robosuite" or (kwargs.get("physics", "reference") == "reference" and not kwargs.get("init_noise")):
         return ""
-    return "; the presets train on physics='fast' with init_noise=1.0: add --set env_kwargs.physics=reference env_kwargs.init_noise=0"
+    return ("; the presets train on physics='fast' with init_noise=1.0: "
+            "add --set env_kwargs.physics=reference env_kwargs.init_noise=0")
 
 
 def env_factory(env: str, backend: str, env_kwargs: Mapping[str, Any] | None) -> Any:
