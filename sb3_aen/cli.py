@@ -25,6 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+from sb3_aen import pretrained
+
 __all__ = ["build_parser", "main"]
 
 PROG = "sb3-aen"
@@ -207,16 +209,19 @@ def _evaluate(args: argparse.Namespace) -> int:
         return p.suffix == ".zip" or ((p / "manifest.json").is_file() and not (p / RUN_MANIFEST).is_file())
 
     # every run's own record checked before the first evaluation: a refusal leaves no run half-done
+    # a shipped team inside the installed package is read-only: its table is printed, no record written there
+    read_only = [t for t in args.runs if pretrained.is_pretrained(t)]
     records = {} if args.json else {
         target: check_evaluation_record(target, overwrite=args.overwrite, **judge)
-        for target in args.runs if not is_bare(Path(target))
+        for target in set(args.runs) - set(read_only) if not is_bare(Path(target))
     }
     rows, written = [], []
     for target in args.runs:
         p = Path(target)
         if not is_bare(p):  # a run folder (read_run names what is wrong with it otherwise)
-            result = evaluate_run(p, out="" if args.json else None, overwrite=args.overwrite, **judge)
-            if not args.json:
+            result = evaluate_run(p, out="" if args.json or target in read_only else None, overwrite=args.overwrite,
+                                  **judge)
+            if target in records:
                 written.append(str(records[target]))
         else:  # a bare checkpoint: the env comes from the hyperparameter file's env_kwargs
             if args.starts or args.physics or args.first_start:
@@ -232,9 +237,16 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_json(args.json, {"evaluations": rows} if len(rows) > 1 else rows[0])
         written = [args.json]
+    _say_written(written, [] if args.json else read_only)
+    return 0
+
+
+def _say_written(written: Sequence[str], read_only: Sequence[str]) -> None:
     if written:
         print(f"written: {', '.join(written)}")
-    return 0
+    if read_only:
+        print(f"not written (a shipped team inside the installed package is read-only; --json FILE writes the record "
+              f"where you say): {', '.join(read_only)}")
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -304,7 +316,7 @@ def _seeds(args: argparse.Namespace) -> int:
 def _share(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.share import share_run
 
-    out = share_run(args.run, args.out, overwrite=args.overwrite)
+    out = share_run(args.run, args.out, overwrite=args.overwrite, policy_only=args.policy_only)
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
     print(f"written: {out} ({size / 1e6:.1f} MB; no replay buffers, no machine paths)")
     return 0
@@ -433,7 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
         "env. Writes a new run folder (default RUN_ft<deltas>) with each stage's checkpoint under stages/ "
         "(a run folder at that stage's limits: evaluate, export and share take it).",
     )
-    p.add_argument("run", help="a run folder written by `sb3-aen train`")
+    p.add_argument("run", type=pretrained.run_argument,
+                   help="a run folder written by `sb3-aen train`"
+                   " (or pretrained:aen_td3 / pretrained:td3)")
     p.add_argument(
         "--delta",
         type=_delta,
@@ -476,9 +490,14 @@ def build_parser() -> argparse.ArgumentParser:
         "machine's paths made relative (see sb3_aen.workflows.share). The copy evaluates, exports and "
         "fine-tunes like the original.",
     )
-    p.add_argument("run", metavar="RUN", help="a run folder written by `sb3-aen train` or `finetune`")
+    p.add_argument("run", metavar="RUN", type=pretrained.run_argument,
+                   help="a run folder written by `sb3-aen train` or `finetune`"
+                   " (or pretrained:aen_td3 / pretrained:td3)")
     p.add_argument("--out", required=True, help="the copy's folder")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the copy is complete)")
+    p.add_argument("--policy-only", action="store_true",
+                   help="only the final checkpoint, its optimizers' states emptied: no best/, snapshots, stages or "
+                        "TensorBoard logs (what a results page or a wheel ships; a fine-tune starts fresh optimizers)")
     p.set_defaults(func=_share)
 
     p = sub.add_parser(
@@ -488,7 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
         "zip) on the env rebuilt from the run's config. Prints success rate, final height, max tilt and "
         "safety violations; writes RUN/evaluation.json (or --json).",
     )
-    p.add_argument("runs", nargs="+", metavar="RUN", help="run folder(s), team folder(s) or .zip checkpoint(s)")
+    p.add_argument("runs", nargs="+", metavar="RUN", type=pretrained.run_argument,
+                   help="run folder(s), team folder(s) or .zip checkpoint(s)"
+                   " (or pretrained:aen_td3 / pretrained:td3)")
     p.add_argument(
         "--episodes", type=_positive_int, default=1, help="episodes per checkpoint (default 1; the task is deterministic)"
     )
@@ -516,7 +537,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Learning curves (episode return, mean and spread over the seeds of each algorithm), the "
         "noise-free evaluations during training, and the pot height over a noise-free episode of each run.",
     )
-    p.add_argument("runs", nargs="+", metavar="RUN", help="run folders (seeds of one algorithm are averaged)")
+    p.add_argument("runs", nargs="+", metavar="RUN", type=pretrained.run_argument,
+                   help="run folders (seeds of one algorithm are averaged)"
+                   " (or pretrained:aen_td3 / pretrained:td3)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
     p.add_argument(
         "--x", choices=("episode", "timesteps"), default="episode", help="x axis of the learning curves (default episode)"
@@ -528,7 +551,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_plot)
 
     p = sub.add_parser("video", help="render a noise-free episode of a run to GIF/MP4")
-    p.add_argument("run", help="a two-arm lift run folder")
+    p.add_argument("run", type=pretrained.run_argument,
+                   help="a two-arm lift run folder"
+                   " (or pretrained:aen_td3 / pretrained:td3)")
     p.add_argument("--out", required=True, metavar="FILE", help="output .gif or .mp4")
     p.add_argument("--overwrite", action="store_true", help="replace an existing video file")
     p.add_argument("--backend", choices=backends, default=None, help="default: the run's")

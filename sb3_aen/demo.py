@@ -8,8 +8,9 @@
 4. **Plots**: learning curves (paper Figs 5-6), noise-free evaluations, pot-height trajectories (Fig 8).
 5. **Export and 20 Hz replay**: the two-arm lift run is exported (ONNX + manifest) and replayed through the
    standalone controller in the simulator; so is the scripted lift (the controller's reference).
-6. **Shipped checkpoints** under ``checkpoints/td3`` and ``checkpoints/aen_td3`` (run folders), if present:
-   evaluated, added to the height figure, exported, replayed at 20 Hz, and the best one recorded as a GIF.
+6. **Shipped checkpoints** under a checkout's ``checkpoints/td3`` and ``checkpoints/aen_td3`` (run folders), else
+   the installed package's (``pretrained:td3``, ``pretrained:aen_td3``: :mod:`sb3_aen.pretrained`): evaluated,
+   added to the height figure, exported, replayed at 20 Hz, and the best one recorded as a GIF.
 
 Each step prints the ``sb3-aen`` command that does the same thing on its own.
 
@@ -29,6 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_aen import pretrained
 from sb3_aen.cli import main
 from sb3_aen.workflows.config import ConfigError, hyperparams_dir
 from sb3_aen.workflows.envs import make_parallel_env
@@ -44,8 +46,10 @@ _COOP_SET = ["learning_starts=300", "gamma=0.9", "tau=0.01", "noise_std=0.2", "b
 
 
 def shipped_checkpoints(roots: Sequence[Path] | None = None) -> dict[str, Path]:
-    """``{"td3": path, "aen_td3": path}`` for the shipped run folders under ``checkpoints/`` that exist."""
-    roots = list(roots) if roots is not None else [hyperparams_dir().parents[1] / "checkpoints", Path.cwd() / "checkpoints"]
+    """``{"td3": path, "aen_td3": path}``: the shipped run folders under a checkout's ``checkpoints/`` (the full ones),
+    else the installed package's policy-only copies (:mod:`sb3_aen.pretrained`, what a pip install has)."""
+    roots = list(roots) if roots is not None else [hyperparams_dir().parents[1] / "checkpoints", Path.cwd() / "checkpoints",
+                                                   pretrained.directory()]
     found: dict[str, Path] = {}
     for root in roots:
         for name in ("td3", "aen_td3"):
@@ -187,7 +191,7 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", quick: bool = False, overw
     if shipped:
         log.note(f"shipped checkpoints: {', '.join(f'{k} ({v})' for k, v in shipped.items())}")
     else:
-        log.note("no shipped checkpoints under checkpoints/td3 or checkpoints/aen_td3 (trained teams get added there)")
+        log.note("no shipped checkpoints under checkpoints/ nor in the installed package (sb3_aen/pretrained/)")
     rows = []
     for path in [*coop_runs, lift_run, *shipped.values()]:
         log.command(["evaluate", path, "--episodes", 10 if read_run(path, require_model=False).env == "cooperative" else 1])

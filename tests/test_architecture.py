@@ -17,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "sb3_aen"
 LAYERS: dict[str, int] = {
     "version": 0,
     "presets": 0,  # the hyperparameter files (package data)
+    "pretrained": 0,  # the shipped teams (package data: policy-only run folders)
     "common": 0,  # shared pieces: observation layout, exploration, atomic files, interrupts, the AEN mixin
     "envs": 1,  # the lift and the cooperative bar-lift (PettingZoo / gymnasium)
     "registry": 2,  # the table of algorithms: names classes as strings, imports nothing eagerly

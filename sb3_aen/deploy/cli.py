@@ -26,6 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from sb3_aen import pretrained
 from sb3_aen.deploy import robots
 from sb3_aen.deploy.force import ForceCalibrationError
 from sb3_aen.deploy.controller import build_controller, replay_in_sim, sim_env_kwargs_for
@@ -62,8 +63,10 @@ def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
         "model.predict on random observations. Python: sb3_aen.export.export_team(FOLDER, OUT, fields=...) takes "
         "the same folder and --fields values.",
     )
-    p.add_argument("run", help="a zip checkpoint, a team folder (Coordinator.save's: manifest.json and one zip per agent, "
-                   "of any names), a run folder holding one (team/), a folder with left.zip and right.zip, or one zip")
+    p.add_argument("run", type=pretrained.run_argument,
+                   help="a zip checkpoint (or pretrained:aen_td3), a team folder (Coordinator.save's: manifest.json "
+                   "and one zip per agent, of any names), a run folder holding one (team/), a folder with left.zip and "
+                   "right.zip, or one zip")
     p.add_argument("--out", required=True, help="destination folder (must not exist unless --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing export folder")
     p.add_argument("--policy-rate", type=float, default=4.0, help="rate the policy was trained at, Hz (default 4)")

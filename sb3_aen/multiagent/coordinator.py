@@ -30,6 +30,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
+from sb3_aen import pretrained
 from sb3_aen.aen_td3.layout import ObservationLayout
 from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
 from sb3_aen.multiagent import checkpoint
@@ -654,7 +655,7 @@ class Coordinator:
     ) -> Coordinator:
         """Restore a team saved by :meth:`save`; continue with ``learn(..., reset_num_timesteps=False)``.
 
-        :param path: the checkpoint folder.
+        :param path: the checkpoint folder, or a shipped team's name (``"pretrained:aen_td3"``: its ``team/``).
         :param env: the joint env; ``None`` rebuilds it from the manifest's env factory and kwargs, if known.
         :param device: torch device of the loaded models.
         :param load_replay_buffers: load the replay buffers saved with the checkpoint (if any).
@@ -662,6 +663,8 @@ class Coordinator:
         :param verbose: coordinator verbosity.
         :return: the restored coordinator.
         """
+        if pretrained.is_pretrained_name(path):
+            path = pretrained.path(str(path)) / "team"
         manifest, env, models = checkpoint.load_team(path, env, device, load_replay_buffers, custom_objects)
         team = cls(
             env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose

@@ -11,10 +11,16 @@ training logs (``episodes.csv``, ``evaluations.*``, ``tb/``), drops the buffers,
 
 The copy is still a run folder: ``sb3-aen evaluate``, ``export``, ``finetune`` and the demo read it; it cannot be
 resumed with its old buffer (``finetune`` refills one).
+
+``policy_only=True`` (``--policy-only``) keeps only what acting and judging need: the final checkpoint's weights
+with each optimizer's state emptied (Adam's moment estimates are as large as the weights; a fine-tune of the copy
+starts its optimizers afresh), no ``best/``, snapshots, stages or TensorBoard logs. The shipped teams of
+``sb3_aen.pretrained`` are such copies (about a third of a full zip's size).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -22,6 +28,8 @@ import zipfile
 import zlib
 from pathlib import Path
 from typing import Any
+
+import torch as th
 
 from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.multiagent.checkpoint import MANIFEST as TEAM_MANIFEST
@@ -34,6 +42,9 @@ from sb3_aen.workflows.locks import LOCK_NAME
 from sb3_aen.workflows.runs import RUN_MANIFEST, RunError, check_replaceable, read_run, write_manifest
 
 BUFFER_SUFFIX = "replay_buffer.pkl"
+OPTIMIZER_SUFFIX = "optimizer.pth"  # SB3's zip members "actor.optimizer.pth", "critic.optimizer.pth", "aen.optimizer.pth"
+# what a policy-only copy leaves out (folders of the run, by their first path part)
+NOT_POLICY = ("best", "snapshots", "stages", "tb")
 
 
 def _portable(value: Any, checkout: Path) -> Any:
@@ -72,15 +83,16 @@ def _verify_teams(src: Path) -> None:
             raise RunError(f"{src}: {exc}") from None
 
 
-def _clear_tensorboard_log(src: Path, dst: Path) -> None:
-    """Copy an SB3 zip with ``data['tensorboard_log']`` set to null (every other member byte-identical)."""
+def _clear_tensorboard_log(src: Path, dst: Path, policy_only: bool = False) -> None:
+    """Copy an SB3 zip with ``data['tensorboard_log']`` set to null (every other member byte-identical, but the
+    optimizers' states emptied with ``policy_only``)."""
     try:
-        _rewrite_zip(src, dst)
+        _rewrite_zip(src, dst, policy_only)
     except (zipfile.BadZipFile, zlib.error, EOFError, json.JSONDecodeError) as exc:  # damaged; no digest to name it
         raise RunError(f"{src}: not a readable model zip ({exc}); it was damaged after it was saved") from None
 
 
-def _rewrite_zip(src: Path, dst: Path) -> None:
+def _rewrite_zip(src: Path, dst: Path, policy_only: bool = False) -> None:
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             payload = zin.read(item.filename)
@@ -89,7 +101,18 @@ def _rewrite_zip(src: Path, dst: Path) -> None:
                 if "tensorboard_log" in data:
                     data["tensorboard_log"] = None
                 payload = json.dumps(data, indent=4).encode()
+            elif policy_only and item.filename.endswith(OPTIMIZER_SUFFIX):
+                payload = _empty_optimizer_state(payload)
             zout.writestr(item, payload)
+
+
+def _empty_optimizer_state(payload: bytes) -> bytes:
+    """An optimizer's ``state_dict`` with its per-parameter state dropped (the param groups, learning rate included,
+    kept): SB3's ``load`` still finds every optimizer it expects, and loads it as a fresh one."""
+    state = th.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
+    out = io.BytesIO()
+    th.save({**state, "state": {}}, out)
+    return out.getvalue()
 
 
 def _restamp_team_digests(src: Path, copy: Path) -> None:
@@ -111,7 +134,7 @@ def _restamp_team_digests(src: Path, copy: Path) -> None:
         team_manifest.write_text(json.dumps(manifest, indent=2) + "\n")
 
 
-def _copy_one(path: Path, target: Path, checkout: Path) -> None:
+def _copy_one(path: Path, target: Path, checkout: Path, policy_only: bool = False) -> None:
     """One file or folder of the run into the shared copy (buffers skipped, paths made portable)."""
     if path.is_dir():
         target.mkdir(parents=True, exist_ok=True)
@@ -120,7 +143,7 @@ def _copy_one(path: Path, target: Path, checkout: Path) -> None:
     elif path.name.startswith("evaluation") and path.suffix == ".json" and path.name != "evaluations.json":
         return  # `sb3-aen evaluate` output: names the machine's run path, and the copy can re-evaluate itself
     elif path.suffix == ".zip":
-        _clear_tensorboard_log(path, target)
+        _clear_tensorboard_log(path, target, policy_only)
     elif path.name == "config.json":
         target.write_text(json.dumps(_portable_config(json.loads(path.read_text()), checkout), indent=2) + "\n")
     elif path.name == "manifest.json":
@@ -133,12 +156,14 @@ def _copy_one(path: Path, target: Path, checkout: Path) -> None:
         shutil.copy2(path, target)
 
 
-def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwrite: bool = False) -> Path:
+def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwrite: bool = False,
+              policy_only: bool = False) -> Path:
     """Write a shareable copy of ``run_dir`` to ``out_dir`` and return it.
 
     :param run_dir: a run folder written by ``sb3-aen train`` / ``finetune`` (complete or interrupted).
     :param out_dir: the copy (refused if it exists and is not empty, unless ``overwrite``).
     :param overwrite: replace an existing ``out_dir`` (only once the new copy is complete).
+    :param policy_only: the final checkpoint's weights and the run's small files only (see the module docstring).
     :raises RunError: ``run_dir`` is not a run folder, or has no model.
     """
     src = Path(run_dir)
@@ -160,10 +185,15 @@ def share_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike, *, overwri
     tmp = temp_folder(dst)
     try:
         for path in sorted(src.rglob("*")):
-            _copy_one(path, tmp / path.relative_to(src), checkout)
+            relative = path.relative_to(src)
+            if policy_only and relative.parts[0] in NOT_POLICY:
+                continue
+            _copy_one(path, tmp / relative, checkout, policy_only)
         _restamp_team_digests(src, tmp)
         manifest = read_json(tmp / RUN_MANIFEST)
         manifest["shared_copy"] = True  # the marker share --overwrite checks before replacing a folder
+        if policy_only:
+            manifest["policy_only"] = True
         write_manifest(tmp, manifest)
         replace_folder(tmp, dst)
     except BaseException:
