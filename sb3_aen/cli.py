@@ -251,11 +251,25 @@ def _say_written(written: Sequence[str], read_only: Sequence[str]) -> None:
 
 def _plot(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.plotting import plot_runs
+    from sb3_aen.workflows.tensorboard_plots import is_tensorboard_folder, plot_tensorboard
+    from sb3_aen.workflows.config import ConfigError
 
-    for path in plot_runs(
-        args.runs, args.out, x=args.x, smooth=args.smooth, trajectories=not args.no_trajectories, scripted=args.scripted,
-        overwrite=args.overwrite,
-    ):
+    logs = [r for r in args.runs if is_tensorboard_folder(r)]
+    for r in args.runs:
+        if Path(r).is_dir() and r not in logs and not (Path(r) / "run.json").is_file():
+            raise ConfigError(f"{r}: neither a run folder (run.json) nor a folder of TensorBoard logs "
+                              "(events.out.tfevents.* files): give a run folder, or the tensorboard_log of a team or model")
+    if logs and len(logs) < len(args.runs):
+        raise ConfigError(f"plot takes run folders or TensorBoard log folders, not both in one figure: {', '.join(logs)} "
+                          "hold TensorBoard logs only")
+    if logs:  # a team or model trained in Python (make_team / Coordinator with tensorboard_log=...)
+        written = plot_tensorboard(logs, args.out, tags=args.tags, smooth=args.smooth or 1, overwrite=args.overwrite)
+    else:
+        if args.tags:
+            raise ConfigError("--tags picks TensorBoard scalars; run folders are plotted from their CSV logs")
+        written = plot_runs(args.runs, args.out, x=args.x, smooth=20 if args.smooth is None else args.smooth,
+                            trajectories=not args.no_trajectories, scripted=args.scripted, overwrite=args.overwrite)
+    for path in written:
         print(f"written: {path}")
     return 0
 
@@ -535,16 +549,21 @@ def build_parser() -> argparse.ArgumentParser:
         "plot",
         help="learning curves (Figs 5-6) and pot-height trajectories (Fig 8) as PNG",
         description="Learning curves (episode return, mean and spread over the seeds of each algorithm), the "
-        "noise-free evaluations during training, and the pot height over a noise-free episode of each run.",
+        "noise-free evaluations during training, and the pot height over a noise-free episode of each run. "
+        "Given TensorBoard log folders instead (a team or model trained in Python with tensorboard_log=DIR): "
+        "tensorboard_scalars.png, one panel per scalar, one line per agent or run.",
     )
     p.add_argument("runs", nargs="+", metavar="RUN", type=pretrained.run_argument,
-                   help="run folders (seeds of one algorithm are averaged)"
-                   " (or pretrained:aen_td3 / pretrained:td3)")
+                   help="run folders (seeds of one algorithm are averaged), or TensorBoard log folders")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
     p.add_argument(
         "--x", choices=("episode", "timesteps"), default="episode", help="x axis of the learning curves (default episode)"
     )
-    p.add_argument("--smooth", type=int, default=20, help="moving-mean window in episodes (default 20)")
+    p.add_argument("--smooth", type=int, default=None,
+                   help="moving-mean window: episodes of a run folder (default 20), logged points of TensorBoard logs "
+                        "(default 1)")
+    p.add_argument("--tags", nargs="+", metavar="TAG",
+                   help="TensorBoard logs: the scalars to draw (default rollout/ep_rew_mean, the losses, then the rest)")
     p.add_argument("--no-trajectories", action="store_true", help="skip the pot-height figure (it may need a rollout per run)")
     p.add_argument("--overwrite", action="store_true", help="replace figures an earlier plot wrote into --out")
     p.add_argument("--scripted", action="store_true", help="add the scripted reference lift to the pot-height figure")

@@ -237,7 +237,8 @@ def scripted_heights(backend: str = "mujoco", env_kwargs: Mapping[str, Any] | No
 
 
 #: The figures :func:`plot_runs` writes (``learning_curves_<algo>.png`` too).
-PLOT_NAMES = ("learning_curves.png", "eval_curves.png", "height_trajectories.png")
+TENSORBOARD_FIGURE = "tensorboard_scalars.png"  # sb3_aen.workflows.tensorboard_plots: any TensorBoard log folder
+PLOT_NAMES = ("learning_curves.png", "eval_curves.png", "height_trajectories.png", TENSORBOARD_FIGURE)
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
