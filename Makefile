@@ -9,7 +9,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: install system-deps demo test test-all bench lint clean
+.PHONY: install system-deps demo test test-package test-all bench lint clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -36,6 +36,11 @@ test: install
 	$(BIN)/ruff check sb3_aen tests benchmarks examples
 	# loadgroup: tests marked xdist_group (the Ray head of tests/test_cluster.py) run in one worker and share it
 	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadgroup
+	# the wheel in a fresh venv outside the checkout: the demo, the README's API snippet, pretrained teams, sdist tests
+	PY=$(BIN)/python bash .ci/outside_checkout.sh
+
+test-package: install
+	PY=$(BIN)/python bash .ci/outside_checkout.sh
 
 test-all: install
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
