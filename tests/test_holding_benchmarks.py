@@ -95,3 +95,24 @@ def test_eval_starts_choice_evaluates_a_checkpoint_as_a_run_would(tiny_run):
     cell = bench.evaluate_cell(tiny_run, 2)
     assert len(cell["starts_lifted_each"]) == 2 and len(cell["episode_s"]) == 3
     assert cell["holds"] is None  # never judged on the reference starts
+
+
+def test_the_steadiness_screen_counts_held_snapshots_from_its_first_budget(tmp_path):
+    screen = load_benchmark("steadiness_screen")
+    runs = tmp_path / "study" / "aen_td3_localema" / "aen_td3_seed0" / "snapshots"
+    verdicts = {10000: (True, 50, True), 20000: (True, 50, True), 25000: (True, 40, False), 30000: (False, 0, False)}
+    for steps, (nominal, lifted, holds) in verdicts.items():
+        (runs / str(steps)).mkdir(parents=True)
+        record = {"nominal": nominal, "starts_lifted": lifted, "starts_judged": 50, "holds": holds}
+        (runs / str(steps) / "judge_fresh_online.json").write_text(json.dumps(record))
+    (runs / "35000").mkdir()  # not judged yet
+    out = tmp_path / "screen.md"
+    assert screen.main(["--study", str(tmp_path / "study"), "--seeds", "0", "--variants", "base=localema:online",
+                        "ema=localema", "--out", str(out)]) == 0
+    result = json.loads(out.with_suffix(".json").read_text())
+    base, ema = result["summary"]
+    assert (base["judged"], base["holding"], base["share"]) == (3, 1, 1 / 3)  # 20k, 25k, 30k; 10k is before --from
+    assert (ema["judged"], ema["holding"]) == (0, 0)  # no average-actor verdicts cached
+    assert "| base | 0 | **50/50** | 40/50 | no | - |" in out.read_text()
+    with pytest.raises(SystemExit):
+        screen.main(["--study", str(tmp_path), "--variants", "base=localema:target"])
