@@ -29,7 +29,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import get_parameters_by_name
 from torch.nn import functional as F
 
-from sb3_aen.common.aen_policy import ActionEstimator, check_actor_view
+from sb3_aen.common.aen_policy import ActionEstimator, check_actor_view, require_layout, require_partner_space
 from sb3_aen.common.buffers import AENReplayBuffer, AENReplayBufferSamples
 from sb3_aen.common.fast_update import FastUpdateMixin, TensorPair
 from sb3_aen.common.layout import ObservationLayout
@@ -94,15 +94,9 @@ class AENMixin(FastUpdateMixin):
     # -- setup ----------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         name = type(self).__name__
-        layout = ObservationLayout.coerce(self.observation_layout) if self.observation_layout is not None else None
-        if layout is None:
-            raise ValueError(
-                f"{name} needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) "
-                "(sb3_aen.multiagent derives it for a PettingZoo env)"
-            )
+        layout = require_layout(self.observation_layout, name)
         layout.validate(self.observation_space)  # type: ignore[attr-defined]
-        if self.partner_action_space is None:
-            raise ValueError(f"{name} needs partner_action_space, a gymnasium Box of the partners' joint action")
+        self.partner_action_space = require_partner_space(self.partner_action_space, name)
         self._check_aen_objective()
         self.actor_view = check_actor_view(self.actor_view, name)
         given = self.policy_kwargs.get("actor_view", self.actor_view)  # type: ignore[has-type]

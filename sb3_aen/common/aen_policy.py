@@ -69,19 +69,20 @@ class ActionEstimator(Actor):
     """
 
 
-def require_layout(observation_layout: Any) -> ObservationLayout:
+# The checks of the two AEN settings, one place for the algorithms (AENMixin) and their policies (AENPolicyMixin).
+def require_layout(observation_layout: Any, who: str = "An AEN policy") -> ObservationLayout:
     if observation_layout is None:
         raise ValueError(
-            "An AEN policy needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) telling which "
+            f"{who} needs observation_layout=ObservationLayout(own=..., partners=..., shared=...) telling which "
             "entries of the observation are the agent's own state, its partners' state and shared features "
             "(sb3_aen.multiagent builds it for you from a PettingZoo env)"
         )
     return ObservationLayout.coerce(observation_layout)
 
 
-def require_partner_space(partner_action_space: Any) -> spaces.Box:
+def require_partner_space(partner_action_space: Any, who: str = "An AEN policy") -> spaces.Box:
     if partner_action_space is None:
-        raise ValueError("An AEN policy needs partner_action_space, a gymnasium Box of the partners' joint action")
+        raise ValueError(f"{who} needs partner_action_space, a gymnasium Box of the partners' joint action")
     if not isinstance(partner_action_space, spaces.Box) or len(partner_action_space.shape) != 1:
         raise ValueError(f"partner_action_space must be a 1-D gymnasium Box, got {partner_action_space}")
     if not (np.all(np.isfinite(partner_action_space.low)) and np.all(np.isfinite(partner_action_space.high))):
