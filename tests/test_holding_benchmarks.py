@@ -116,3 +116,17 @@ def test_the_steadiness_screen_counts_held_snapshots_from_its_first_budget(tmp_p
     assert "| base | 0 | **50/50** | 40/50 | no | - |" in out.read_text()
     with pytest.raises(SystemExit):
         screen.main(["--study", str(tmp_path), "--variants", "base=localema:target"])
+
+
+def test_the_unlearning_profile_reads_every_snapshot_on_the_reference_episode(tmp_path):
+    profile = load_benchmark("unlearning_profile")
+    seed5 = ROOT / "docs" / "results" / "study_local" / "teams" / "aen_td3_local_seed5"
+    out = tmp_path / "profile.md"
+    assert profile.main([str(seed5), "--reference", "20000", "--steps", "10000", "20000", "--out", str(out)]) == 0
+    result = json.loads(out.with_suffix(".json").read_text())
+    assert result["episode_steps"] == 200 and [r["steps"] for r in result["rows"]] == [10000, 20000]
+    ref = result["rows"][1]["agents"]["left"]
+    assert ref["actor_rms"] < 1e-5 and abs(ref["q_ref"] - ref["q_own"]) < 1e-3  # the reference on its own episode
+    assert result["rows"][0]["agents"]["left"]["actor_rms"] > 0.0 and result["rows"][1]["lifts"]
+    with pytest.raises(SystemExit, match="no snapshot at 15000"):
+        profile.main([str(seed5), "--reference", "15000"])
