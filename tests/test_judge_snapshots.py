@@ -11,9 +11,11 @@ import pytest
 
 from tests.benchmark_modules import ROOT, load_benchmark
 
-# 10-step episodes and tiny nets: the study's machinery, not its learning (as in test_bench_learning)
+# 10-step episodes and tiny nets: the study's machinery, not its learning (as in test_bench_learning); trained on
+# the reference physics from the nominal start (the presets train on the fast physics from perturbed starts), so
+# that the judge's physics is the run's own
 TINY = ["env_kwargs.horizon=10", "learning_starts=10", "batch_size=16", "buffer_size=1000",
-        "policy_kwargs=dict(net_arch=[16])"]
+        "policy_kwargs=dict(net_arch=[16])", "env_kwargs.physics=reference", "env_kwargs.init_noise=0"]
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ while true; do
         rec=judge_fresh.json; [ "$actor" = online ] && rec=judge_fresh_online.json
         [ -f "$snap/$rec" ] && continue
         echo "$(date +%T) judging $snap ($actor)"
-        taskset -c 0,1 $py $judge "$snap" --early-exit --actor $actor | head -1
+        taskset -c 0,1 $py $judge "$snap" --early-exit --actor $actor | sed -n 1p  # sed reads to the end: no broken pipe
         did=1
       done
     done
