@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from probe_robustness import CONDITIONS, _evaluate
-from sb3_aen.common.files import atomic_write
+from sb3_aen.common.files import atomic_write, write_table_and_record
 from sb3_aen.workflows.evaluation import (
     ACTORS,
     JUDGE_INIT_NOISE,
@@ -194,8 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     text = format_table(records, settings, command)
     print(text)
     if args.out is not None:
-        atomic_write(args.out, text)
-        atomic_write(args.out.with_suffix(".json"), json.dumps({"settings": settings, "records": records}, indent=1))
+        write_table_and_record(args.out, text, {"settings": settings, "records": records})
     return 0
 
 

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_aen.common.files import atomic_write
+from sb3_aen.common.files import write_table_and_record
 from sb3_aen.workflows.seeds import parse_seeds
 
 ACTOR_RECORDS = {"average": "judge_fresh.json", "online": "judge_fresh_online.json"}
@@ -121,8 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     text = format_table(result, "python benchmarks/steadiness_screen.py " + shlex.join(str(a) for a in given))
     print(text)
     if args.out is not None:
-        atomic_write(args.out, text)
-        atomic_write(args.out.with_suffix(".json"), json.dumps(result, indent=1))
+        write_table_and_record(args.out, text, result)
     return 0
 
 

@@ -18,7 +18,6 @@ and each snapshot's own nominal episode (final height, lifted or not). Writes ``
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_aen.common.files import atomic_write
+from sb3_aen.common.files import write_table_and_record
 from sb3_aen.workflows.evaluation import (
     JUDGE_INIT_NOISE,
     evaluate_policy,
@@ -144,8 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     text = format_table(result, "python benchmarks/unlearning_profile.py " + shlex.join(str(a) for a in given))
     print(text)
     if args.out is not None:
-        atomic_write(args.out, text)
-        atomic_write(args.out.with_suffix(".json"), json.dumps(result, indent=1))
+        write_table_and_record(args.out, text, result)
     return 0
 
 

@@ -213,7 +213,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     read_only = [t for t in args.runs if pretrained.is_pretrained(t)]
     records = {} if args.json else {
         target: check_evaluation_record(target, overwrite=args.overwrite, **judge)
-        for target in set(args.runs) - set(read_only) if not is_bare(Path(target))
+        for target in args.runs if target not in read_only and not is_bare(Path(target))
     }
     rows, written = [], []
     for target in args.runs:
@@ -251,12 +251,13 @@ def _say_written(written: Sequence[str], read_only: Sequence[str]) -> None:
 
 def _plot(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.plotting import plot_runs
-    from sb3_aen.workflows.tensorboard_plots import is_tensorboard_folder, plot_tensorboard
     from sb3_aen.workflows.config import ConfigError
+    from sb3_aen.workflows.runs import RUN_MANIFEST
+    from sb3_aen.workflows.tensorboard_plots import is_tensorboard_folder, plot_tensorboard
 
     logs = [r for r in args.runs if is_tensorboard_folder(r)]
     for r in args.runs:
-        if Path(r).is_dir() and r not in logs and not (Path(r) / "run.json").is_file():
+        if Path(r).is_dir() and r not in logs and not (Path(r) / RUN_MANIFEST).is_file():
             raise ConfigError(f"{r}: neither a run folder (run.json) nor a folder of TensorBoard logs "
                               "(events.out.tfevents.* files): give a run folder, or the tensorboard_log of a team or model")
     if logs and len(logs) < len(args.runs):

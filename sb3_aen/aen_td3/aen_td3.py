@@ -173,7 +173,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         self._set_compile_update(compile_update)
-        self.actor_average_rate = check_rate(actor_average_rate)
+        self.actor_average_rate = actor_average_rate  # checked in _setup_model (also what load runs)
         if _init_setup_model:
             self._setup_model()
 

@@ -13,6 +13,7 @@ written here gets 0666 / 0777 less the umask, as ``open`` / ``mkdir`` would give
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -20,6 +21,7 @@ import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 
 def umask() -> int:
@@ -64,6 +66,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_table_and_record(out: str | os.PathLike, table: str, record: Any) -> Path:
+    """A benchmark's output: the markdown ``table`` at ``out`` and ``record`` as JSON beside it (``.json``), each
+    written atomically. Returns ``out``."""
+    out = Path(out)
+    atomic_write(out, table)
+    atomic_write(out.with_suffix(".json"), json.dumps(record, indent=1))
+    return out
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "utf-8") -> Path:
