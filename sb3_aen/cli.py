@@ -46,6 +46,13 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
+def _run_or_scripted(text: str) -> str:
+    """``--policy`` of record: ``scripted`` stays, ``pretrained:NAME`` becomes its folder, a path stays a path."""
+    from sb3_aen.pretrained import run_argument
+
+    return text if text == "scripted" else run_argument(text)
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(float(text))
@@ -96,6 +103,15 @@ def _train(args: argparse.Namespace) -> int:
     from sb3_aen.workflows.training import resume_run, train_run
 
     _set_torch_threads(args.torch_threads)
+    if args.demo_episodes and not args.demos:
+        return _fail("--demo-episodes needs --demos")
+    if args.resume and args.demos:  # the checkpoint's replay buffers already hold them
+        return _fail("--demos cannot be given on --resume: the run's replay buffers were pre-filled when it started")
+    if args.demos:
+        demos = args.demos if not os.path.exists(args.demos) else os.path.abspath(args.demos)
+        keep_warmup = any(item.startswith("warmup_policy=") for item in args.set)
+        args.set = [*([] if keep_warmup else ["warmup_policy=none"]), *args.set, f"demos={demos}",
+                    *([f"demo_episodes={args.demo_episodes}"] if args.demo_episodes else [])]
     if args.resume and args.eval_starts is not None:  # its best/ so far was chosen on the run's own starts
         return _fail("--eval-starts cannot change on --resume: the run keeps the perturbed starts it began with")
     if args.resume:
@@ -337,6 +353,15 @@ def _share(args: argparse.Namespace) -> int:
     return 0
 
 
+def _record(args: argparse.Namespace) -> int:
+    from sb3_aen.workflows.demos import record_command
+
+    record_command(args.out, args.policy, args.episodes, seed=args.seed, noise_std=args.noise_std, algo=args.algo,
+                   env=args.env, backend=args.backend, overrides=args.set, overwrite=args.overwrite,
+                   progress_bar=args.progress_bar)
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sb3_aen.demo import run_demo
 
@@ -449,6 +474,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="override hyperparameters, e.g. --set learning_rate=3e-4 env_kwargs.horizon=100",
     )
     p.add_argument("--resume", metavar="RUN", help="continue an interrupted run folder instead of starting one")
+    p.add_argument("--demos", metavar="DATASET",
+                   help="pre-fill every replay buffer with recorded episodes (a folder written by `sb3-aen record`, "
+                        "or a Minari dataset id) instead of the preset's scripted warm-up (--set warmup_policy=scripted "
+                        "keeps both)")
+    p.add_argument("--demo-episodes", type=_positive_int, metavar="N", help="use only the first N episodes of --demos")
     _training_options(p)
     p.set_defaults(func=_train)
 
@@ -623,6 +653,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--ray-cpus", type=float, default=1.0, metavar="N", help="CPUs Ray reserves per seed (default 1)")
     p.set_defaults(func=_seeds)
+
+    p = sub.add_parser(
+        "record",
+        help="record demonstrations (a Minari dataset) from the scripted lift or a trained team",
+        description="Run a policy for N episodes on a preset's training env and write what it did as a Minari "
+        "dataset folder (per agent: observations, actions, rewards, episode ends; the shared features; the env's "
+        "settings). `sb3-aen train --demos OUT` pre-fills every learner's replay buffer with it. From Python, any "
+        "{agent: obs} -> {agent: action} callable (a teleop device) records with "
+        "sb3_aen.multiagent.demonstrations.record_demonstrations.",
+    )
+    p.add_argument("out", help="dataset folder to write")
+    p.add_argument("--policy", required=True, type=_run_or_scripted,
+                   help="'scripted' (the two-arm lift's scripted reference lift), a team run folder or pretrained:NAME")
+    p.add_argument("--episodes", type=_positive_int, default=10, help="episodes to record (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first reset and of the noise (default 0)")
+    p.add_argument("--noise-std", type=float, default=None,
+                   help="add N(0, STD) to every action in SB3's rescaled [-1, 1] units (the warm-up's 0.1; default none)")
+    p.add_argument("--algo", choices=algos, default="aen_td3",
+                   help="whose preset's training env to record on (default aen_td3; a run: the run's env)")
+    p.add_argument("--env", choices=envs, default="two_arm_lift", help="two_arm_lift (default) or cooperative")
+    p.add_argument("--backend", choices=backends, default="mujoco", help="mujoco (default) or robosuite")
+    p.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", default=[],
+                   help="override the env's settings, e.g. --set env_kwargs.init_noise=0")
+    p.add_argument("--no-progress-bar", dest="progress_bar", action="store_false", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset sb3-aen wrote at OUT")
+    p.set_defaults(func=_record)
 
     p = sub.add_parser(
         "demo",

@@ -79,6 +79,7 @@ class _JointStep(NamedTuple):
     def locals(self) -> dict[str, Any]:
         return {
             "new_joint_obs": self.obs,
+            "new_shared": self.shared,
             "rewards": self.rewards,
             "terminations": self.terminations,
             "truncations": self.truncations,
@@ -440,7 +441,7 @@ class Coordinator:
         self._stage = ("start", None)
         try:
             while self.num_timesteps < self._total_timesteps:
-                joint_obs = self._last_joint_obs
+                joint_obs, shared = self._last_joint_obs, self._last_shared
                 joint_actions, buffer_actions = {}, {}
                 for agent in self.agents:
                     joint_actions[agent], buffer_actions[agent] = self._act(agent, states[agent])
@@ -449,7 +450,8 @@ class Coordinator:
                 for agent in self.agents:
                     keep_going &= self._record(agent, states[agent], step, joint_actions, buffer_actions[agent], log_interval)
                 self._stage = ("team", None)
-                team_cb.update_locals({"self": self, "joint_obs": joint_obs, "joint_actions": joint_actions, **step.locals()})
+                team_cb.update_locals({"self": self, "joint_obs": joint_obs, "shared": shared, "joint_actions": joint_actions,
+                                       **step.locals()})
                 keep_going &= bool(team_cb.on_step())
                 if not keep_going:
                     return
@@ -571,6 +573,18 @@ class Coordinator:
             if gradient_steps > 0:
                 self._stage = ("train", agent)
                 model.train(batch_size=model.batch_size, gradient_steps=gradient_steps)
+
+    # -- demonstrations -------------------------------------------------------------------------------------
+    def add_demonstrations(self, demonstrations: Any) -> int:
+        """Pre-fill every model's replay buffer with recorded team episodes (a folder written by ``sb3-aen record``,
+        a Minari dataset id, or :class:`~sb3_aen.multiagent.demonstrations.Demonstrations`); refused with one line
+        if their agents or spaces are not this env's. See :func:`~sb3_aen.multiagent.demonstrations.add_to_team`.
+
+        :return: the transitions added per agent.
+        """
+        from sb3_aen.multiagent.demonstrations import add_to_team  # cycle: demonstrations' team callback reads a Coordinator
+
+        return add_to_team(self, demonstrations)
 
     # -- inference --------------------------------------------------------------------------------------
     def predict(

@@ -59,7 +59,8 @@ _UNSUPPORTED = {
     "monitor_kwargs": "Monitor arguments",
 }
 # rl-zoo3 keys the loader consumes (everything else goes to the model constructor).
-_ZOO_KEYS = {"n_timesteps", "policy", "noise_type", "noise_std", "env_kwargs", "n_envs", "warmup_policy"}
+_ZOO_KEYS = {"n_timesteps", "policy", "noise_type", "noise_std", "env_kwargs", "n_envs", "warmup_policy", "demos",
+             "demo_episodes"}
 # Warm-up behaviour policies the workflows can build on the env (`warmup_policy: scripted`; none by default).
 WARMUP_POLICIES = ("scripted",)
 
@@ -235,6 +236,10 @@ class ResolvedConfig:
     noise_std: float = 0.0
     n_envs: int = 1
     warmup_policy: str | None = None
+    # recorded episodes that pre-fill the replay buffers (sb3_aen.multiagent.demonstrations): a dataset folder or a
+    # Minari id, and how many of its episodes (None: all)
+    demos: str | None = None
+    demo_episodes: int | None = None
 
     def make_action_noise(self, n_actions: int) -> Any:
         """A fresh action-noise object for a model with ``n_actions`` actions (``None`` without noise)."""
@@ -286,6 +291,15 @@ def resolve_hyperparams(algo: str, env_id: str, hyperparams: Mapping[str, Any], 
     if warmup not in (None, "", "none", *WARMUP_POLICIES):
         raise ConfigError(f"warmup_policy must be one of {', '.join(WARMUP_POLICIES)} (or none), got {warmup!r}")
     cfg.warmup_policy = warmup if warmup in WARMUP_POLICIES else None
+    demos = hp.get("demos")
+    cfg.demos = None if demos in (None, "", "none") else str(demos)
+    if hp.get("demo_episodes") not in (None, "", "none"):
+        try:
+            cfg.demo_episodes = int(hp["demo_episodes"])
+        except (TypeError, ValueError):
+            raise ConfigError(f"demo_episodes must be an integer, got {hp['demo_episodes']!r}") from None
+        if cfg.demo_episodes < 1 or not cfg.demos:
+            raise ConfigError(f"demo_episodes={hp['demo_episodes']} needs demos= and must be >= 1")
     try:
         cfg.n_envs = int(hp.get("n_envs", 1))
     except (TypeError, ValueError):

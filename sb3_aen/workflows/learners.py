@@ -26,7 +26,9 @@ from sb3_aen import registry
 from sb3_aen.common.interrupts import StopOnRequest, StopRequest, TrainingInterrupted, interrupted
 from sb3_aen.workflows.checkpoints import REPLAY_BUFFER, save_single_checkpoint
 from sb3_aen.workflows.config import ConfigError, ResolvedConfig
+from sb3_aen.workflows.demos import add_to_single_model, demonstrations_of
 from sb3_aen.multiagent import Coordinator, make_team
+from sb3_aen.multiagent.demonstrations import describe
 from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import SpaceMismatchError, load_team
 from sb3_aen.workflows.recipe import attach_scripted_warmup, preset_agent_kwargs, scene_and_start
@@ -111,6 +113,21 @@ class Learner:
             raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env!r}")
         attach_scripted_warmup(self.models, *self._scene_and_start())
 
+    def add_demonstrations(self, cfg: ResolvedConfig, env: str, backend: str) -> None:
+        """``demos``: pre-fill every model's replay buffer with the recorded episodes (a fresh run only)."""
+        demos = demonstrations_of(cfg)
+        if demos is None:
+            return
+        try:
+            n = self._add_demonstrations(demos, cfg, env, backend)
+        except ValueError as exc:  # the dataset does not fit the env or the buffer
+            raise ConfigError(f"demos={cfg.demos}: {exc}") from None
+        print(f"demonstrations: {describe(demos)}; {n} rows pre-filled per replay buffer")
+
+    def _add_demonstrations(self, demos: Any, cfg: ResolvedConfig, env: str, backend: str) -> int:
+        """Pre-fill the models' buffers; the number of rows each got."""
+        raise NotImplementedError
+
     def set_random_seed(self, seed: int | None) -> None:
         """Seed a loaded learner (``Coordinator.set_random_seed`` / SB3's ``set_random_seed``): a checkpoint holds no
         generator state, so without this a fine-tune or resume of the same checkpoint differs run to run."""
@@ -125,10 +142,11 @@ class Learner:
         self.train_env.close()
 
     @staticmethod
-    def _with_warmup(learner: Learner, cfg: ResolvedConfig, env: str) -> Learner:
+    def _with_warmup(learner: Learner, cfg: ResolvedConfig, env: str, backend: str) -> Learner:
         """``learner`` with its warm-up policy attached (its env closed if the option does not fit the env)."""
         try:
             learner.attach_warmup_policy(cfg, env)
+            learner.add_demonstrations(cfg, env, backend)
         except ConfigError:
             learner.close()
             raise
@@ -166,7 +184,7 @@ class TeamLearner(Learner):
             penv,
             cfg.algo,
         )
-        return cls._with_warmup(cls(team, penv), cfg, env)
+        return cls._with_warmup(cls(team, penv), cfg, env, backend)
 
     @classmethod
     def train_env_of(cls, run, cfg, n_envs=None):
@@ -208,6 +226,9 @@ class TeamLearner(Learner):
     def _scene_and_start(self):
         return scene_and_start(self.train_env)
 
+    def _add_demonstrations(self, demos, cfg, env, backend):
+        return self.model.add_demonstrations(demos)
+
 
 class SingleLearner(Learner):
     """One SB3 model (the registry entry's class) on the centralized joint view, in a VecEnv."""
@@ -229,7 +250,7 @@ class SingleLearner(Learner):
             venv,
             cfg.algo,
         )
-        return cls._with_warmup(cls(model, venv), cfg, env)
+        return cls._with_warmup(cls(model, venv), cfg, env, backend)
 
     @classmethod
     def train_env_of(cls, run, cfg, n_envs=None):
@@ -277,6 +298,11 @@ class SingleLearner(Learner):
             )
             if stop.requested:
                 raise interrupted(stop, lambda: self.save(run_dir, replay_buffer=True))
+
+    def _add_demonstrations(self, demos, cfg, env, backend):
+        if self.model.n_envs != 1:
+            raise ConfigError(f"demos: a centralized model pre-fills one env's buffer; got --n-envs {self.model.n_envs}")
+        return add_to_single_model(self.model, demos, env, backend, cfg.env_kwargs)
 
     def _scene_and_start(self):
         obs = self.train_env.reset()  # the centralized view starts [left 6, right 6, ...]

@@ -103,7 +103,8 @@ def attach_scripted_warmup(models: Mapping[Any, Any], scene: Any, start: Mapping
 
 
 def preset_team(env: Any, preset: str = "aen_td3", seed: int | None = None, *, algo: Any = None,
-                agent_kwargs: Mapping[str, Mapping[str, Any]] | None = None, policy: Any = None, **kwargs: Any) -> Any:
+                agent_kwargs: Mapping[str, Mapping[str, Any]] | None = None, policy: Any = None, demos: Any = None,
+                **kwargs: Any) -> Any:
     """:func:`~sb3_aen.multiagent.make_team` with a shipped preset's whole recipe (see the module docstring)::
 
         team = preset_team("two_arm_lift", "aen_td3", seed=0)  # the env built with the preset's settings
@@ -115,6 +116,10 @@ def preset_team(env: Any, preset: str = "aen_td3", seed: int | None = None, *, a
     :param seed: as for ``make_team`` (agent k's model gets ``seed + k``).
     :param algo: optional; must be the preset's algorithm if given.
     :param agent_kwargs: per-agent overrides, as for ``make_team``.
+    :param demos: recorded episodes (a folder written by ``sb3-aen record``, a Minari id, or
+        :class:`~sb3_aen.multiagent.demonstrations.Demonstrations`) that pre-fill every replay buffer, *instead of*
+        the preset's scripted warm-up (``sb3-aen train --demos``); the warm-up steps then draw from
+        ``warmup_action_std`` around zero. Refused, naming the difference, if they were recorded on other spaces.
     :param kwargs: override the preset's constructor arguments (``learning_starts=500``, ``tensorboard_log=...``).
     :return: the team's :class:`~sb3_aen.multiagent.Coordinator` (its env: ``team.env``).
     """
@@ -134,7 +139,9 @@ def preset_team(env: Any, preset: str = "aen_td3", seed: int | None = None, *, a
     # make_team's own default policy is the presets' too: a policy other than it is the caller's choice
     policy = cfg.policy if policy in (None, "MlpPolicy") else policy
     team = make_team(env, spec.team_name, policy=policy, seed=seed, agent_kwargs=per_agent, **{**cfg.model_kwargs, **kwargs})
-    if cfg.warmup_policy:
+    if demos is not None:
+        team.add_demonstrations(demos)
+    elif cfg.warmup_policy:
         if env_name != "two_arm_lift":
             raise ConfigError(f"warmup_policy={cfg.warmup_policy!r} exists for the two_arm_lift env only, not {env_name!r}")
         attach_scripted_warmup(team.models, *scene_and_start(env))

@@ -8,6 +8,11 @@
   evaluates on a different observation (``shared_features``) than the team trained on. Here the evaluation
   env gets the training env's kwargs unless ``--eval-env-kwargs`` says otherwise.
 
+``demos`` / ``demo_episodes`` (recorded episodes, ``sb3-aen record``) are read here too: once rl-zoo3 has built
+the model (not on ``--trained-agent`` / continued training, whose buffers are their own), every replay buffer
+is pre-filled with them, a team's per agent, a centralized model's on the joint view (refused with one line if
+the dataset's agents or spaces are not the env's).
+
 And one key of our files it cannot pass on: ``warmup_policy: scripted`` names a controller that sb3-aen's
 workflows build on the live env (``sb3-aen train``); rl-zoo3 builds models from keyword arguments only, so the
 key is dropped here with a warning (the zoo's warm-up is then ``warmup_action_std``'s Gaussian one).
@@ -36,7 +41,30 @@ class ZooExperimentManager(ExperimentManager):
             self.custom_hyperparams = {**self.load_trial(self.storage, self.study_name, 0), **(self.custom_hyperparams or {})}
         return super().read_hyperparameters()
 
+    def setup_experiment(self) -> Any:
+        made = super().setup_experiment()
+        if made is not None and self._demos is not None and not self.continue_training:
+            self._prefill(made[0])
+        return made
+
+    def _prefill(self, model: Any) -> None:
+        # heavy (cycle: the zoo's adapters import the team facade): only a run with demos reads a dataset
+        from sb3_aen.multiagent.demonstrations import add_to_model, describe, load_demonstrations
+        from sb3_aen.zoo.adapters import find_parallel_env, single_gym_env
+
+        demos = load_demonstrations(self._demos, episodes=self._demo_episodes)
+        coordinator = getattr(model, "coordinator", None)
+        if coordinator is not None:  # a team (AENTeam): per agent
+            n = coordinator.add_demonstrations(demos)
+        else:
+            n = add_to_model(model, find_parallel_env(single_gym_env(model.get_env())[0]), demos)
+        print(f"demonstrations: {describe(demos)}; {n} rows pre-filled per replay buffer")
+
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+        demos = hyperparams.pop("demos", None)
+        self._demos = None if demos in (None, "", "none") else str(demos)
+        episodes = hyperparams.pop("demo_episodes", None)
+        self._demo_episodes = None if episodes in (None, "", "none") else int(episodes)
         warmup = hyperparams.pop("warmup_policy", None)
         if warmup not in (None, "", "none"):
             warnings.warn(
