@@ -66,6 +66,8 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
     :param learning_starts: steps of warm-up actions before learning starts.
     :param batch_size: minibatch size.
     :param gamma: discount factor.
+    :param n_steps: n-step returns for the critics' targets (SB3's ``n_steps``: the discounted sum of up to n
+        rewards, bootstrapped from x_{t+n} with gamma^k); a^o and the observed partner action stay one-step.
     :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``).
     :param gradient_steps: gradient steps per rollout (-1: as many as env steps collected).
     :param action_noise: extra exploration noise (CrossQ usually needs none).
@@ -110,6 +112,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
         learning_starts: int = 100,
         batch_size: int = 256,
         gamma: float = 0.99,
+        n_steps: int = 1,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
@@ -138,6 +141,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
             learning_starts=learning_starts,
             batch_size=batch_size,
             gamma=gamma,
+            n_steps=n_steps,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
@@ -200,7 +204,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
         current_q, next_q = th.split(all_q, x.shape[0], dim=0)
         with th.no_grad():
             next_v = th.min(next_q, dim=1, keepdim=True)[0] - ent_coef * next_log_prob.reshape(-1, 1)
-            target_q = batch.rewards + (1 - batch.dones) * self.gamma * next_v
+            target_q = batch.rewards + (1 - batch.dones) * self._discounts(batch) * next_v
         return current_q.T[..., None], target_q
 
     def _actor_and_aen_losses(

@@ -64,6 +64,8 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
     :param batch_size: minibatch size.
     :param tau: soft update rate of the target critics and the target AEN.
     :param gamma: discount factor.
+    :param n_steps: n-step returns for the critics' targets (SB3's ``n_steps``: the discounted sum of up to n
+        rewards, bootstrapped from x_{t+n} with gamma^k); a^o and the observed partner action stay one-step.
     :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``).
     :param gradient_steps: gradient steps per rollout (-1: as many as env steps collected).
     :param action_noise: extra exploration noise (SAC usually needs none).
@@ -109,6 +111,7 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
         batch_size: int = 256,
         tau: float = 0.005,
         gamma: float = 0.99,
+        n_steps: int = 1,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
@@ -138,6 +141,7 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
             batch_size=batch_size,
             tau=tau,
             gamma=gamma,
+            n_steps=n_steps,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
@@ -183,7 +187,7 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
             next_q = th.cat(self.critic_target(x_next, self.policy.critic_input(next_actions, next_partner)), dim=1)
             next_q, _ = th.min(next_q, dim=1, keepdim=True)
             next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
-            return batch.rewards + (1 - batch.dones) * self.gamma * next_q
+            return batch.rewards + (1 - batch.dones) * self._discounts(batch) * next_q
 
     def _actor_and_aen_losses(
         self,

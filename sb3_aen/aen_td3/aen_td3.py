@@ -77,6 +77,8 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
     :param batch_size: minibatch size N.
     :param tau: soft update rate of all four target networks.
     :param gamma: discount factor.
+    :param n_steps: n-step returns for the critics' targets (SB3's ``n_steps``: the discounted sum of up to n
+        rewards, bootstrapped from x_{t+n} with gamma^k); a^o and the observed partner action stay one-step.
     :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``).
     :param gradient_steps: critic updates per rollout (-1: as many as env steps collected).
     :param action_noise: exploration noise epsilon ~ N(0, sigma), in the rescaled [-1, 1] action space.
@@ -121,6 +123,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
         batch_size: int = 256,
         tau: float = 0.005,
         gamma: float = 0.99,
+        n_steps: int = 1,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
@@ -150,6 +153,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
             batch_size=batch_size,
             tau=tau,
             gamma=gamma,
+            n_steps=n_steps,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
@@ -212,7 +216,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
                 dim=1,
             )
             next_q, _ = th.min(next_q, dim=1, keepdim=True)
-            return batch.rewards + (1 - batch.dones) * self.gamma * next_q
+            return batch.rewards + (1 - batch.dones) * self._discounts(batch) * next_q
 
     def _actor_and_aen_losses(
         self, batch: AENReplayBufferSamples, partner_actions: th.Tensor | None

@@ -20,6 +20,8 @@ uses ``self.policy.critic_input(a^i, a^o)`` for every critic call.
 
 from __future__ import annotations
 
+import warnings
+
 from typing import Any
 
 import numpy as np
@@ -116,10 +118,19 @@ class AENMixin(FastUpdateMixin):
             **self.replay_buffer_kwargs,  # type: ignore[has-type]
             "partner_action_dim": int(np.prod(self.partner_action_space.shape)),
         }
-        if getattr(self, "n_steps", 1) > 1:
-            raise ValueError(f"{name} does not support n_steps > 1 yet (its buffer would need n-step a^o bookkeeping)")
+        n_steps = int(getattr(self, "n_steps", 1))
+        if n_steps < 1:
+            raise ValueError(f"{name}: n_steps must be >= 1, got {n_steps}")
+        if n_steps > 1:
+            # SB3 sets n-step returns up only for its own buffer class; ours takes them as buffer arguments
+            if self.optimize_memory_usage:  # type: ignore[attr-defined]
+                raise ValueError(f"{name}: n_steps > 1 needs optimize_memory_usage=False (as SB3's NStepReplayBuffer)")
+            self.replay_buffer_kwargs.update(n_steps=n_steps, gamma=self.gamma)  # type: ignore[attr-defined]
         # The SB3 algorithm's _setup_model -> OffPolicyAlgorithm._setup_model builds buffer and policy, then aliases.
-        super()._setup_model()  # type: ignore[misc]
+        with warnings.catch_warnings():
+            # SB3 warns that n_steps is ignored with a custom buffer class: not so here, see above
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+            super()._setup_model()  # type: ignore[misc]
         self._tell_buffer_what_to_observe()
         self.aen_batch_norm_stats = get_parameters_by_name(self.aen, ["running_"]) if self.aen is not None else []
         self.aen_batch_norm_stats_target = (
@@ -224,6 +235,10 @@ class AENMixin(FastUpdateMixin):
             else:
                 replay_buffer.stage_partner_actions(np.zeros((self.n_envs, replay_buffer.partner_action_dim)))  # type: ignore[attr-defined]
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
+
+    def _discounts(self, batch: AENReplayBufferSamples) -> th.Tensor | float:
+        """The target's bootstrap factor: gamma, or with n-step returns gamma^k per row (k <= n: the steps summed)."""
+        return batch.discounts if batch.discounts is not None else self.gamma  # type: ignore[attr-defined]
 
     # -- pieces of the AEN's update ---------------------------------------------------------------------
     def _tell_buffer_what_to_observe(self) -> None:

@@ -34,6 +34,11 @@ class AENReplayBuffer(ReplayBuffer):
     algorithm hands a^o over first with :meth:`stage_partner_actions`, or passes ``partner_actions=``.
 
     :param partner_action_dim: size of a^o (the partners' actions, concatenated).
+    :param n_steps: > 1 samples n-step returns, as SB3's ``NStepReplayBuffer`` does (same arithmetic, tested
+        against it): the discounted rewards up to the first episode end within n steps, x' at that step, and
+        ``discounts`` = gamma^k. a^o and the partners' observed state change stay those of step t (they are
+        what the critic and the AEN read at x_t, not part of the return).
+    :param gamma: the discount of the n-step returns (the algorithm's gamma).
     Other parameters as in :class:`stable_baselines3.common.buffers.ReplayBuffer`.
     """
 
@@ -47,6 +52,8 @@ class AENReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         partner_action_dim: int = 1,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ):
         super().__init__(
             buffer_size,
@@ -63,6 +70,12 @@ class AENReplayBuffer(ReplayBuffer):
         self.partner_actions = np.zeros((self.buffer_size, self.n_envs, self.partner_action_dim), dtype=np.float32)
         self._staged: np.ndarray | None = None
         self.observed_state_indices: np.ndarray | None = None
+        if n_steps < 1:
+            raise ValueError(f"AENReplayBuffer: n_steps must be >= 1, got {n_steps}")
+        if n_steps > 1 and optimize_memory_usage:
+            raise ValueError("AENReplayBuffer: n_steps > 1 needs optimize_memory_usage=False")
+        self.n_steps = int(n_steps)
+        self.gamma = float(gamma)
 
     def stage_partner_actions(self, partner_actions: np.ndarray) -> None:
         """Hold a^o for the next :meth:`add` (one row per env)."""
@@ -97,6 +110,8 @@ class AENReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AENReplayBufferSamples:  # type: ignore[override]
         # Same as SB3's, but the env index drawn for each row must also pick that row's a^o.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if getattr(self, "n_steps", 1) > 1:  # absent from buffers pickled before it existed
+            return self._n_step_samples(batch_inds, env_indices, env)
         if env is None:
             return self._gather(batch_inds, env_indices)
         obs = self.observations[batch_inds, env_indices, :]
@@ -119,6 +134,43 @@ class AENReplayBuffer(ReplayBuffer):
         # Read from what was stored, before VecNormalize: a normalized difference is scaled by 1/sqrt(var).
         change = next_obs[:, idx] - obs[:, idx]
         return samples._replace(partner_state_change=self.to_torch(change))
+
+    def _n_step_samples(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> AENReplayBufferSamples:
+        """n-step returns (SB3's NStepReplayBuffer arithmetic), with a^o and the state change of step t."""
+        n, rows = self.n_steps, env_indices[:, None]
+        # The newest row is followed by the oldest (or by nothing yet): end its sequence there, as if cut off.
+        newest = self.pos - 1
+        saved = self.timeouts[newest].copy()
+        self.timeouts[newest] = np.logical_or(saved, np.logical_not(self.dones[newest]))
+        try:
+            seq = (batch_inds[:, None] + np.arange(n)[None, :]) % self.buffer_size  # (batch, n)
+            ends = np.logical_or(self.dones[seq, rows], self.timeouts[seq, rows])
+            last = np.where(ends.any(axis=1), ends.argmax(axis=1), n - 1)  # the first end within n steps, else n-1
+            summed = np.arange(n)[None, :] <= last[:, None]
+            rewards = self._normalize_reward(self.rewards[seq, rows], env)
+            returns = (rewards * self.gamma ** np.arange(n, dtype=np.float32)[None, :] * summed).sum(axis=1, keepdims=True)
+            discounts = self.gamma ** summed.sum(axis=1, keepdims=True).astype(np.float32)  # float32, as SB3
+            final = (batch_inds + last) % self.buffer_size
+            dones = self.dones[final, env_indices] * (1.0 - self.timeouts[final, env_indices])
+        finally:
+            self.timeouts[newest] = saved
+        raw_obs = self.observations[batch_inds, env_indices, :]
+        one_step_next = self.next_observations[batch_inds, env_indices, :]
+        samples = AENReplayBufferSamples(
+            observations=self.to_torch(self._normalize_obs(raw_obs, env)),
+            actions=self.to_torch(self.actions[batch_inds, env_indices, :]),
+            next_observations=self.to_torch(self._normalize_obs(self.next_observations[final, env_indices, :], env)),
+            dones=self.to_torch(dones.reshape(-1, 1).astype(np.float32)),
+            rewards=self.to_torch(returns.astype(np.float32)),
+            partner_actions=self.to_torch(self.partner_actions[batch_inds, env_indices, :]),
+            discounts=self.to_torch(discounts),
+        )
+        idx = getattr(self, "observed_state_indices", None)
+        if idx is None:
+            return samples
+        return samples._replace(partner_state_change=self.to_torch(one_step_next[:, idx] - raw_obs[:, idx]))
 
     def _gather(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> AENReplayBufferSamples:
         """The rows of a minibatch without VecNormalize: the values of the path above, copied once.
