@@ -7,6 +7,8 @@ sampled gamma^k; and every AEN algorithm trains, saves and loads with it.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch as th
@@ -65,16 +67,14 @@ def test_one_step_is_the_old_buffer() -> None:
 def test_every_aen_algorithm_learns_saves_and_loads_with_n_step_returns(algo: str, tmp_path) -> None:
     if algo in ("AENTQC", "AENCrossQ"):
         pytest.importorskip("sb3_contrib")
-    team = make_team(cooperative_env(shared_features=True), algo, seed=0, learning_starts=50, buffer_size=500,
-                     batch_size=32, n_steps=3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        team = make_team(cooperative_env(shared_features=True), algo, seed=0, learning_starts=50, buffer_size=500,
+                         batch_size=32, n_steps=3)
+    assert not [w for w in caught if "is ignored because a custom" in str(w.message)]  # SB3's: not so here
     for model in team.models.values():
         assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == model.gamma
-    with pytest.warns() as caught:
-        team.learn(120)
-        import warnings
-
-        warnings.warn("sentinel", UserWarning)  # pytest.warns needs one; SB3's 'n_steps is ignored' must not be there
-    assert not [w for w in caught if "is ignored because a custom" in str(w.message)]
+    team.learn(120)
     path = team.save(tmp_path / "team")
     from sb3_aen.multiagent import Coordinator
 
