@@ -14,28 +14,17 @@ pytest.importorskip("sb3_contrib")
 
 from sb3_contrib.common.torch_layers import BatchRenorm1d
 
-from sb3_aen import AENCrossQ, ObservationLayout
+from sb3_aen import AENCrossQ
 from tests.fixed_partner_env import FixedPartnerEnv
-from tests.test_aen_td3 import RecordEstimates, flat_params
+from tests.aen_family import LAYOUT, filled_model_fixture, flat_params, model_maker
 from tests.test_aen_tqc import _squashed_gaussian_sample
 
 th.set_num_threads(1)
 
-LAYOUT = ObservationLayout(own=(0, 1), partners=[(1, 2)])
 
 
-def make_model(env=None, **kwargs) -> AENCrossQ:
-    env = env or FixedPartnerEnv()
-    params = dict(
-        observation_layout=LAYOUT,
-        partner_action_space=env.partner_action_space,
-        learning_starts=50,
-        batch_size=32,
-        policy_kwargs=dict(net_arch=dict(pi=[32, 32], qf=[64, 64])),
-        seed=0,
-    )
-    params.update(kwargs)
-    return AENCrossQ("MlpPolicy", env, **params)
+make_model = model_maker(AENCrossQ, policy_kwargs=dict(net_arch=dict(pi=[32, 32], qf=[64, 64])))
+filled_model = filled_model_fixture(make_model)
 
 
 def renorm_steps(module: th.nn.Module) -> list[int]:
@@ -47,22 +36,8 @@ def renorm_stats(module: th.nn.Module) -> th.Tensor:
     return th.cat([th.cat([m.ra_mean, m.ra_var]) for m in module.modules() if isinstance(m, BatchRenorm1d)])
 
 
-@pytest.fixture(scope="module")
-def filled_model():
-    """A model whose buffer holds 200 real transitions (no training yet)."""
-    model = make_model(learning_starts=10_000)
-    model.learn(200)
-    return model
 
 
-@pytest.fixture
-def model_and_batch(filled_model):
-    model = copy.deepcopy(filled_model)
-    th.manual_seed(123)
-    np.random.seed(123)
-    batch = model.replay_buffer.sample(32)
-    model.replay_buffer.sample = lambda *a, **k: batch  # type: ignore[method-assign]
-    return model, batch
 
 
 # --- the joint forward: current and next half in one batch-renormalised critic call -------------------------
@@ -162,29 +137,11 @@ def test_aen_ascends_the_min_of_the_critics_in_eval_mode(model_and_batch):
 
 
 # --- the buffer stores the estimate made at collection time (in eval mode) ------------------------------
-def test_stored_partner_action_is_the_collection_time_estimate():
-    model = make_model(learning_starts=20, train_freq=1, gradient_steps=1, policy_delay=1)
-    cb = RecordEstimates()
-    model.learn(120, callback=cb)
-    stored = model.replay_buffer.partner_actions[:120, 0]
-    np.testing.assert_allclose(stored, np.concatenate(cb.expected), rtol=0, atol=1e-7)
-    model.policy.set_training_mode(False)
-    with th.no_grad():
-        now = model.policy.aen(th.as_tensor(model.replay_buffer.observations[:120, 0])).numpy()
-    assert not np.allclose(now, stored)  # the AEN trained meanwhile
-    assert model.policy.critic.qf0[1].in_features == 2 + 1 + 1  # x, a^i, a^o (after the first Batch Renorm)
 
-
-def test_independent_ablation_and_a_team():
+def test_a_team_of_aen_crossq_learners():  # the ablation: tests/test_aen_family.py
     from sb3_aen.envs.cooperative import parallel_env
     from sb3_aen.multiagent import make_team
 
-    model = make_model(independent=True, learning_starts=20)
-    assert model.aen is None and not model.has_aen and model.policy.critic.qf0[1].in_features == 2 + 1
-    model.learn(60)
-    assert "train/aen_loss" not in model.logger.name_to_value
-    with pytest.raises(RuntimeError, match="independent CrossQ"):
-        model.estimate_partner_actions(np.zeros(2, dtype=np.float32))
     team = make_team(parallel_env(), "AENCrossQ", seed=0, learning_starts=50, batch_size=32,
                      policy_kwargs={"net_arch": [16, 16]})  # fmt: skip
     team.learn(80)

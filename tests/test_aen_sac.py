@@ -10,45 +10,21 @@ import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_aen import AENSAC, ObservationLayout
+from sb3_aen import AENSAC
 from tests.fixed_partner_env import FixedPartnerEnv
-from tests.test_aen_td3 import RecordEstimates, _zero_action_return, flat_params
+from tests.aen_family import LAYOUT, filled_model_fixture, flat_params, model_maker
+from tests.test_aen_td3 import _zero_action_return
 
 th.set_num_threads(1)
 
-LAYOUT = ObservationLayout(own=(0, 1), partners=[(1, 2)])
 
 
-def make_model(env=None, **kwargs) -> AENSAC:
-    env = env or FixedPartnerEnv()
-    params = dict(
-        observation_layout=LAYOUT,
-        partner_action_space=env.partner_action_space,
-        learning_starts=50,
-        batch_size=32,
-        policy_kwargs=dict(net_arch=[32, 32]),
-        seed=0,
-    )
-    params.update(kwargs)
-    return AENSAC("MlpPolicy", env, **params)
+make_model = model_maker(AENSAC)
+filled_model = filled_model_fixture(make_model)
 
 
-@pytest.fixture(scope="module")
-def filled_model():
-    """A model whose buffer holds 200 real transitions (no training yet)."""
-    model = make_model(learning_starts=10_000)
-    model.learn(200)
-    return model
 
 
-@pytest.fixture
-def model_and_batch(filled_model):
-    model = copy.deepcopy(filled_model)
-    th.manual_seed(123)
-    np.random.seed(123)
-    batch = model.replay_buffer.sample(32)
-    model.replay_buffer.sample = lambda *a, **k: batch  # type: ignore[method-assign]
-    return model, batch
 
 
 # --- the TD target -----------------------------------------------------------------------------------
@@ -143,16 +119,6 @@ def test_losses_are_logged(model_and_batch):
 
 
 # --- the buffer stores the estimate made at collection time -------------------------------------------
-def test_stored_partner_action_is_the_collection_time_estimate():
-    model = make_model(learning_starts=20, train_freq=1, gradient_steps=1)
-    cb = RecordEstimates()
-    model.learn(120, callback=cb)
-    stored = model.replay_buffer.partner_actions[:120, 0]
-    np.testing.assert_allclose(stored, np.concatenate(cb.expected), rtol=0, atol=1e-7)
-    with th.no_grad():
-        now = model.policy.aen(th.as_tensor(model.replay_buffer.observations[:120, 0])).numpy()
-    assert not np.allclose(now, stored)
-
 
 def test_actor_reads_only_own_state_and_critics_see_the_estimate():
     model = make_model()
@@ -162,15 +128,6 @@ def test_actor_reads_only_own_state_and_critics_see_the_estimate():
         assert not th.equal(model.policy.aen(x), model.policy.aen(x_other))
     assert model.policy.critic.qf0[0].in_features == 2 + 1 + 1  # x, a^i, a^o
 
-
-def test_independent_ablation():
-    model = make_model(independent=True, learning_starts=20)
-    assert model.aen is None and not model.has_aen
-    assert model.policy.critic.qf0[0].in_features == 2 + 1
-    model.learn(60)
-    assert "train/aen_loss" not in model.logger.name_to_value
-    with pytest.raises(RuntimeError, match="no AEN"):
-        model.estimate_partner_actions(np.zeros(2, dtype=np.float32))
 
 
 # --- persistence ---------------------------------------------------------------------------------------

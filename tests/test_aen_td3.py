@@ -8,55 +8,18 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_aen import AENTD3, ObservationLayout
 from sb3_aen.aen_td3 import AENReplayBuffer
 from tests.fixed_partner_env import FixedPartnerEnv, partner_policy
+from tests.aen_family import LAYOUT, filled_model_fixture, flat_params, model_maker
 
 th.set_num_threads(1)
 
-LAYOUT = ObservationLayout(own=(0, 1), partners=[(1, 2)])
-
-
-def make_model(env=None, **kwargs) -> AENTD3:
-    env = env or FixedPartnerEnv()
-    params = dict(
-        observation_layout=LAYOUT,
-        partner_action_space=env.partner_action_space,
-        learning_starts=50,
-        batch_size=32,
-        policy_kwargs=dict(net_arch=[32, 32]),
-        seed=0,
-    )
-    params.update(kwargs)
-    return AENTD3("MlpPolicy", env, **params)
-
-
-def flat_params(module: th.nn.Module) -> th.Tensor:
-    return th.cat([p.detach().flatten().clone() for p in module.parameters()])
-
-
-
-
-@pytest.fixture(scope="module")
-def filled_model():
-    """A model whose buffer holds 200 real transitions (no training yet)."""
-    model = make_model(learning_starts=10_000)
-    model.learn(200)
-    return model
-
-
-@pytest.fixture
-def model_and_batch(filled_model):
-    model = copy.deepcopy(filled_model)
-    th.manual_seed(123)
-    np.random.seed(123)
-    batch = model.replay_buffer.sample(32)
-    model.replay_buffer.sample = lambda *a, **k: batch  # type: ignore[method-assign]
-    return model, batch
+make_model = model_maker(AENTD3)
+filled_model = filled_model_fixture(make_model)
 
 
 # --- the TD target -----------------------------------------------------------------------------------
@@ -145,32 +108,6 @@ def test_losses_are_logged(model_and_batch):
 
 
 # --- the buffer stores the estimate made at collection time -------------------------------------------
-class RecordEstimates(BaseCallback):
-    """Runs before SB3 stores each transition: the AEN's output then is the collection-time estimate."""
-
-    def __init__(self):
-        super().__init__()
-        self.expected: list[np.ndarray] = []
-
-    def _on_step(self) -> bool:
-        with th.no_grad():
-            obs = th.as_tensor(self.model._last_obs, dtype=th.float32)
-            self.expected.append(self.model.policy.aen(obs).numpy().copy())
-        return True
-
-
-def test_stored_partner_action_is_the_collection_time_estimate():
-    model = make_model(learning_starts=20, train_freq=1, gradient_steps=1)
-    cb = RecordEstimates()
-    model.learn(120, callback=cb)
-    stored = model.replay_buffer.partner_actions[:120, 0]
-    np.testing.assert_allclose(stored, np.concatenate(cb.expected), rtol=0, atol=1e-7)
-    # The AEN trained meanwhile, so the stored values are not today's estimates.
-    with th.no_grad():
-        now = model.policy.aen(th.as_tensor(model.replay_buffer.observations[:120, 0])).numpy()
-    assert not np.allclose(now, stored)
-
-
 def test_buffer_refuses_add_without_estimate():
     env = FixedPartnerEnv()
     buf = AENReplayBuffer(10, env.observation_space, env.action_space, partner_action_dim=1)
@@ -190,17 +127,6 @@ def test_estimate_partner_actions_is_in_partner_units():
 
 
 # --- ITD3 ablation -------------------------------------------------------------------------------------
-def test_independent_ablation_has_no_aen_and_critic_without_partner_action():
-    model = make_model(independent=True, learning_starts=20)
-    assert model.aen is None and not model.has_aen
-    first = model.policy.critic.qf0[0]
-    assert first.in_features == 2 + 1  # x and a^i only
-    full = make_model()
-    assert full.policy.critic.qf0[0].in_features == 2 + 1 + 1  # x, a^i, a^o
-    model.learn(60)
-    with pytest.raises(RuntimeError, match="ITD3"):
-        model.estimate_partner_actions(np.zeros(2, dtype=np.float32))
-
 
 def test_actor_reads_only_own_state():
     model = make_model()

@@ -13,48 +13,23 @@ import torch as th
 
 pytest.importorskip("sb3_contrib")
 
-from sb3_aen import AENTQC, ObservationLayout
+from sb3_aen import AENTQC
 from tests.fixed_partner_env import FixedPartnerEnv
-from tests.test_aen_td3 import RecordEstimates, flat_params
+from tests.aen_family import LAYOUT, filled_model_fixture, flat_params, model_maker
 
 th.set_num_threads(1)
 
-LAYOUT = ObservationLayout(own=(0, 1), partners=[(1, 2)])
 # 2 critics of 5 quantiles, the 2 largest of each dropped: the target keeps the 6 smallest of the 10 pooled
 N_CRITICS, N_QUANTILES, DROP = 2, 5, 2
 
 
-def make_model(env=None, **kwargs) -> AENTQC:
-    env = env or FixedPartnerEnv()
-    params = dict(
-        observation_layout=LAYOUT,
-        partner_action_space=env.partner_action_space,
-        learning_starts=50,
-        batch_size=32,
-        top_quantiles_to_drop_per_net=DROP,
-        policy_kwargs=dict(net_arch=[32, 32], n_quantiles=N_QUANTILES, n_critics=N_CRITICS),
-        seed=0,
-    )
-    params.update(kwargs)
-    return AENTQC("MlpPolicy", env, **params)
+make_model = model_maker(AENTQC, top_quantiles_to_drop_per_net=DROP,
+                         policy_kwargs=dict(net_arch=[32, 32], n_quantiles=N_QUANTILES, n_critics=N_CRITICS))
+filled_model = filled_model_fixture(make_model)
 
 
-@pytest.fixture(scope="module")
-def filled_model():
-    """A model whose buffer holds 200 real transitions (no training yet)."""
-    model = make_model(learning_starts=10_000)
-    model.learn(200)
-    return model
 
 
-@pytest.fixture
-def model_and_batch(filled_model):
-    model = copy.deepcopy(filled_model)
-    th.manual_seed(123)
-    np.random.seed(123)
-    batch = model.replay_buffer.sample(32)
-    model.replay_buffer.sample = lambda *a, **k: batch  # type: ignore[method-assign]
-    return model, batch
 
 
 def _squashed_gaussian_sample(actor, obs: th.Tensor, seed: int) -> tuple[th.Tensor, th.Tensor]:
@@ -155,26 +130,6 @@ def test_too_many_dropped_quantiles_are_refused():
 
 
 # --- the buffer stores the estimate made at collection time -------------------------------------------
-def test_stored_partner_action_is_the_collection_time_estimate():
-    model = make_model(learning_starts=20, train_freq=1, gradient_steps=1)
-    cb = RecordEstimates()
-    model.learn(120, callback=cb)
-    stored = model.replay_buffer.partner_actions[:120, 0]
-    np.testing.assert_allclose(stored, np.concatenate(cb.expected), rtol=0, atol=1e-7)
-    with th.no_grad():
-        now = model.policy.aen(th.as_tensor(model.replay_buffer.observations[:120, 0])).numpy()
-    assert not np.allclose(now, stored)  # the AEN trained meanwhile
-    assert model.policy.critic.qf0[0].in_features == 2 + 1 + 1  # x, a^i, a^o
-
-
-def test_independent_ablation():
-    model = make_model(independent=True, learning_starts=20)
-    assert model.aen is None and model.aen_target is None and not model.has_aen
-    assert model.policy.critic.qf0[0].in_features == 2 + 1
-    model.learn(60)
-    assert "train/aen_loss" not in model.logger.name_to_value
-    with pytest.raises(RuntimeError, match="independent TQC"):
-        model.estimate_partner_actions(np.zeros(2, dtype=np.float32))
 
 
 # --- persistence ---------------------------------------------------------------------------------------
