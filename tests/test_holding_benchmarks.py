@@ -118,6 +118,41 @@ def test_the_steadiness_screen_counts_held_snapshots_from_its_first_budget(tmp_p
         screen.main(["--study", str(tmp_path), "--variants", "base=localema:target"])
 
 
+def test_the_steadiness_screen_judges_the_best_so_far_by_the_callbacks_rule(tmp_path):
+    """best/ at a budget: the evaluation with the most starts held, then the nominal lift, then the return (ties keep
+    the earlier), judged by that snapshot's verdict; the online actor's rows come from the cached evaluations."""
+    screen = load_benchmark("steadiness_screen")
+    run = tmp_path / "study" / "aen_td3_localema" / "aen_td3_seed0"
+    evaluations = [  # (steps, nominal success, return, starts lifted of 5)
+        (15000, 1.0, 200.0, 5), (20000, 1.0, 250.0, 4), (25000, 1.0, 190.0, 5), (30000, 1.0, 260.0, 5)]
+    verdicts = {15000: True, 20000: True, 25000: False, 30000: True}
+    for steps, holds in verdicts.items():
+        folder = run / "snapshots" / str(steps)
+        folder.mkdir(parents=True)
+        for name in ("judge_fresh.json", "judge_fresh_online.json"):
+            record = {"nominal": True, "starts_lifted": 50 if holds else 40, "starts_judged": 50, "holds": holds}
+            (folder / name).write_text(json.dumps(record))
+    rows = [{"timesteps": t, "success": s, "return": r, "starts": 5, "starts_lifted": k} for t, s, r, k in evaluations]
+    (run / "evaluations.json").write_text(json.dumps({"evaluations": rows}))
+    # the online actor's evaluations: it lifted every start at 25k with the highest return
+    for t, s, r, k in evaluations:
+        online = {"timesteps": t, "success": s, "return": r + (100 if t == 25000 else 0), "starts": 5, "starts_lifted": k}
+        (run / "snapshots" / str(t) / screen.ONLINE_EVALUATION).write_text(json.dumps(online))
+    out = tmp_path / "screen.md"
+    assert screen.main(["--study", str(tmp_path / "study"), "--seeds", "0", "--variants", "ema=localema",
+                        "base=localema:online", "--out", str(out)]) == 0
+    result = json.loads(out.with_suffix(".json").read_text())
+    ema, base = result["rows"]
+    # average actor: 20k holds 4 starts, so best/ stays at 15k; at 25k the tie on starts goes to the earlier (15k);
+    # at 30k the return decides (260 > 200)
+    assert {b: e["best_steps"] for b, e in ema["best_so_far"].items()} == {"20000": 15000, "25000": 15000, "30000": 30000}
+    assert {b: e["best_steps"] for b, e in base["best_so_far"].items()} == {"20000": 15000, "25000": 25000, "30000": 25000}
+    assert base["best_so_far"]["30000"]["verdict"]["holds"] is False  # the online run's best/ at 30k drops the lift
+    text = out.read_text()
+    assert "| ema best/ | 0 | **50/50** (15k) | **50/50** (15k) | **50/50** |" in text
+    assert "| base best/ | 0 | **50/50** (15k) | 40/50 | 40/50 (25k) |" in text
+
+
 def test_the_unlearning_profile_reads_every_snapshot_on_the_reference_episode(tmp_path):
     profile = load_benchmark("unlearning_profile")
     seed5 = ROOT / "docs" / "results" / "study_local" / "teams" / "aen_td3_local_seed5"
