@@ -34,6 +34,8 @@ demo: install
 
 test: install
 	$(BIN)/ruff check sb3_aen tests benchmarks examples
+	# the type check of sb3_aen/ (setup.cfg's [mypy])
+	$(BIN)/mypy
 	# loadgroup: tests marked xdist_group (the Ray head of tests/test_cluster.py) run in one worker and share it
 	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadgroup
 	# the wheel in a fresh venv outside the checkout: the demo, the README's API snippet, pretrained teams, sdist tests
@@ -50,6 +52,7 @@ bench: install
 
 lint: install
 	$(BIN)/ruff check sb3_aen tests benchmarks examples
+	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache .numba_cache
+	rm -rf $(VENV) demo_out .pytest_cache .numba_cache .mypy_cache

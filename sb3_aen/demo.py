@@ -39,8 +39,10 @@ from sb3_aen.workflows.plotting import plot_height_trajectories, run_label
 from sb3_aen.workflows.runs import RunError, read_run
 
 # Budgets: (cooperative steps per seed, two-arm lift steps, two-arm lift horizon, replay policy steps)
-_FULL = {"coop_steps": 2000, "coop_seeds": "0-1", "lift_steps": 300, "lift_horizon": 200, "replay_steps": 200, "video": True}
-_QUICK = {"coop_steps": 400, "coop_seeds": "0", "lift_steps": 40, "lift_horizon": 20, "replay_steps": 20, "video": False}
+_FULL: dict[str, Any] = {
+    "coop_steps": 2000, "coop_seeds": "0-1", "lift_steps": 300, "lift_horizon": 200, "replay_steps": 200, "video": True}
+_QUICK: dict[str, Any] = {
+    "coop_steps": 400, "coop_seeds": "0", "lift_steps": 40, "lift_horizon": 20, "replay_steps": 20, "video": False}
 # The cooperative bar-lift learns within ~2k steps with these (see tests/test_coordinator_learning.py).
 _COOP_SET = ["learning_starts=300", "gamma=0.9", "tau=0.01", "noise_std=0.2", "buffer_size=50000"]
 
@@ -76,7 +78,7 @@ class _Log:
         print(line, flush=True)
         self.lines.append(line.strip())
 
-    def command(self, argv: Sequence[str]) -> None:
+    def command(self, argv: Sequence[object]) -> None:  # str() of each: numbers and paths too
         text = "$ sb3-aen " + " ".join(str(a) for a in argv)
         print(text, flush=True)
         self.lines.append(text)
@@ -86,7 +88,7 @@ class _Log:
         self.lines.append(text)
 
 
-def _cli(log: _Log, argv: Sequence[str], quiet: bool = False) -> int:
+def _cli(log: _Log, argv: Sequence[object], quiet: bool = False) -> int:  # str() of each: numbers and paths too
     log.command(argv)
     if not quiet:
         return main([str(a) for a in argv])

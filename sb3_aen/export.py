@@ -30,7 +30,7 @@ import zipfile
 from collections.abc import Mapping, Sequence
 from datetime import datetime, UTC
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -86,6 +86,9 @@ class ExportError(ValueError):
 
 class _DeterministicActor(nn.Module):
     """actor(obs) followed by SB3's ``unscale_action`` (or clip), as one traceable module."""
+
+    low: th.Tensor  # buffers, registered in __init__
+    high: th.Tensor
 
     def __init__(self, policy: Any) -> None:
         super().__init__()
@@ -262,7 +265,8 @@ def check_parity(model: Any, folder: Path, name: str, n: int = 512, seed: int = 
     obs = rng.uniform(low, high, size=(n, space.shape[0])).astype(np.float32)
     policy = OnnxPolicy.from_folder(folder, name)
     got = policy.predict(obs)
-    model_obs = obs if vec_normalize is None else policy.entry.normalization.apply(obs)
+    # exported with vec_normalize: the entry has its statistics
+    model_obs = obs if vec_normalize is None else cast(Normalization, policy.entry.normalization).apply(obs)
     want, _ = model.predict(model_obs, deterministic=True)
     err = float(np.max(np.abs(got - want)))
     if not err <= atol:
@@ -288,7 +292,8 @@ def _export_files(folder: Path) -> set[str] | None:
         return None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         return None
-    graphs = {p.get("onnx") for p in data.get("policies", []) if isinstance(p, dict) and isinstance(p.get("onnx"), str)}
+    graphs = cast(set[str],  # the onnx entries that are strings
+                  {p.get("onnx") for p in data.get("policies", []) if isinstance(p, dict) and isinstance(p.get("onnx"), str)})
     return {MANIFEST_NAME, *graphs}
 
 

@@ -13,9 +13,12 @@ Adding AEN-SAC was: the ``aen_sac`` line below, ``sb3_aen/aen_sac/`` (class and 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_aen.common.imports import import_object  # public here too: registry.import_object(spec.cls)
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 TEAM, SINGLE = "team", "single"
 # The top-level packages each pip extra of sb3-aen brings (setup.cfg's extras_require).
@@ -54,7 +57,7 @@ class AlgorithmSpec:
     zoo_cls: str | None = None
     extra: str | None = None
 
-    def load(self) -> type:
+    def load(self) -> type[BaseAlgorithm]:
         """The algorithm class.
 
         :raises MissingExtraError: the package of the entry's ``extra`` is not installed (one line: what to install).

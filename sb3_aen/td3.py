@@ -44,7 +44,8 @@ class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3)
     ) -> None:
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         policy_kwargs.setdefault("net_arch", [256, 256])
-        super().__init__(*args, policy_kwargs=policy_kwargs, _init_setup_model=False, **kwargs)
+        # mypy: *args could fill the positional policy_kwargs; the callers pass policy and env only
+        super().__init__(*args, policy_kwargs=policy_kwargs, _init_setup_model=False, **kwargs)  # type: ignore[misc]
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
         self._set_compile_update(compile_update)
         if _init_setup_model:

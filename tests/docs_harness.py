@@ -53,7 +53,7 @@ DEFAULT_TIMEOUT = 600.0
 # writing into a copy of it would shadow it for `python -m`).
 SCRATCH_EXCLUDE = frozenset({
     ".git", ".venv", "sb3_aen", "tests", "runs", "demo_out", ".numba_cache", ".pytest_cache", ".hypothesis",
-    ".ruff_cache", "MUJOCO_LOG.TXT", "build", "dist",
+    ".ruff_cache", ".mypy_cache", "MUJOCO_LOG.TXT", "build", "dist",
 })
 
 _FENCE = re.compile(r"^(?P<indent> *)(?P<fence>`{3,}|~{3,})\s*(?P<info>[^`]*)$")

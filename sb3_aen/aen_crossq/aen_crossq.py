@@ -11,7 +11,7 @@ when actor and AEN ascend them; actor and AEN are in train mode for their own up
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import torch as th
 from gymnasium import spaces
@@ -22,7 +22,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch.nn import functional as F
 
-from sb3_aen.aen_crossq.policies import AENCrossQPolicy, MlpPolicy
+from sb3_aen.aen_crossq.policies import AENCrossQPolicy, BatchRenormActionEstimator, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.entropy import EntropyCoefficientMixin
@@ -32,7 +32,8 @@ from sb3_aen.common.layout import ObservationLayout
 SelfAENCrossQ = TypeVar("SelfAENCrossQ", bound="AENCrossQ")
 
 
-class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, CrossQ):
+# ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
+class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, CrossQ):  # type: ignore[misc]
     """AEN-CrossQ for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -178,7 +179,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
 
     def _set_aen_bn_mode(self, mode: bool) -> None:
         if self.aen is not None:
-            self.aen.set_bn_training_mode(mode)  # type: ignore[attr-defined]
+            cast(BatchRenormActionEstimator, self.aen).set_bn_training_mode(mode)  # AENCrossQPolicy.make_aen builds it
 
     # -- training -------------------------------------------------------------------------------------
     def critic_forward(
@@ -268,10 +269,14 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
 
-        ent_coef_losses, ent_coefs, critic_losses, actor_losses, aen_losses = [], [], [], [], []
+        ent_coef_losses: list[float] = []
+        ent_coefs: list[float] = []
+        critic_losses: list[float] = []
+        actor_losses: list[float] = []
+        aen_losses: list[float] = []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()

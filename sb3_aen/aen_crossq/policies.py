@@ -173,7 +173,7 @@ class AENCrossQPolicy(AENPolicyMixin, CrossQPolicy):
         return Actor(**actor_kwargs).to(self.device)
 
     def make_aen(self) -> BatchRenormActionEstimator:
-        batch_norm = {k: v for k, v in self.actor_kwargs.items() if k in _BATCH_NORM_KWARGS}
+        batch_norm: dict[str, Any] = {k: v for k, v in self.actor_kwargs.items() if k in _BATCH_NORM_KWARGS}
         return BatchRenormActionEstimator(**self.aen_kwargs(), **batch_norm).to(self.device)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CrossQCritic:  # type: ignore[override]

@@ -9,7 +9,7 @@ by ``tau`` every ``target_update_interval`` gradient steps.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import torch as th
 from gymnasium import spaces
@@ -31,7 +31,8 @@ from sb3_aen.common.layout import ObservationLayout
 SelfAENSAC = TypeVar("SelfAENSAC", bound="AENSAC")
 
 
-class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
+# ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
+class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  # type: ignore[misc]
     """AEN-SAC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -250,9 +251,12 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):
         self._update_learning_rate(optimizers)
 
         ent_coef_losses: list[float] = []
-        ent_coefs, critic_losses, actor_losses, aen_losses = [], [], [], []
+        ent_coefs: list[float] = []
+        critic_losses: list[float] = []
+        actor_losses: list[float] = []
+        aen_losses: list[float] = []
         for gradient_step in range(gradient_steps):
-            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()

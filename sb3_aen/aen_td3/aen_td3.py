@@ -6,7 +6,7 @@ Algorithm 1. ``train`` below follows Algorithm 1 line by line.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import torch as th
 from gymnasium import spaces
@@ -29,7 +29,8 @@ from sb3_aen.common.layout import ObservationLayout
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
 
 
-class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
+# ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
+class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # type: ignore[misc]
     """AEN-TD3 for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     The agent observes x = (s^i, s^{-i} [, shared]) and acts a^i; it never sees a^{-i}. Its Action
@@ -271,11 +272,13 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):
         self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)
 
-        critic_losses, actor_losses, aen_losses = [], [], []
+        critic_losses: list[float] = []
+        actor_losses: list[float] = []
+        aen_losses: list[float] = []
         for _ in range(gradient_steps):
             self._n_updates += 1
             # Sample a minibatch (x, a^i, a^o, r, x', done) from B
-            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
             # a^o_stored for both (the paper), or the observed action for the critics (critic_partner_action)
             critic_partner, partner_actions = self._update_partner_actions(batch)
 

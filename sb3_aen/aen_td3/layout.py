@@ -4,7 +4,11 @@ The module object is the same one, so ``sb3_aen.aen_td3.layout.X is sb3_aen.comm
 """
 
 import sys
+from typing import TYPE_CHECKING
 
 from sb3_aen.common import layout as _module
+
+if TYPE_CHECKING:  # what a type checker sees here: the names of the module that replaces this one
+    from sb3_aen.common.layout import *  # noqa: F403
 
 sys.modules[__name__] = _module

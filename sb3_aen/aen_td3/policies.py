@@ -7,7 +7,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
-from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
@@ -85,7 +85,7 @@ class AENTD3Policy(AENPolicyMixin, TD3Policy):
         self.keeps_actor_average = bool(actor_average)
         self.actor_average = make_average(self.actor) if self.keeps_actor_average else None
 
-    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # Exploration (deterministic=False) and every loss read the online actor; what a run hands out, the average.
         actor = self.actor_average if deterministic and self.actor_average is not None else self.actor
         return actor(observation)

@@ -9,7 +9,7 @@ squashed-Gaussian actor on s^i and a learned (or fixed) entropy coefficient.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import torch as th
 from gymnasium import spaces
@@ -36,7 +36,8 @@ def _mean_value(quantiles: th.Tensor) -> th.Tensor:
     return quantiles.mean(dim=2).mean(dim=1, keepdim=True)
 
 
-class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):
+# ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
+class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  # type: ignore[misc]
     """AEN-TQC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with Z_j the N critics of M quantiles, k = ``top_quantiles_to_drop_per_net``, alpha the
@@ -271,9 +272,12 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):
         self._update_learning_rate(optimizers)
 
         ent_coef_losses: list[float] = []
-        ent_coefs, critic_losses, actor_losses, aen_losses = [], [], [], []
+        ent_coefs: list[float] = []
+        critic_losses: list[float] = []
+        actor_losses: list[float] = []
+        aen_losses: list[float] = []
         for gradient_step in range(gradient_steps):
-            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()

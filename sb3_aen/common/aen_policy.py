@@ -49,6 +49,8 @@ class SliceExtractor(BaseFeaturesExtractor):
     :param indices: which entries of x to keep, in order.
     """
 
+    _index: th.Tensor  # registered as a buffer in __init__
+
     def __init__(self, observation_space: spaces.Box, indices: list[int] | np.ndarray):
         indices = [int(i) for i in indices]
         super().__init__(observation_space, features_dim=len(indices))

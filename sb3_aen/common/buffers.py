@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -119,10 +119,10 @@ class AENReplayBuffer(ReplayBuffer):
             next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
         else:
             next_obs = self.next_observations[batch_inds, env_indices, :]
-        data = (
-            self._normalize_obs(obs, env),
+        data = (  # a flat buffer: _normalize_obs gives arrays (dicts are DictReplayBuffer's)
+            cast(np.ndarray, self._normalize_obs(obs, env)),
             self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(next_obs, env),
+            cast(np.ndarray, self._normalize_obs(next_obs, env)),
             (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
             self.partner_actions[batch_inds, env_indices, :],
@@ -159,9 +159,10 @@ class AENReplayBuffer(ReplayBuffer):
         raw_obs = self.observations[batch_inds, env_indices, :]
         one_step_next = self.next_observations[batch_inds, env_indices, :]
         samples = AENReplayBufferSamples(
-            observations=self.to_torch(self._normalize_obs(raw_obs, env)),
+            observations=self.to_torch(cast(np.ndarray, self._normalize_obs(raw_obs, env))),
             actions=self.to_torch(self.actions[batch_inds, env_indices, :]),
-            next_observations=self.to_torch(self._normalize_obs(self.next_observations[final, env_indices, :], env)),
+            next_observations=self.to_torch(
+                cast(np.ndarray, self._normalize_obs(self.next_observations[final, env_indices, :], env))),
             dones=self.to_torch(dones.reshape(-1, 1).astype(np.float32)),
             rewards=self.to_torch(returns.astype(np.float32)),
             partner_actions=self.to_torch(self.partner_actions[batch_inds, env_indices, :]),

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import torch as th
 from torch import nn
@@ -40,6 +40,9 @@ from torch.func import functional_call, grad
 from torch.nn import functional as F
 
 from sb3_aen.common.exploration import actor_objective
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.policies import ContinuousCritic
 
 NETWORKS = ("critic", "critic_target", "actor", "actor_target", "aen", "aen_target")
 OPTIMIZED = ("critic", "actor", "aen")
@@ -116,7 +119,7 @@ def inductor_cache_problem() -> str | None:
 class _Q1(nn.Module):
     """``critic.q1_forward`` as a module's ``forward``, so ``functional_call`` can run it on given weights."""
 
-    def __init__(self, critic: nn.Module) -> None:
+    def __init__(self, critic: ContinuousCritic) -> None:
         super().__init__()
         self.critic = critic
 
@@ -260,8 +263,10 @@ class CompiledTD3Update:
         return StepConfig(
             has_aen=getattr(m, "aen", None) is not None,
             tau=float(m.tau), noise_clip=float(m.target_noise_clip), bc_weight=getattr(m, "actor_bc_weight", None),
-            adam=tuple((key, *map(float, getattr(m, key).optimizer.param_groups[0]["betas"]),
-                        float(getattr(m, key).optimizer.param_groups[0]["eps"])) for key in OPTIMIZED if key in self.nets),
+            adam=cast(tuple[tuple[str, float, float, float], ...],  # betas: Adam's (beta1, beta2)
+                      tuple((key, *map(float, getattr(m, key).optimizer.param_groups[0]["betas"]),
+                             float(getattr(m, key).optimizer.param_groups[0]["eps"]))
+                            for key in OPTIMIZED if key in self.nets)),
             names=self._names,
         )
 

@@ -15,10 +15,11 @@ class EntropyCoefficientMixin:
     """alpha as the SAC-family algorithm holds it: ``log_ent_coef`` and its optimizer when learned
     (``ent_coef="auto"``), else the fixed ``ent_coef_tensor``."""
 
-    ent_coef_optimizer: th.optim.Optimizer | None
+    # as SAC, TQC and CrossQ declare them (multiple inheritance needs the same types)
+    ent_coef_optimizer: th.optim.Adam | None
     log_ent_coef: th.Tensor | None
     ent_coef_tensor: th.Tensor
-    target_entropy: float
+    target_entropy: str | float
 
     @property
     def _learns_ent_coef(self) -> bool:

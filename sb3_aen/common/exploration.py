@@ -78,15 +78,16 @@ class ExplorationOptionsMixin:
         return actor_objective(q1, actions, buffer_actions, self.actor_bc_weight)
 
     def _apply_actor_init_scale(self) -> None:
-        if getattr(self, "actor_init_scale", None) is None or getattr(self, "_actor_init_scaled", False):
+        scale = getattr(self, "actor_init_scale", None)
+        if scale is None or getattr(self, "_actor_init_scaled", False):
             return
         with th.no_grad():
             # TD3's mu is an MLP ending in tanh, SAC's the mean's Linear layer: scale the last Linear of either
             mu = self.policy.actor.mu  # type: ignore[attr-defined]
             last = [m for m in mu.modules() if isinstance(m, th.nn.Linear)][-1]
-            last.weight.mul_(self.actor_init_scale)
-            last.bias.mul_(self.actor_init_scale)
-        actor_target = getattr(self.policy, "actor_target", None)  # SAC has none
+            last.weight.mul_(scale)
+            last.bias.mul_(scale)
+        actor_target = getattr(self.policy, "actor_target", None)  # type: ignore[attr-defined]  # SAC has none
         if actor_target is not None:
             actor_target.load_state_dict(self.policy.actor.state_dict())  # type: ignore[attr-defined]
         # Saved with the model, so a loaded model is not scaled a second time.

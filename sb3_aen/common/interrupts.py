@@ -15,8 +15,12 @@ import signal
 import threading
 from collections.abc import Callable
 from types import FrameType
+from typing import TYPE_CHECKING, cast
 
 from stable_baselines3.common.callbacks import BaseCallback
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -107,7 +111,7 @@ class StopOnRequest(BaseCallback):
         needed = ("replay_buffer", "buffer_actions", "new_obs", "rewards", "dones", "infos")
         if not all(k in loc for k in needed) or loc["replay_buffer"] is None:
             return  # not SB3's off-policy rollout (an on-policy learner stores nothing per step here)
-        model = self.model
+        model = cast("OffPolicyAlgorithm", self.model)
         model._update_info_buffer(loc["infos"], loc["dones"])
         model._store_transition(loc["replay_buffer"], loc["buffer_actions"], loc["new_obs"], loc["rewards"],
                                 loc["dones"], loc["infos"])

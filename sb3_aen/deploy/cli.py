@@ -24,7 +24,7 @@ import math
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sb3_aen import pretrained
 from sb3_aen.deploy import robots
@@ -123,6 +123,7 @@ def _zip_of_a_team(run: Path, generic: bool) -> dict[str, Path] | None:
     owner = next((a for a, z in (team or {}).items() if z.name == run.name), None)
     if owner is None:
         return None
+    assert team is not None  # owner is one of its agents
     if len(team) > 1 and not generic:
         raise CliError(
             f"{run} is agent {owner!r} of the team in {run.parent}; export the team folder instead "
@@ -317,7 +318,7 @@ def _bounded(args: argparse.Namespace, name: str, default: float, bound: float |
     # the manifest's bounds are the action space's float32 values (0.04 is 0.03999999911): compare at that precision
     above = bound is not None and (value if value is not None else default) > bound * (1 + 1e-6)
     if value is None:
-        return bound if above else default
+        return cast(float, bound) if above else default  # above: bound is not None
     if not (math.isfinite(value) and value > 0):
         raise CliError(f"{flag} must be a positive, finite number of rad/s, got {value}")
     if above:

@@ -19,7 +19,7 @@ from sb3_aen.deploy.safety import SafetyFilter, SafetyLimits
 
 
 def build_controller(
-    policy: str | Path | TeamPolicy,
+    policy: str | Path | TeamPolicy | Callable[[Mapping[str, Any]], np.ndarray],
     backend: RobotBackend,
     control_rate_hz: float = 20.0,
     interpolate: bool = True,

@@ -32,9 +32,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: Why the watchdog stopped; the loop reports ``safety_<reason>: <detail>``.
 FORCE_STOP_REASONS = ("force_limit", "force_nonfinite", "force_invalid", "force_missing", "force_stale")
@@ -71,7 +74,7 @@ class ForceWatchdog:
 
     def __init__(self, limit_n: float, dt: float, max_age_s: float = DEFAULT_MAX_FORCE_AGE_S,
                  arms: Sequence[str] | None = None) -> None:
-        self.limit_n = validate_force_limit_n(limit_n, "force limit")
+        self.limit_n = cast(float, validate_force_limit_n(limit_n, "force limit"))  # None only for a None limit_n
         if not (math.isfinite(max_age_s) and max_age_s > 0):
             raise ValueError(f"max_force_age_s must be a positive number of seconds, got {max_age_s!r}")
         self.dt, self.max_age_s = float(dt), float(max_age_s)
@@ -167,7 +170,7 @@ class RestForce:
     noise_n: float
 
     @classmethod
-    def from_samples(cls, forces_base: Sequence[Sequence[float]], rotation: np.ndarray) -> RestForce:
+    def from_samples(cls, forces_base: ArrayLike, rotation: np.ndarray) -> RestForce:
         """From ``forces_base`` ((n, 3) N, base frame) read at rest at the flange orientation ``rotation``."""
         f = np.asarray(forces_base, dtype=np.float64)
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or not np.all(np.isfinite(f)):
@@ -177,7 +180,7 @@ class RestForce:
         bias = np.asarray(rotation, dtype=np.float64).T @ (mean - weight)
         return cls(weight_base=weight, bias_tool=bias, noise_n=float(np.linalg.norm(f.std(axis=0))))
 
-    def external(self, force_base: Sequence[float], rotation: np.ndarray) -> np.ndarray:
+    def external(self, force_base: ArrayLike, rotation: np.ndarray) -> np.ndarray:
         """The reading ``force_base`` (3,) minus what the arm reads at rest at orientation ``rotation``."""
         return np.asarray(force_base, dtype=np.float64) - self.weight_base - np.asarray(rotation) @ self.bias_tool
 

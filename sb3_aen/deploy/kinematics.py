@@ -41,9 +41,12 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 CALIBRATION_FORMAT = "sb3-aen-calibration"
 
@@ -68,7 +71,7 @@ class CalibrationError(ValueError):
     """A calibration file is missing, malformed or inconsistent; the message says where."""
 
 
-def ur5e_fk(q: Sequence[float]) -> np.ndarray:
+def ur5e_fk(q: ArrayLike) -> np.ndarray:
     """4x4 pose of the UR5e flange (tool0) in the base frame for joint angles ``q`` (rad)."""
     q = np.asarray(q, dtype=np.float64)
     if q.shape != (6,):
@@ -116,7 +119,7 @@ class ArmCalibration:
     base: np.ndarray  # 4x4, world <- base
     tool: np.ndarray = field(default_factory=lambda: np.zeros(3))  # grip point in the flange frame (m)
 
-    def grip_pose(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def grip_pose(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """World position (3,) and rotation (3, 3) of the grip point for joint angles ``q``."""
         T = self.base @ ur5e_fk(q)
         return T[:3, :3] @ self.tool + T[:3, 3], T[:3, :3]

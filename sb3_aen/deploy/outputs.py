@@ -78,7 +78,7 @@ def _only_deploy_logs(folder: Path) -> bool:
 
 def remove_leftovers(folder: Path, name: str | None = None) -> list[Path]:
     """Remove from ``folder`` what killed deploys (to ``name``, if given) left there; returns what was removed."""
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(folder.iterdir())
     except OSError:

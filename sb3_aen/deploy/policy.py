@@ -10,6 +10,7 @@ outputs into one flat command vector whose order is described by a :class:`Comma
 from __future__ import annotations
 
 import hashlib
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -249,7 +250,7 @@ class TeamPolicy:
     :param threads: onnxruntime threads per policy.
     """
 
-    def __init__(self, folder: str | Path, threads: int = 1) -> None:
+    def __init__(self, folder: str | os.PathLike, threads: int = 1) -> None:
         self.folder = Path(folder)
         self.manifest = load_manifest(self.folder)
         self.layout = CommandLayout.from_manifest(self.manifest)

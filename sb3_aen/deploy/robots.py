@@ -22,7 +22,7 @@ import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from sb3_aen.deploy.kinematics import (
     ur5e_fk,
 )
 from sb3_aen.deploy.manifest import LIFT_ACTUATED_JOINTS, UR_JOINTS
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: arm name -> (lower, upper) joint-position limits (rad), one value per joint of the arm.
 JointLimits = dict[str, tuple[np.ndarray, np.ndarray]]
@@ -173,6 +176,8 @@ class SimBackend(RobotBackend):
     :param env_kwargs: more keyword arguments for ``parallel_env`` (``backend``, ``delta``...).
     :param env: an already built environment to use instead (it must follow the same contract).
     """
+
+    clock: Callable[[], float]  # set in __init__: simulated time
 
     def __init__(
         self,
@@ -332,7 +337,7 @@ class URBackend(RobotBackend):
         calibration: Calibration | None = None,
         shared_features: Sequence[str] = (),
         gap_delta: float = DEFAULT_GAP_DELTA,
-        joint_limits: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+        joint_limits: Mapping[str, tuple[ArrayLike, ArrayLike]] | None = None,
         force_sensing: bool = False,
         force_samples: int = 25,
         sleep: Callable[[float], None] | None = None,
@@ -492,7 +497,8 @@ class URBackend(RobotBackend):
                 problems.append(f"{arm}: {flag[2:]}")
 
     def read_state(self) -> RobotState:
-        q, stamps, problems = {}, {}, []
+        q, stamps = {}, {}
+        problems: list[str] = []
         force: dict[str, float] = {}
         force_stamps: dict[str, float] = {}
         for arm, r in self.receive.items():

@@ -131,6 +131,8 @@ class SafetyFilter:
         self.dt = 1.0 / float(control_rate_hz)
         self._vmax = np.broadcast_to(np.asarray(self.limits.max_velocity, dtype=np.float64), (self.size,)).copy()
         self._dmax = np.broadcast_to(np.asarray(self.limits.max_delta, dtype=np.float64), (self.size,)).copy()
+        self._qmin: np.ndarray | None
+        self._qmax: np.ndarray | None
         if self.limits.q_min is not None:
             self._qmin = np.broadcast_to(np.asarray(self.limits.q_min, dtype=np.float64), (self.size,)).copy()
             self._qmax = np.broadcast_to(np.asarray(self.limits.q_max, dtype=np.float64), (self.size,)).copy()

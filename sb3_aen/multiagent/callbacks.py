@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EventCallback, ProgressBarCallback
 
 from sb3_aen.multiagent.evaluation import evaluate_team
+
+if TYPE_CHECKING:
+    from sb3_aen.multiagent.coordinator import Coordinator
 
 
 class TeamProgressBarCallback(ProgressBarCallback):
@@ -153,7 +156,8 @@ class TeamCheckpointCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            path = self.model.save(self.checkpoint_path(), include_replay_buffers=self.save_replay_buffers)  # type: ignore[union-attr]
+            team = cast("Coordinator", self.model)  # a team callback: its model is the Coordinator
+            path = team.save(self.checkpoint_path(), include_replay_buffers=self.save_replay_buffers)
             if self.verbose >= 1:
                 print(f"Saving team checkpoint to {path}")
         return True

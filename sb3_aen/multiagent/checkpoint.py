@@ -27,11 +27,14 @@ import time
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_aen.common.files import atomic_write, replace_folder, temp_folder
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "sb3_aen.team"
@@ -87,7 +90,7 @@ def env_record(env: Any) -> dict[str, Any]:
 
 def save_team(
     path: str | os.PathLike,
-    models: Mapping[str, BaseAlgorithm],
+    models: Mapping[str, OffPolicyAlgorithm],
     *,
     partners: Mapping[str, list[str]],
     layouts: Mapping[str, dict[str, Any]],

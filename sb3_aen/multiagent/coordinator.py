@@ -20,7 +20,7 @@ import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -140,7 +140,7 @@ class Coordinator:
         self.verbose = verbose
         self.specs: dict[str, AgentViewSpec] = make_view_specs(env, include_shared=include_shared)
         self.agents: list[str] = list(self.specs)
-        self.models: dict[str, BaseAlgorithm] = self._check_models(models)
+        self.models: dict[str, OffPolicyAlgorithm] = self._check_models(models)
         self._uses_shared = bool(self.specs[self.agents[0]].layout.shared)
         for agent, model in self.models.items():
             spec = self.specs[agent]
@@ -160,7 +160,7 @@ class Coordinator:
         self._logger = _TeamLogger(self)
 
     # -- validation ----------------------------------------------------------------------------------
-    def _check_models(self, models: Mapping[str, BaseAlgorithm]) -> dict[str, BaseAlgorithm]:
+    def _check_models(self, models: Mapping[str, BaseAlgorithm]) -> dict[str, OffPolicyAlgorithm]:
         if not isinstance(models, Mapping):
             raise TypeError(f"models must be a dict {{agent: model}}, got {type(models).__name__}")
         missing = [a for a in self.agents if a not in models]
@@ -176,7 +176,7 @@ class Coordinator:
                 raise ValueError(f"agents {seen[id(models[agent])]!r} and {agent!r} share one model object; give each its own")
             seen[id(models[agent])] = agent
             self._check_model(agent, models[agent])
-        return {agent: models[agent] for agent in self.agents}
+        return {agent: cast(OffPolicyAlgorithm, models[agent]) for agent in self.agents}  # _check_model: off-policy
 
     def _check_model(self, agent: str, model: BaseAlgorithm) -> None:
         if isinstance(model, OnPolicyAlgorithm):
@@ -417,8 +417,9 @@ class Coordinator:
             if isinstance(cb, TeamProgressBarCallback) and getattr(cb, "pbar", None) is not None:
                 cb.pbar.close()
             todo.extend(getattr(cb, "callbacks", []))
-            if getattr(cb, "callback", None) is not None:
-                todo.append(cb.callback)
+            inner = getattr(cb, "callback", None)  # an EventCallback's
+            if inner is not None:
+                todo.append(inner)
 
     _STAGES = {
         "act": "agent {agent!r} ({algo}) was choosing its action",

@@ -31,7 +31,7 @@ import shutil
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -39,6 +39,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_aen.common.buffers import AENReplayBuffer
 from sb3_aen.common.joint_view import JointView
+
+if TYPE_CHECKING:
+    from sb3_aen.multiagent.coordinator import Coordinator
 
 __all__ = [
     "DemoEpisode", "DemonstrationMismatch", "DemonstrationRecorder", "Demonstrations", "add_to_model", "add_to_team",
@@ -272,8 +275,10 @@ def _from_minari(dataset: Any, source: str) -> Demonstrations:
         raise DemonstrationMismatch(
             f"{source}: observation entries {list(obs_space.spaces)} do not match the agents {list(agents)} "
             f"(+ optional {SHARED_KEY!r}): missing {missing}, unknown {extra}")
-    view = JointView(agents, {a: obs_space[a] for a in agents}, {a: act_space[a] for a in agents},
-                     obs_space.spaces.get(SHARED_KEY))
+    # a Box per agent (and for the shared features), as `sb3-aen record` writes them
+    view = JointView(agents, {a: cast(spaces.Box, obs_space[a]) for a in agents},
+                     {a: cast(spaces.Box, act_space[a]) for a in agents},
+                     cast("spaces.Box | None", obs_space.spaces.get(SHARED_KEY)))
     meta = json.loads(dataset.storage.metadata.get("sb3_aen", "{}") or "{}")
     if meta.get("format", FORMAT) != FORMAT or int(meta.get("format_version", FORMAT_VERSION)) > FORMAT_VERSION:
         raise DemonstrationMismatch(f"{source}: format {meta.get('format')} v{meta.get('format_version')} is newer "
@@ -488,12 +493,12 @@ class DemonstrationRecorder(BaseCallback):
         self._writer: _EpisodeWriter | None = None
 
     def _on_training_start(self) -> None:
-        team = self.model
+        team = cast("Coordinator", self.model)  # a team callback: its model is the Coordinator
         self._view = JointView.from_parallel_env(team.env, include_shared=team.include_shared)
         self._writer = _EpisodeWriter(self._view)
 
     def _on_step(self) -> bool:
-        team, loc, writer = self.model, self.locals, self._writer
+        team, loc, writer = cast("Coordinator", self.model), self.locals, self._writer
         assert writer is not None
         if self.warmup_only and team.num_timesteps > min(m.learning_starts for m in team.models.values()):
             return True
@@ -567,8 +572,8 @@ def add_to_model(model: Any, env: Any, demonstrations: str | os.PathLike | Demon
 
 
 def _add_rows(model: Any, who: str, demos: Demonstrations, observe: Callable[..., np.ndarray],
-              act: Callable[[Mapping[str, np.ndarray]], np.ndarray],
-              reward_and_terminal: Callable[[DemoEpisode], tuple[np.ndarray, np.ndarray]]) -> None:
+              act: Callable[..., np.ndarray],  # (actions: Mapping[str, np.ndarray], ...)
+              reward_and_terminal: Callable[..., tuple[np.ndarray, np.ndarray]]) -> None:  # (episode: DemoEpisode, ...)
     buffer = getattr(model, "replay_buffer", None)
     if buffer is None:
         raise TypeError(f"{who}: {type(model).__name__} has no replay buffer to pre-fill (an off-policy SB3 model has)")

@@ -61,7 +61,7 @@ def resolve_algorithm(algo: str | type[BaseAlgorithm]) -> tuple[type[BaseAlgorit
 
 
 def _accepts(cls: type, name: str) -> bool:
-    return name in inspect.signature(cls.__init__).parameters
+    return name in inspect.signature(cls.__init__).parameters  # type: ignore[misc]  # the class's own __init__
 
 
 def make_team(

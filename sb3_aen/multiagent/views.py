@@ -14,6 +14,7 @@ acted, which is the :class:`~sb3_aen.multiagent.Coordinator`'s job.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -49,7 +50,7 @@ class AgentViewSpec:
     partner_action_space: spaces.Box
     layout: ObservationLayout
 
-    def observation(self, joint_obs: dict[str, Any], shared: np.ndarray | None = None) -> np.ndarray:
+    def observation(self, joint_obs: Mapping[str, Any], shared: np.ndarray | None = None) -> np.ndarray:
         """Build x for this agent from the joint observation (one step, or a batch along axis 0)."""
         if not self.layout.shared:
             shared = None

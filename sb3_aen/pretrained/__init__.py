@@ -18,6 +18,7 @@ import argparse
 import os
 from importlib import resources
 from pathlib import Path
+from typing import TypeGuard
 
 PREFIX = "pretrained:"
 
@@ -35,7 +36,7 @@ def names() -> list[str]:
     return sorted(entry.name for entry in directory().iterdir() if (entry / "run.json").is_file())
 
 
-def is_pretrained_name(source: object) -> bool:
+def is_pretrained_name(source: object) -> TypeGuard[str]:
     return isinstance(source, str) and source.startswith(PREFIX)
 
 

@@ -492,8 +492,9 @@ class PeriodicEvalCallback(BaseCallback):
             self.on_evaluation(self.model, row)
         for key in ("return", "length", "final_height", "max_height", "max_tilt", "success", "safety_stop", "force_stop",
                     "starts_lifted", "starts_success_rate"):
-            if row.get(key) is not None:
-                self.logger.record(f"eval/{key}", float(row[key]))
+            value = row.get(key)
+            if value is not None:
+                self.logger.record(f"eval/{key}", float(value))
         if self._csv is not None:
             self._csv.write(row)
         if self.json_path is not None:

@@ -187,10 +187,10 @@ def truncate_logs(run_dir: Path, num_timesteps: int) -> list[str]:
     evaluations_json = run_dir / "evaluations.json"
     if evaluations_json.is_file():
         data = read_json(evaluations_json)
-        rows = data.get("evaluations") if isinstance(data, dict) else None
-        if isinstance(rows, list):
-            kept = [r for r in rows if int(r.get("timesteps", 0)) <= num_timesteps]
-            if len(kept) != len(rows):
+        evaluations = data.get("evaluations") if isinstance(data, dict) else None
+        if isinstance(evaluations, list):
+            kept = [r for r in evaluations if int(r.get("timesteps", 0)) <= num_timesteps]
+            if len(kept) != len(evaluations):
                 atomic_write_json(evaluations_json, {**data, "evaluations": kept})
     return notes
 

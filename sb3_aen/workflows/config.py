@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import inspect
 import math
+import os
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -487,7 +488,7 @@ def _check_constructor_kwargs(algo: str, kwargs: Mapping[str, Any]) -> None:
 def load_hyperparams(
     algo: str,
     env: str = "two_arm_lift",
-    path: str | Path | None = None,
+    path: str | os.PathLike | None = None,
     overrides: Mapping[str, Any] | Iterable[str] | None = None,
 ) -> ResolvedConfig:
     """Read the preset ``<algo>.yml`` (or ``path``), pick the entry of ``env``, apply ``overrides``, interpret.

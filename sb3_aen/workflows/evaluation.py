@@ -13,7 +13,7 @@ import os
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -367,7 +367,7 @@ def evaluate_run(
         judge=_judge(episodes, seed, starts, first_start),  # which evaluation wrote the record (check_evaluation_record)
     )
     if out != "":
-        atomic_write_json(Path(out) if out else record, result)
+        atomic_write_json(Path(out) if out else cast(Path, record), result)  # out None: the record checked above
     return result
 
 
@@ -387,7 +387,7 @@ def evaluation_filename(
     other_physics = physics is not None and physics != own_physics
     if backend == run.backend and delta is None and not env_overrides and not other_physics and not starts:
         return EVALUATION_JSON
-    parts = [backend] + ([physics] if other_physics else []) + ([f"delta{delta:g}"] if delta is not None else [])
+    parts = [backend] + ([cast(str, physics)] if other_physics else []) + ([f"delta{delta:g}"] if delta is not None else [])
     which = f"starts{first_start}-{first_start + starts - 1}" if first_start else f"starts{starts}"
     parts += ([which] if starts else []) + (["custom"] if env_overrides else [])
     return f"evaluation_{'_'.join(parts)}.json"

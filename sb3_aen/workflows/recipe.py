@@ -138,6 +138,7 @@ def preset_team(env: Any, preset: str = "aen_td3", seed: int | None = None, *, a
     per_agent = {agent: {**noise.get(agent, {}), **dict((agent_kwargs or {}).get(agent, {}))} for agent in env.possible_agents}
     # make_team's own default policy is the presets' too: a policy other than it is the caller's choice
     policy = cfg.policy if policy in (None, "MlpPolicy") else policy
+    assert spec.team_name is not None  # a team's preset: preset_config refused any other
     team = make_team(env, spec.team_name, policy=policy, seed=seed, agent_kwargs=per_agent, **{**cfg.model_kwargs, **kwargs})
     if demos is not None:
         team.add_demonstrations(demos)

@@ -384,7 +384,8 @@ def run_seeds(
         snapshot_freq=snapshot_freq,
         eval_starts=eval_starts,
     )
-    run = dict(jobs=jobs, use_ray=use_ray, ray_cpus=ray_cpus, total_timesteps=timesteps or cfg.timesteps, verbose=verbose)
+    run: dict[str, Any] = dict(jobs=jobs, use_ray=use_ray, ray_cpus=ray_cpus, total_timesteps=timesteps or cfg.timesteps,
+                               verbose=verbose)
     if not (use_ray and plan):
         return _run_plan(algo, seeds, plan, out_root, common, **run)
     # connect before anything is written: a wrong address is bad input like any other

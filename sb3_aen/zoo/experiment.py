@@ -52,6 +52,7 @@ class ZooExperimentManager(ExperimentManager):
         from sb3_aen.multiagent.demonstrations import add_to_model, describe, load_demonstrations
         from sb3_aen.zoo.adapters import find_parallel_env, single_gym_env
 
+        assert self._demos is not None  # setup_experiment prefills only with demos
         demos = load_demonstrations(self._demos, episodes=self._demo_episodes)
         coordinator = getattr(model, "coordinator", None)
         if coordinator is not None:  # a team (AENTeam): per agent

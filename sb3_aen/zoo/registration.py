@@ -121,7 +121,7 @@ def register() -> None:
     converter: dict[str, Callable[..., Any]] = dict.fromkeys(algos, convert_aen_td3_params)
     for name, (sample, convert) in _narrowed().items():  # one search space for all; an algorithm without tau gets none
         sampler[name], converter[name] = sample, convert
-    tables = (
+    tables: tuple[tuple[dict[str, Any], dict[str, Any], str], ...] = (
         (utils.ALGOS, algos, "ALGOS"),
         (hyperparams_opt.HYPERPARAMS_SAMPLER, sampler, "HYPERPARAMS_SAMPLER"),
         (hyperparams_opt.HYPERPARAMS_CONVERTER, converter, "HYPERPARAMS_CONVERTER"),

@@ -171,7 +171,7 @@ class AENTeam:
     ) -> None:
         if env is None:
             raise ValueError(f"{type(self).__name__} needs the env to know the team's agents (env=None given)")
-        self.policy_name = policy
+        self.policy_name: str | type | None = policy
         self.verbose = verbose
         self.include_shared = include_shared
         self._attach_env(env)
@@ -434,11 +434,11 @@ class AENTeam:
         self.seed = seed
         return self
 
-    def save_replay_buffer(self, path: str | os.PathLike) -> None:
+    def save_replay_buffer(self, path: str | Path | io.BufferedIOBase) -> None:
         """Save every agent's replay buffer into one pickle (``{agent: buffer}``)."""
         save_to_pkl(path, self.replay_buffer, self.verbose)
 
-    def load_replay_buffer(self, path: str | os.PathLike, truncate_last_traj: bool = True) -> None:
+    def load_replay_buffer(self, path: str | Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """Load the buffers written by :meth:`save_replay_buffer` (``truncate_last_traj`` applies to HER only)."""
         buffers = load_from_pkl(path, self.verbose)
         if not isinstance(buffers, Mapping) or sorted(buffers) != sorted(self.models):

@@ -38,7 +38,7 @@ from sb3_aen.envs.two_arm_lift.task import (
 
 
 def _make_backend(cfg: TwoArmLiftConfig):
-    settings = dict(physics=cfg.physics_settings, grip=cfg.grip_settings)
+    settings: dict[str, Any] = dict(physics=cfg.physics_settings, grip=cfg.grip_settings)
     if cfg.backend == "mujoco":
         backend = MujocoBackend(cfg.control_freq, **settings)
         if cfg.randomize_ranges:  # per-episode changes to the model: this env needs its own copy
@@ -102,7 +102,7 @@ class TwoArmLiftParallelEnv(ParallelEnv):
         self.d0 = index.gripper_distance(self.backend.data)
         self._steps = 0
         self._last_observations: dict[str, np.ndarray] = {}
-        self._renderer = None
+        self._renderer: FrameRenderer | None = None
         if self.config.seed is not None:
             self._observation_space.seed(self.config.seed)
             self._action_space.seed(self.config.seed)
