@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Issue 36 item 2's screen: fresh-judge every snapshot from 20k on as it appears (10k multiples first), the EMA runs
-# with both actors (average = the option, online = the same run without it). Verdicts cache beside each snapshot.
+# with both actors (average = the option, online = the same run without it); last the 10k and 15k snapshots, which the
+# best/ a user has at 20k can be (steadiness_screen.py's best-so-far rows). Verdicts cache beside each snapshot.
 #   STUDY_WORKTREE=../ema_wt STUDY_OUT=../sb3_aen_steady nice -n 5 bash docs/results/steadiness/judge_loop.sh
 wt=$(cd "${STUDY_WORKTREE:?a worktree at ccbaeb8 or later (fresh_judge.py --actor)}" && pwd)
 py=${STUDY_PYTHON:-$PWD/.venv/bin/python}
@@ -9,11 +10,13 @@ cd "${STUDY_OUT:-../sb3_aen_steady}"
 judge=$wt/benchmarks/fresh_judge.py
 while true; do
   did=0
-  for pass in 10 5; do
+  for pass in 10 5 early; do
     for snap in $(ls -d aen_td3_local*/aen_td3_seed*/snapshots/* 2>/dev/null | sort -t/ -k4 -n); do
       steps=$(basename "$snap")
-      [ "$steps" -ge 20000 ] || continue
-      [ $((steps % (pass * 1000))) -eq 0 ] || continue
+      case "$pass" in
+        early) { [ "$steps" -ge 10000 ] && [ "$steps" -lt 20000 ]; } || continue ;;
+        *) [ "$steps" -ge 20000 ] && [ $((steps % (pass * 1000))) -eq 0 ] || continue ;;
+      esac
       [ -f "$snap/run.json" ] || continue
       actors="average"
       case "$snap" in *localema*) actors="average online";; esac
