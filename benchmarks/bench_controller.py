@@ -45,7 +45,7 @@ def make_exports(folder: Path) -> dict[str, Path]:
     from stable_baselines3 import TD3
 
     from sb3_aen import AENTD3
-    from sb3_aen.aen_td3.layout import ObservationLayout
+    from sb3_aen.common.layout import ObservationLayout
     from sb3_aen.export import export_policy, export_team
 
     th.set_num_threads(1)

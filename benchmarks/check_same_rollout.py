@@ -80,7 +80,7 @@ def case_evaluate_runs(tmp: Path) -> dict[str, Any]:
 
 def case_scripted(tmp: Path) -> dict[str, Any]:
     from sb3_aen.envs.two_arm_lift import ScriptedLift
-    from sb3_aen.workflows.envs import make_parallel_env
+    from sb3_aen.workflows.run_envs import make_parallel_env
     from sb3_aen.workflows.evaluation import evaluate_policy, rollout_team
 
     out: dict[str, Any] = {}

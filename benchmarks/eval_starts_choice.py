@@ -7,7 +7,7 @@ training env and physics, one episode seeded 0, plus the first K starts of the e
 picked among the snapshots up to B by each rule:
 
 - ``nominal``: the old rule (nominal success, then return);
-- ``starts K`` for K in ``--rules``: the new rule (:func:`sb3_aen.workflows.callbacks.evaluation_rank`) on the
+- ``starts K`` for K in ``--rules``: the new rule (:func:`sb3_aen.workflows.run_callbacks.evaluation_rank`) on the
   first K starts.
 
 and judged by the study's own record (reference physics, nominal start + starts 0-19 of the training bank,
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_aen.common.files import atomic_write
-from sb3_aen.workflows.callbacks import evaluation_rank
+from sb3_aen.workflows.run_callbacks import evaluation_rank
 from sb3_aen.workflows.evaluation import evaluate_policy, load_run_policy, make_eval_env, run_env_kwargs
 from sb3_aen.workflows.holding_eval import eval_start_indices, starts_env_kwargs
 from sb3_aen.workflows.runs import SNAPSHOTS_DIR, read_run

@@ -8,7 +8,7 @@ are also the baseline: judged with ``--actor online`` they are the same runs wit
 
 Two kinds of rows (issue 36's sample-efficiency table): each **snapshot**'s verdict, and the **best/ a user would
 have on stopping at each budget** (the best so far): the snapshot of the periodic evaluation ``best/`` keeps by
-then (:func:`sb3_aen.workflows.callbacks.evaluation_rank`: the evaluation's starts held, then the nominal lift, then
+then (:func:`sb3_aen.workflows.run_callbacks.evaluation_rank`: the evaluation's starts held, then the nominal lift, then
 the return; ties keep the earlier), judged by that snapshot's verdict. The average actor's evaluations are the
 run's own ``evaluations.json``; the online actor's (what the run without the option would have logged) are
 computed on each snapshot exactly as the periodic evaluation does (nominal start + the ``--eval-starts`` starts,
@@ -109,7 +109,7 @@ def evaluation_rows(run_dir: Path, actor: str, compute: bool) -> dict[int, dict[
 
 def best_so_far(rows: dict[int, dict[str, Any]], budget: int) -> int | None:
     """The step whose evaluation ``best/`` holds at ``budget`` (the callback's rule; ties keep the earlier)."""
-    from sb3_aen.workflows.callbacks import evaluation_rank  # heavy: the workflows' callbacks import SB3
+    from sb3_aen.workflows.run_callbacks import evaluation_rank  # heavy: the workflows' callbacks import SB3
 
     best = None
     for steps in sorted(s for s in rows if s <= budget):

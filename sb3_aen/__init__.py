@@ -26,7 +26,7 @@ _LAZY = {
     "AENTQCPolicy": "sb3_aen.aen_tqc",
     "AENCrossQ": "sb3_aen.aen_crossq",
     "AENCrossQPolicy": "sb3_aen.aen_crossq",
-    "ObservationLayout": "sb3_aen.aen_td3.layout",
+    "ObservationLayout": "sb3_aen.common.layout",
     "Coordinator": "sb3_aen.multiagent",
     "make_team": "sb3_aen.multiagent",
     "preset_team": "sb3_aen.workflows.recipe",  # a shipped preset's whole recipe (what sb3-aen train runs)

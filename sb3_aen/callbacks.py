@@ -1,10 +1,10 @@
 """The public home of sb3-aen's training callbacks (``from sb3_aen.callbacks import DeltaScheduleCallback``).
 
-They live in :mod:`sb3_aen.workflows.callbacks`, next to the workflows that use them (they read the lift's
+They live in :mod:`sb3_aen.workflows.run_callbacks`, next to the workflows that use them (they read the lift's
 task infos and write the workflows' run files); this module only names them for users.
 """
 
-from sb3_aen.workflows.callbacks import (
+from sb3_aen.workflows.run_callbacks import (
     EPISODE_FIELDS,
     EVAL_FIELDS,
     DeltaScheduleCallback,

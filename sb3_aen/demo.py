@@ -33,7 +33,7 @@ from typing import Any
 from sb3_aen import pretrained
 from sb3_aen.cli import main
 from sb3_aen.workflows.config import ConfigError, hyperparams_dir
-from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.run_envs import make_parallel_env
 from sb3_aen.workflows.io import atomic_write_json, atomic_write_text, read_json
 from sb3_aen.workflows.plotting import plot_height_trajectories, run_label
 from sb3_aen.workflows.runs import RunError, read_run

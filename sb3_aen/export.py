@@ -395,7 +395,7 @@ def _member_fields(name: str, fields: Any, agents: list[str], obs_dim: int, act_
 def team_members(folder: str | os.PathLike) -> dict[str, Path]:
     """``{agent: zip}`` of a team checkpoint folder (what ``Coordinator.save`` writes), in the team's agent order,
     read from its ``manifest.json``: the agents may have any names (``a.zip``, ``b.zip``; ``left.zip``, ...)."""
-    from sb3_aen.multiagent import checkpoint as team_ckpt  # the team format's one reader
+    from sb3_aen.multiagent import team_checkpoint as team_ckpt  # the team format's one reader
 
     folder = Path(folder)
     try:
@@ -412,7 +412,7 @@ def _check_team_files(members: Mapping[str, Any]) -> None:
     """Members that are the zips of a team checkpoint (``team/manifest.json`` beside them) must be the files its
     manifest recorded for those agents: a swapped ``left.zip`` / ``right.zip`` would export each arm's policy onto
     the other arm."""
-    from sb3_aen.multiagent import checkpoint as team_ckpt  # the team format's one reader
+    from sb3_aen.multiagent import team_checkpoint as team_ckpt  # the team format's one reader
 
     folders = {Path(src).parent for src in members.values() if isinstance(src, (str, os.PathLike))}
     for folder in folders:

@@ -14,8 +14,8 @@ import torch as th
 from stable_baselines3 import TD3 as SB3TD3
 from torch.nn import functional as F
 
-from sb3_aen.aen_td3.exploration import ExplorationOptionsMixin
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
+from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, set_training_mode
 
 
@@ -25,7 +25,7 @@ class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3)
     :param warmup_action_std: warm-up actions from N(0, std) in the rescaled [-1, 1] action space (None: uniform).
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of the behaviour-cloning term on the actor (None: TD3's actor loss); see
-        :mod:`sb3_aen.aen_td3.exploration`.
+        :mod:`sb3_aen.common.exploration`.
     :param compile_update: each gradient step as one ``torch.compile``d program (the same math at float tolerance;
         see :mod:`sb3_aen.common.compiled_update`). Saved in the zip.
     Every other parameter as in :class:`stable_baselines3.TD3`, except that ``policy_kwargs["net_arch"]``

@@ -16,6 +16,7 @@ import pytest
 import torch as th
 
 from sb3_aen import AENTD3
+from sb3_aen.common.buffers import AENReplayBuffer
 
 TEAM = Path(__file__).resolve().parent / "data" / "aen_td3_pre_mixin_team"
 REFERENCE = Path(__file__).resolve().parent / "data" / "aen_td3_checkpoint_reference.npz"
@@ -27,6 +28,8 @@ def test_checkpoint_saved_before_the_mixin_predicts_the_same(agent):
     model = AENTD3.load(TEAM / f"{agent}.zip", device="cpu")
     obs = ref[f"{agent}_obs"]
     assert model.num_timesteps == int(ref[f"{agent}_num_timesteps"])
+    # pickled by its 0.1 name, sb3_aen.aen_td3.buffers.AENReplayBuffer (sb3_aen/aen_td3/_legacy_names.py)
+    assert model.replay_buffer_class is AENReplayBuffer
     # saved before actor_view existed: loads as the paper's own-state actor
     assert model.actor_view == "own" and model.policy.actor.features_extractor.indices == list(range(6))
     np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], ref[f"{agent}_action"], rtol=1e-5, atol=1e-6)

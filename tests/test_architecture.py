@@ -30,7 +30,7 @@ LAYERS: dict[str, int] = {
     "deploy": 4,  # the standalone 20 Hz controller (numpy + onnxruntime at run time)
     "export": 5,  # checkpoint -> ONNX + deployment manifest
     "workflows": 6,  # train / finetune / resume / evaluate / seeds / plots on run folders
-    "callbacks": 6,  # the public name of workflows.callbacks
+    "callbacks": 6,  # the public name of workflows.run_callbacks
     "zoo": 7,  # the rl-zoo3 plugin
     "cli": 8,  # command lines: sb3-aen, its demo, sb3-aen deploy
     "demo": 8,
@@ -208,3 +208,93 @@ def test_light_modules_import_no_torch(module):
     code = f"import sys, {module}; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "False"
+
+
+# -- module names ---------------------------------------------------------------------------------------------
+# A file name says what the module holds, so one name is shared only by modules of one kind with one role in each
+# package: the package itself, its ``python -m`` entry, its command line, an algorithm package's SB3 policies (as in
+# SB3). Anything else (a ``helpers.py`` in two layers) is two things under one name: name each for what it holds.
+SHARED_MODULE_NAMES = {"__init__.py", "__main__.py", "cli.py", "policies.py"}
+
+
+def duplicate_module_names(paths: list[Path]) -> dict[str, list[str]]:
+    """File names used by more than one module under ``sb3_aen`` and not in :data:`SHARED_MODULE_NAMES`."""
+    where: dict[str, list[str]] = {}
+    for path in paths:
+        where.setdefault(path.name, []).append(str(path.relative_to(PACKAGE.parent)))
+    return {name: found for name, found in sorted(where.items()) if len(found) > 1 and name not in SHARED_MODULE_NAMES}
+
+
+def test_no_two_modules_share_a_name():
+    dups = duplicate_module_names(_sources())
+    assert not dups, f"modules of different kinds under one file name: rename them for what they hold: {dups}"
+
+
+def test_the_name_checker_sees_a_duplicate():
+    paths = [PACKAGE / "cli.py", PACKAGE / "zoo" / "cli.py", PACKAGE / "envs" / "helpers.py", PACKAGE / "zoo" / "helpers.py"]
+    assert duplicate_module_names(paths) == {"helpers.py": ["sb3_aen/envs/helpers.py", "sb3_aen/zoo/helpers.py"]}
+
+
+# The module names of sb3-aen 0.1 that its zips still pickle live in one place, sb3_aen/aen_td3/_legacy_names.py,
+# for unpickling only: no code imports through them, and no module replaces itself in sys.modules.
+LEGACY_PLACE = PACKAGE / "aen_td3" / "_legacy_names.py"
+ROOT = PACKAGE.parent
+
+
+def _legacy_modules() -> dict[str, str]:
+    from sb3_aen.aen_td3._legacy_names import LEGACY_MODULES
+
+    return LEGACY_MODULES
+
+
+def legacy_imports(paths: list[Path]) -> list[str]:
+    """``path:line`` of every import of a legacy module name (or from it) in ``paths``."""
+    legacy = set(_legacy_modules())
+    bad = []
+    for path in paths:
+        tree = ast.parse(path.read_text())
+        name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
+        for target, line in imported_modules(tree):
+            if target in legacy:
+                bad.append(f"{name}:{line} imports {target}")
+        for node in ast.walk(tree):  # from sb3_aen.aen_td3 import buffers
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                bad += [f"{name}:{node.lineno} imports {node.module}.{a.name}" for a in node.names
+                        if f"{node.module}.{a.name}" in legacy]
+    return bad
+
+
+def _python_files() -> list[Path]:
+    found = (p for d in ("sb3_aen", "tests", "benchmarks", "examples") for p in (ROOT / d).rglob("*.py"))
+    return sorted(p for p in found if p != LEGACY_PLACE)
+
+
+def test_nothing_imports_the_legacy_module_names():
+    bad = legacy_imports(_python_files())
+    assert not bad, f"import the current modules ({_legacy_modules()}), not the names kept for old zips: {bad}"
+
+
+def test_the_legacy_checker_sees_an_import(tmp_path):
+    source = tmp_path / "m.py"
+    source.write_text("from sb3_aen.aen_td3.buffers import AENReplayBuffer\nfrom sb3_aen.aen_td3 import layout\n")
+    assert [b.split(":", 1)[1] for b in legacy_imports([source])] == [
+        "1 imports sb3_aen.aen_td3.buffers", "2 imports sb3_aen.aen_td3.layout"]
+
+
+def test_the_legacy_names_are_the_current_modules():
+    """What an old zip's pickle names resolves to the current class (``replay_buffer_class`` of sb3-aen 0.1)."""
+    import importlib
+    import pickle
+
+    for old, new in _legacy_modules().items():
+        assert old.rsplit(".", 1)[1] + ".py" not in {p.name for p in (PACKAGE / "aen_td3").iterdir()}, old
+        assert importlib.import_module(old) is importlib.import_module(new)
+    from sb3_aen.common.buffers import AENReplayBuffer
+
+    old_pickle = pickle.dumps(AENReplayBuffer, protocol=0).replace(b"sb3_aen.common.buffers", b"sb3_aen.aen_td3.buffers")
+    assert b"sb3_aen.aen_td3.buffers" in old_pickle and pickle.loads(old_pickle) is AENReplayBuffer
+
+
+def test_no_module_replaces_itself_in_sys_modules():
+    bad = [str(p.relative_to(ROOT)) for p in _sources() if "sys.modules[__name__]" in p.read_text()]
+    assert not bad, f"a module that replaces itself is a hidden alias: keep old names in {LEGACY_PLACE.name}: {bad}"

@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 
 from sb3_aen.workflows import train_run
-from sb3_aen.workflows import checkpoints as ckpt
+from sb3_aen.workflows import run_checkpoints as ckpt
 from sb3_aen.workflows.runs import RunError, read_run
 from sb3_aen.td3 import TD3
 from sb3_aen.workflows.training import resume_run, save_model
-from sb3_aen.workflows.envs import make_single_env
+from sb3_aen.workflows.run_envs import make_single_env
 
 SMALL = {"learning_starts": 20, "batch_size": 16, "buffer_size": 1000, "policy_kwargs": {"net_arch": [16]}}
 

@@ -122,7 +122,7 @@ def test_a_crash_between_the_two_renames_leaves_the_old_and_the_new_folder_compl
     (old,) = tmp_path.glob(".team.old-*")
     assert is_complete(old, "old") and is_complete(new, "new")
     # the names are the ones the resume's repair looks for: it moves the complete new folder in
-    from sb3_aen.workflows.checkpoints import repair_checkpoint
+    from sb3_aen.workflows.run_checkpoints import repair_checkpoint
 
     notes = repair_checkpoint(tmp_path, "team")
     assert is_complete(final, "new") and leftovers(tmp_path) == [] and any("restored team/" in n for n in notes)
@@ -130,7 +130,7 @@ def test_a_crash_between_the_two_renames_leaves_the_old_and_the_new_folder_compl
 
 def test_a_fine_tune_stage_cut_between_its_renames_is_restored_though_its_name_has_dots(tmp_path, monkeypatch):
     # stages/delta_0.015_force_30/ is swapped in like a snapshot; its dots must not hide it from the repair
-    from sb3_aen.workflows.checkpoints import repair_checkpoint
+    from sb3_aen.workflows.run_checkpoints import repair_checkpoint
 
     make_folder(tmp_path / "team", "team")
     final = tmp_path / "stages" / "delta_0.015_force_30"
@@ -181,10 +181,10 @@ def test_an_error_in_the_second_rename_puts_the_old_folder_back(tmp_path, monkey
 
 # -- objects named by strings -----------------------------------------------------------------------------------
 def test_import_object_reads_both_forms():
-    from sb3_aen.multiagent import checkpoint
+    from sb3_aen.multiagent import team_checkpoint
 
-    assert import_object("sb3_aen.multiagent.checkpoint:load_team") is checkpoint.load_team
-    assert import_object("sb3_aen.multiagent.checkpoint.load_team") is checkpoint.load_team
+    assert import_object("sb3_aen.multiagent.team_checkpoint:load_team") is team_checkpoint.load_team
+    assert import_object("sb3_aen.multiagent.team_checkpoint.load_team") is team_checkpoint.load_team
     assert import_object("os.path:join") is os.path.join and import_object("os.path.join") is os.path.join
     # a dotted qualname after the colon, or all dots
     assert import_object("collections:OrderedDict.fromkeys") == collections.OrderedDict.fromkeys
@@ -193,7 +193,7 @@ def test_import_object_reads_both_forms():
     # the old names keep working
     from sb3_aen import registry
 
-    assert registry.import_object is import_object and checkpoint.import_qualname(checkpoint.qualname(Path)) is Path
+    assert registry.import_object is import_object and team_checkpoint.import_qualname(team_checkpoint.qualname(Path)) is Path
 
 
 def test_import_object_names_what_is_missing():

@@ -15,7 +15,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, StopTrainingOnMaxEpisodes
 
-from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.common.layout import ObservationLayout
 from sb3_aen.envs.cooperative import parallel_env
 from sb3_aen.multiagent import (
     AgentView,

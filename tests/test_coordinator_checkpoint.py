@@ -1,4 +1,4 @@
-"""Team checkpoints (sb3_aen.multiagent.checkpoint): the on-disk format, its round trip, and old checkpoints."""
+"""Team checkpoints (sb3_aen.multiagent.team_checkpoint): the on-disk format, its round trip, and old checkpoints."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import torch as th
 
 from sb3_aen.envs.cooperative import CooperativeLiftEnv, parallel_env
 from sb3_aen.multiagent import Coordinator, make_team
-from sb3_aen.multiagent import checkpoint as ckpt
+from sb3_aen.multiagent import team_checkpoint as ckpt
 
 th.set_num_threads(1)
 
@@ -76,7 +76,7 @@ def test_read_manifest_refuses_what_it_cannot_read(tmp_path):
 
 def test_names_and_env_record():
     assert ckpt.import_qualname(ckpt.qualname(Coordinator)) is Coordinator
-    assert ckpt.import_qualname("sb3_aen.multiagent.checkpoint:load_team") is ckpt.load_team
+    assert ckpt.import_qualname("sb3_aen.multiagent.team_checkpoint:load_team") is ckpt.load_team
     assert ckpt.safe_filename("arm/left 1") == "arm_left_1" and ckpt.safe_filename("") == "agent"
     record = ckpt.env_record(parallel_env(n_agents=2))
     assert record["factory"] == "sb3_aen.envs.cooperative:parallel_env" and record["kwargs"]["n_agents"] == 2

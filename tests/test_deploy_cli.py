@@ -23,7 +23,7 @@ def zips(tmp_path_factory):
 
     try:
         from sb3_aen import AENTD3
-        from sb3_aen.aen_td3.layout import ObservationLayout
+        from sb3_aen.common.layout import ObservationLayout
     except Exception as exc:
         pytest.skip(f"sb3_aen.AENTD3 is not importable yet: {exc}")
     folder = tmp_path_factory.mktemp("run")

@@ -69,7 +69,7 @@ def test_exported_aentd3_team_lifts_the_pot_at_20hz(tmp_path):
     """
     th = pytest.importorskip("torch")
     from sb3_aen import AENTD3
-    from sb3_aen.aen_td3.layout import ObservationLayout
+    from sb3_aen.common.layout import ObservationLayout
     from sb3_aen.export import export_team
 
     th.manual_seed(0)

@@ -167,7 +167,7 @@ def _aentd3():
 @pytest.fixture(scope="module")
 def aen_zips(tmp_path_factory):
     AENTD3 = _aentd3()
-    from sb3_aen.aen_td3.layout import ObservationLayout
+    from sb3_aen.common.layout import ObservationLayout
 
     folder = tmp_path_factory.mktemp("team")
     for i, agent in enumerate(("left", "right")):
@@ -204,7 +204,7 @@ def test_aentd3_actor_ignores_partner_state_in_the_exported_graph(aen_zips, tmp_
 
 def test_local_actor_exports_and_the_manifest_says_what_it_reads(aen_zips, tmp_path):
     AENTD3 = _aentd3()
-    from sb3_aen.aen_td3.layout import ObservationLayout
+    from sb3_aen.common.layout import ObservationLayout
 
     model = AENTD3("MlpPolicy", _ArmView(), observation_layout=ObservationLayout.consecutive(6, [6]),
                    partner_action_space=spaces.Box(-0.04, 0.04, shape=(3,), dtype=np.float32), actor_view="local",

@@ -8,7 +8,7 @@ import pytest
 from sb3_aen.envs.two_arm_lift import ScriptedLift, parallel_env
 from sb3_aen.envs.two_arm_lift.task import TwoArmLiftConfig, evaluate_step
 from sb3_aen.workflows.evaluation import format_table, summarize
-from sb3_aen.workflows.rollout import EpisodeMetrics
+from sb3_aen.workflows.episode_metrics import EpisodeMetrics
 
 SQUEEZE = np.array([0.0, 0.03, -0.03])  # elbow in, wrist back: both grippers push toward the pot (~42 N in 6 steps)
 

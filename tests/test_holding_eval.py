@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from sb3_aen.cli import main
 from sb3_aen.envs.two_arm_lift import CentralizedTwoArmLift
 from sb3_aen.td3 import TD3
-from sb3_aen.workflows.callbacks import EVAL_FIELDS, PeriodicEvalCallback, evaluation_rank
+from sb3_aen.workflows.run_callbacks import EVAL_FIELDS, PeriodicEvalCallback, evaluation_rank
 from sb3_aen.workflows.config import ConfigError
 from sb3_aen.workflows.holding_eval import (
     DEFAULT_EVAL_STARTS,

@@ -86,7 +86,7 @@ def test_swapped_agent_zips_are_refused_on_load_and_export(tmp_path):
     import os
 
     from sb3_aen.export import ExportError, export_team
-    from sb3_aen.multiagent import checkpoint as team_ckpt
+    from sb3_aen.multiagent import team_checkpoint as team_ckpt
     from sb3_aen.workflows import train_run
 
     small = {"learning_starts": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [8]}}

@@ -1,4 +1,4 @@
-"""The one episode loop (sb3_aen.common.rollout) and the task-metrics accumulator (sb3_aen.workflows.rollout):
+"""The one episode loop (sb3_aen.common.rollout) and the task-metrics accumulator (sb3_aen.workflows.episode_metrics):
 each kind of policy on the cooperative env against a hand-written loop, the frames and the recorders, the
 evaluation record, and TaskMetricsCallback's row equal to the rollout's row for the same episode."""
 
@@ -17,7 +17,7 @@ from sb3_aen.common.rollout import FrameRecorder, as_actor, rollout
 from sb3_aen.envs.cooperative import CooperativeLiftEnv, parallel_env
 from sb3_aen.multiagent import CentralizedEnv, make_team
 from sb3_aen.workflows.evaluation import SUMMARY_KEYS, rollout_single, rollout_team
-from sb3_aen.workflows.rollout import EpisodeMetrics, measure_episode
+from sb3_aen.workflows.episode_metrics import EpisodeMetrics, measure_episode
 
 th.set_num_threads(1)
 

@@ -80,7 +80,7 @@ def _check_checkpoint(run: Path, kind: str) -> int:
 
     th.set_num_threads(1)
     from sb3_aen.td3 import TD3
-    from sb3_aen.workflows.checkpoints import checkpoint_steps
+    from sb3_aen.workflows.run_checkpoints import checkpoint_steps
 
     steps = checkpoint_steps(run, kind)
     assert steps is not None and steps > 0, f"{run}: no checkpoint left"
@@ -89,7 +89,7 @@ def _check_checkpoint(run: Path, kind: str) -> int:
         model.load_replay_buffer(run / "replay_buffer.pkl")
         assert model.num_timesteps == steps and model.replay_buffer.size() == steps, (model.num_timesteps, steps)
     else:
-        from sb3_aen.multiagent import checkpoint as team_ckpt
+        from sb3_aen.multiagent import team_checkpoint as team_ckpt
 
         manifest, _env, models = team_ckpt.load_team(run / "team", load_replay_buffers=True)
         assert manifest["num_timesteps"] == steps

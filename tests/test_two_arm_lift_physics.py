@@ -360,7 +360,7 @@ def test_string_and_bool_actions_are_refused(mujoco_env):
 
 
 def test_gymnasium_id_and_run_configs_take_the_settings():
-    from sb3_aen.workflows.envs import make_parallel_env, make_single_env
+    from sb3_aen.workflows.run_envs import make_parallel_env, make_single_env
 
     genv = gym.make("sb3_aen/TwoArmLift-v0", physics="fast", grip="holding", init_noise=0.0)
     backend = genv.unwrapped.parallel.backend

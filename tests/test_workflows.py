@@ -330,7 +330,7 @@ def test_a_team_finetune_is_reproducible(runs, tmp_path):
 def test_a_finetune_that_cannot_train_says_so(runs, tmp_path):
     """Issue 19: a fine-tune shorter than its refill trains no gradient step; it warns, and the policy is the parent's."""
     from sb3_aen.workflows.evaluation import load_run_policy
-    from sb3_aen.workflows.envs import make_single_env
+    from sb3_aen.workflows.run_envs import make_single_env
 
     with pytest.warns(RuntimeWarning, match="at most one gradient step"):
         # two stages of 5 inside one refill of 11: the second stage used to resume training (issue 19 item 9)
@@ -419,7 +419,7 @@ def test_resume_an_interrupted_run(tmp_path, monkeypatch, algo, signum, where):
         model.load_replay_buffer(run.path / "replay_buffer.pkl")
         assert model.num_timesteps == 40 and model.replay_buffer.size() == 40
     else:
-        from sb3_aen.multiagent.checkpoint import load_team
+        from sb3_aen.multiagent.team_checkpoint import load_team
 
         manifest, _env, models = load_team(run.path / "team", load_replay_buffers=True)
         assert manifest["num_timesteps"] == 40 and {m.replay_buffer.size() for m in models.values()} == {40}
@@ -532,7 +532,7 @@ def test_module_constants_are_consistent():
 def test_share_restamps_the_team_digests_and_refuses_a_swapped_team(runs, tmp_path):
     """The copy's zips are rewritten (tensorboard_log cleared), so its manifest records their new digests; a source
     whose zips are not the ones its manifest recorded is refused, not laundered into a copy that would load."""
-    from sb3_aen.multiagent.checkpoint import sha256_of
+    from sb3_aen.multiagent.team_checkpoint import sha256_of
     from sb3_aen.workflows.share import share_run
 
     out = share_run(runs["team"], tmp_path / "copy")

@@ -61,10 +61,10 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
         state change (needs ``partner_action_observation``); the AEN's estimate then enters only the TD target
         and the actor's update.
     :param warmup_action_std: warm-up actions drawn from N(0, std) in the rescaled [-1, 1] space instead of
-        SB3's uniform ones (None: uniform). See :mod:`sb3_aen.aen_td3.exploration`.
+        SB3's uniform ones (None: uniform). See :mod:`sb3_aen.common.exploration`.
     :param actor_init_scale: scale of the actor's last layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term that keeps the actor near the buffer's actions
-        (TD3+BC's regulariser; None: the paper's actor loss). See :mod:`sb3_aen.aen_td3.exploration`.
+        (TD3+BC's regulariser; None: the paper's actor loss). See :mod:`sb3_aen.common.exploration`.
     :param compile_update: run each gradient step as one ``torch.compile``d program (the same math at float
         tolerance, ~0.6x the CPU time of a step; the first steps compile for about a minute; needs a C++
         compiler). Saved in the zip. See :mod:`sb3_aen.common.compiled_update` for what it covers.

@@ -114,7 +114,7 @@ def replace_folder(tmp: str | os.PathLike, final: str | os.PathLike) -> Path:
 
     Each step is one rename, so ``final`` is at every moment the old folder, the new one, or (between the two
     renames) absent with both complete beside it: a crash there leaves ``.<name>.old-*`` and ``tmp`` whole (a
-    team checkpoint is restored from them on resume, :func:`sb3_aen.workflows.checkpoints.repair_checkpoint`).
+    team checkpoint is restored from them on resume, :func:`sb3_aen.workflows.run_checkpoints.repair_checkpoint`).
     An error raised by the second rename puts the old folder back.
 
     :param tmp: the new folder, complete, in the same file system as ``final`` (e.g. from :func:`temp_folder`).

@@ -4,7 +4,7 @@
 ``max_steps``) and returns an :class:`Episode`: its length, team return, last info and how it ended. What an
 episode is *measured* by is not the loop's business: recorders (:class:`Recorder`: ``start(info)`` after the reset,
 ``step(reward, info, done)`` after every step) watch it, e.g. the lift's task metrics
-(:class:`sb3_aen.workflows.rollout.EpisodeMetrics`) or the frames of a video (:class:`FrameRecorder`).
+(:class:`sb3_aen.workflows.episode_metrics.EpisodeMetrics`) or the frames of a video (:class:`FrameRecorder`).
 
 Envs: a PettingZoo ``ParallelEnv`` (the team reward of a step is the agents' mean reward; the info is the first
 agent's; the episode ends when any agent terminates or truncates, or no agent is left) or a gymnasium ``Env``.

@@ -39,7 +39,7 @@ from sb3_aen.deploy.runlog import plot_runs
 from sb3_aen.deploy.safety import SafetyLimits
 
 AGENT_NAMES = ("left", "right")
-TEAM_MANIFEST_FORMAT = "sb3_aen.team"  # sb3_aen.multiagent.checkpoint.MANIFEST_FORMAT (that module imports SB3)
+TEAM_MANIFEST_FORMAT = "sb3_aen.team"  # sb3_aen.multiagent.team_checkpoint.MANIFEST_FORMAT (that module imports SB3)
 
 
 class CliError(Exception):

@@ -9,7 +9,7 @@ coordinator runs that same loop body itself, calling each model's own hooks in S
 ``num_timesteps``, replay buffer, logger, callbacks and zip, and an AENTD3 model's ``_store_transition``
 stores its a^o exactly as it does under ``model.learn()``.
 
-This module is the loop only. Team checkpoints (the on-disk format) are :mod:`sb3_aen.multiagent.checkpoint`;
+This module is the loop only. Team checkpoints (the on-disk format) are :mod:`sb3_aen.multiagent.team_checkpoint`;
 the AEN's error against the partners' true actions, which only the team can measure, is a per-agent callback
 (:mod:`sb3_aen.multiagent.diagnostics`) that the loop adds to every model with an AEN.
 """
@@ -31,10 +31,10 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
 
 from sb3_aen import pretrained
-from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.common.layout import ObservationLayout
 from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
-from sb3_aen.multiagent import checkpoint
-from sb3_aen.multiagent.callbacks import TeamProgressBarCallback
+from sb3_aen.multiagent import team_checkpoint
+from sb3_aen.multiagent.team_callbacks import TeamProgressBarCallback
 from sb3_aen.multiagent.diagnostics import AENErrorCallback, has_aen
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
 
@@ -614,7 +614,7 @@ class Coordinator:
             actions[agent], _ = self.models[agent].predict(x, deterministic=deterministic)
         return actions
 
-    # -- persistence: the format is sb3_aen.multiagent.checkpoint's ----------------------------------------
+    # -- persistence: the format is sb3_aen.multiagent.team_checkpoint's ----------------------------------------
     def save(self, path: str | os.PathLike, include_replay_buffers: bool = False) -> Path:
         """Save the team: one ordinary SB3 zip per agent plus ``manifest.json`` (and replay buffers if asked).
 
@@ -625,7 +625,7 @@ class Coordinator:
         :param include_replay_buffers: also save each model's replay buffer (needed for an exact resume).
         :return: the checkpoint folder.
         """
-        return checkpoint.save_team(
+        return team_checkpoint.save_team(
             path,
             self.models,
             partners={a: list(s.partners) for a, s in self.specs.items()},
@@ -641,7 +641,7 @@ class Coordinator:
     @staticmethod
     def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
         """Read and check a team checkpoint's ``manifest.json``."""
-        return checkpoint.read_manifest(path)
+        return team_checkpoint.read_manifest(path)
 
     def set_random_seed(self, seed: int | None) -> None:
         """Seed the team from now on, as SB3's ``model.set_random_seed`` seeds one model: the global numpy / torch /
@@ -680,7 +680,7 @@ class Coordinator:
         """
         if pretrained.is_pretrained_name(path):
             path = pretrained.path(str(path)) / "team"
-        manifest, env, models = checkpoint.load_team(path, env, device, load_replay_buffers, custom_objects)
+        manifest, env, models = team_checkpoint.load_team(path, env, device, load_replay_buffers, custom_objects)
         team = cls(
             env, models, seed=manifest.get("seed"), include_shared=manifest.get("include_shared", True), verbose=verbose
         )

@@ -22,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from sb3_aen.aen_td3.layout import ObservationLayout
+from sb3_aen.common.layout import ObservationLayout
 from sb3_aen.common.joint_view import JointView, concat_boxes, join_observation, join_parts, shared_space_of
 
 __all__ = [

@@ -26,7 +26,7 @@ from sb3_aen.multiagent.demonstrations import (
     record_demonstrations,
 )
 from sb3_aen.workflows.config import ConfigError, ResolvedConfig, load_hyperparams
-from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.run_envs import make_parallel_env
 
 SCRIPTED = "scripted"
 

@@ -23,10 +23,10 @@ from sb3_aen.envs.two_arm_lift.physics import PHYSICS
 from sb3_aen.multiagent import Coordinator, make_view_specs
 from sb3_aen.td3 import TD3
 from sb3_aen.workflows.config import ConfigError, check_backend, check_delta, check_env, load_hyperparams
-from sb3_aen.workflows.envs import make_parallel_env, make_single_env, set_delta_kwarg
+from sb3_aen.workflows.run_envs import make_parallel_env, make_single_env, set_delta_kwarg
 from sb3_aen.workflows.holding_eval import EVAL_INIT_NOISE, NOISE_FREE
 from sb3_aen.workflows.io import atomic_write_json, read_json, to_plain
-from sb3_aen.workflows.rollout import measure_episode
+from sb3_aen.workflows.episode_metrics import measure_episode
 from sb3_aen.workflows.runs import EVALUATION_JSON, RunError, RunInfo, read_run
 from sb3_aen.version import __version__
 
@@ -41,13 +41,13 @@ class SpaceMismatchError(ConfigError):
 # -- rollouts ---------------------------------------------------------------------------------------------------
 def rollout_single(model: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
     """One episode of an SB3 model on a gymnasium env; returns the summary and per-step height/tilt
-    (:func:`~sb3_aen.workflows.rollout.measure_episode`)."""
+    (:func:`~sb3_aen.workflows.episode_metrics.measure_episode`)."""
     return measure_episode(model, env, deterministic=deterministic, seed=seed)
 
 
 def rollout_team(team: Any, env: Any, deterministic: bool = True, seed: int | None = None) -> dict[str, Any]:
     """One episode of a team (a :class:`~sb3_aen.Coordinator`, or any ``joint_obs -> joint action`` callable
-    with ``reset()``) on a PettingZoo env (:func:`~sb3_aen.workflows.rollout.measure_episode`)."""
+    with ``reset()``) on a PettingZoo env (:func:`~sb3_aen.workflows.episode_metrics.measure_episode`)."""
     return measure_episode(team, env, deterministic=deterministic, seed=seed)
 
 

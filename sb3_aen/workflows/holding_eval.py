@@ -5,7 +5,7 @@ Why: one noise-free episode from the nominal start says little about the perturb
 nominal start can drop the pot from a quarter of the judge's starts). So each periodic evaluation also runs one
 deterministic episode from each of K fixed perturbed starts, on an env instance of its own built like the training
 env (same backend, physics and limits) with the judge's ``init_noise``, and ``best/`` is chosen by the starts held
-first (:func:`sb3_aen.workflows.callbacks.evaluation_rank`).
+first (:func:`sb3_aen.workflows.run_callbacks.evaluation_rank`).
 
 Which starts: the first K of a bank of their own (``start_bank="eval"``: drawn from another seed than the bank that
 training episodes with ``init_noise`` and the judges, ``evaluate --starts``, use), so ``best/`` is never chosen on a

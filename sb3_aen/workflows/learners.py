@@ -24,12 +24,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_aen import registry
 from sb3_aen.common.interrupts import StopOnRequest, StopRequest, TrainingInterrupted, interrupted
-from sb3_aen.workflows.checkpoints import REPLAY_BUFFER, save_single_checkpoint
+from sb3_aen.workflows.run_checkpoints import REPLAY_BUFFER, save_single_checkpoint
 from sb3_aen.workflows.config import ConfigError, ResolvedConfig
 from sb3_aen.workflows.demos import add_to_single_model, demonstrations_of
 from sb3_aen.multiagent import Coordinator, make_team
 from sb3_aen.multiagent.demonstrations import describe
-from sb3_aen.workflows.envs import env_factory, make_parallel_env, make_single_env
+from sb3_aen.workflows.run_envs import env_factory, make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import SpaceMismatchError, load_team
 from sb3_aen.workflows.recipe import attach_scripted_warmup, preset_agent_kwargs, scene_and_start
 from sb3_aen.workflows.runs import TEAM_DIR, RunInfo

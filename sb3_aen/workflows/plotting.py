@@ -21,7 +21,7 @@ import numpy as np
 from sb3_aen import registry
 from sb3_aen.common.files import atomic_path
 from sb3_aen.workflows.config import ALGOS
-from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.run_envs import make_parallel_env
 from sb3_aen.workflows.io import check_not_root_or_source, read_csv
 from sb3_aen.workflows.runs import EPISODES_CSV, EVALUATIONS_CSV, RunError, RunInfo, read_run
 

@@ -21,7 +21,7 @@ from sb3_aen import registry
 from sb3_aen.envs.cooperative import CooperativeLiftEnv
 from sb3_aen.multiagent import make_team
 from sb3_aen.workflows.config import ENVS, ConfigError, ResolvedConfig, load_hyperparams
-from sb3_aen.workflows.envs import make_parallel_env
+from sb3_aen.workflows.run_envs import make_parallel_env
 
 # settings of the lift env that say how it is watched or seeded, not what the task is
 _NOT_THE_TASK = {"seed", "render_mode", "render_width", "render_height", "camera", "extra"}

@@ -26,7 +26,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from sb3_aen.workflows.checkpoints import repair_checkpoint
+from sb3_aen.workflows.run_checkpoints import repair_checkpoint
 from sb3_aen.workflows.config import MAX_SEEDS, ConfigError, check_algo, check_backend, check_env, check_seed
 from sb3_aen.workflows.io import atomic_write_json, check_not_root_or_source, read_json
 from sb3_aen.workflows.holding_eval import resolve_eval_starts
@@ -167,7 +167,7 @@ def _run_state(path: Path, repair: bool = False) -> str:
     A run with status ``interrupted``, or ``running`` (its process was killed: SIGKILL, a lost node), counts as
     interrupted when its checkpoint is readable, so ``--resume`` continues it as ``train --resume`` would instead
     of deleting a valid checkpoint. With ``repair`` (``--resume``) a checkpoint save cut short is repaired first
-    (:func:`~sb3_aen.workflows.checkpoints.repair_checkpoint`): a team save killed between its two renames has
+    (:func:`~sb3_aen.workflows.run_checkpoints.repair_checkpoint`): a team save killed between its two renames has
     no ``team/`` until then.
     """
     if not path.exists():

@@ -32,10 +32,10 @@ from typing import Any
 import torch as th
 
 from sb3_aen.common.files import replace_folder, temp_folder
-from sb3_aen.multiagent.checkpoint import MANIFEST as TEAM_MANIFEST
-from sb3_aen.multiagent.checkpoint import MANIFEST_FORMAT as TEAM_FORMAT
-from sb3_aen.multiagent.checkpoint import read_manifest as read_team_manifest
-from sb3_aen.multiagent.checkpoint import sha256_of, verify_team_files
+from sb3_aen.multiagent.team_checkpoint import MANIFEST as TEAM_MANIFEST
+from sb3_aen.multiagent.team_checkpoint import MANIFEST_FORMAT as TEAM_FORMAT
+from sb3_aen.multiagent.team_checkpoint import read_manifest as read_team_manifest
+from sb3_aen.multiagent.team_checkpoint import sha256_of, verify_team_files
 from sb3_aen.workflows.config import hyperparams_dir
 from sb3_aen.workflows.io import read_json
 from sb3_aen.workflows.locks import LOCK_NAME

@@ -25,7 +25,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_aen.envs.two_arm_lift.task import validate_force_limit
-from sb3_aen.workflows.callbacks import (
+from sb3_aen.workflows.run_callbacks import (
     DeltaScheduleCallback,
     ForceLimitCallback,
     PeriodicEvalCallback,
@@ -35,7 +35,7 @@ from sb3_aen.workflows.callbacks import (
 from sb3_aen.common.files import replace_folder, temp_folder
 from sb3_aen.common.interrupts import TrainingInterrupted
 from sb3_aen.version import __version__
-from sb3_aen.workflows.checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
+from sb3_aen.workflows.run_checkpoints import CHECKPOINT_JSON, REPLAY_BUFFER, prepare_resume
 from sb3_aen.workflows.config import (
     ENVS,
     ConfigError,

@@ -9,7 +9,7 @@ from typing import Any
 from sb3_aen.common.rollout import FrameRecorder, rollout
 from sb3_aen.envs.two_arm_lift import write_video
 from sb3_aen.workflows.config import ConfigError
-from sb3_aen.workflows.envs import make_parallel_env, make_single_env
+from sb3_aen.workflows.run_envs import make_parallel_env, make_single_env
 from sb3_aen.workflows.evaluation import load_single, load_team, run_env_kwargs
 from sb3_aen.workflows.runs import read_run
 

@@ -110,7 +110,7 @@ def scripted_warmup_policy(
     start: Mapping[str, np.ndarray] | None = None,
     **lift_kwargs: float,
 ) -> Callable[[np.ndarray], np.ndarray]:
-    """A warm-up behaviour policy (``model.warmup_policy``, see :mod:`sb3_aen.aen_td3.exploration`) that
+    """A warm-up behaviour policy (``model.warmup_policy``, see :mod:`sb3_aen.common.exploration`) that
     runs the scripted lift on a learner's own observations, so the replay buffer starts with lifts.
 
     :param model: the scene's compiled model (``env.unwrapped.model`` / ``parallel_env.model``).
@@ -120,7 +120,7 @@ def scripted_warmup_policy(
     :param start: ``{agent: 6 joint angles}`` of the episodes' start (the env's reset); the lift's reference
         pose. ``None``: taken on the first call, which must then be the first observation of an episode.
         The returned policy has ``reset()``, which the learners call before every episode's first action
-        (:mod:`sb3_aen.aen_td3.exploration`): the reference is then re-taken from that episode's first
+        (:mod:`sb3_aen.common.exploration`): the reference is then re-taken from that episode's first
         observation, so perturbed starts (``init_noise``) get their own reference.
     :param lift_kwargs: :class:`ScriptedLift` options.
     """

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EventCallback, ProgressBarCallback
 
-from sb3_aen.multiagent.evaluation import evaluate_team
+from sb3_aen.multiagent.team_evaluation import evaluate_team
 
 if TYPE_CHECKING:
     from sb3_aen.multiagent.coordinator import Coordinator

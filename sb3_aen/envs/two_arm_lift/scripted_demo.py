@@ -1,6 +1,6 @@
 """Demo of the scripted reference lift.
 
-``python -m sb3_aen.envs.two_arm_lift.demo [--backend robosuite] [--video lift.gif]``
+``python -m sb3_aen.envs.two_arm_lift.scripted_demo [--backend robosuite] [--video lift.gif]``
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from sb3_aen.envs.two_arm_lift.scripted import ScriptedLift
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Demo: ``python -m sb3_aen.envs.two_arm_lift.demo [--backend robosuite] [--video lift.gif]``."""
+    """Demo: ``python -m sb3_aen.envs.two_arm_lift.scripted_demo [--backend robosuite] [--video lift.gif]``."""
     parser = argparse.ArgumentParser(description="Run the scripted reference lift and print what it achieved.")
     parser.add_argument("--backend", default="mujoco", choices=["mujoco", "robosuite"])
     parser.add_argument("--delta", type=float, default=0.02, help="safety limit (m)")

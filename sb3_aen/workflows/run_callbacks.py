@@ -32,7 +32,7 @@ from sb3_aen.common.rollout import first_info, team_reward
 from sb3_aen.envs.two_arm_lift.task import validate_delta, validate_force_limit
 from sb3_aen.multiagent import Coordinator
 from sb3_aen.workflows.io import CsvLog, atomic_write_json, read_csv, read_json
-from sb3_aen.workflows.rollout import EpisodeMetrics, task_height
+from sb3_aen.workflows.episode_metrics import EpisodeMetrics, task_height
 
 EPISODE_FIELDS = (
     "episode",
