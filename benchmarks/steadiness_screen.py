@@ -33,7 +33,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_aen.common.files import write_table_and_record
+from sb3_aen.common.files import atomic_write, write_table_and_record
 from sb3_aen.workflows.seeds import parse_seeds
 
 ACTOR_RECORDS = {"average": "judge_fresh.json", "online": "judge_fresh_online.json"}
@@ -101,7 +101,7 @@ def evaluation_rows(run_dir: Path, actor: str, compute: bool) -> dict[int, dict[
     for snapshot in sorted((run_dir / "snapshots").glob("[0-9]*")) if (run_dir / "snapshots").is_dir() else []:
         cache = snapshot / ONLINE_EVALUATION
         if not cache.is_file() and compute and (snapshot / "run.json").is_file():
-            cache.write_text(json.dumps(periodic_evaluation(snapshot, actor), indent=1))
+            atomic_write(cache, json.dumps(periodic_evaluation(snapshot, actor), indent=1))
         if cache.is_file():
             out[int(snapshot.name)] = json.loads(cache.read_text())
     return out
