@@ -132,8 +132,8 @@ def build(study: Path, variants: list[tuple[str, str, str]], seeds: list[int], f
     rows = []
     for label, tag, actor in variants:
         for seed in seeds:
-            found = verdicts(study, tag, actor, seed, first)
-            every = verdicts(study, tag, actor, seed, 0)
+            every = verdicts(study, tag, actor, seed, 0)  # best/ can be a snapshot before `first`
+            found = {k: v for k, v in every.items() if k >= first}
             evaluations = evaluation_rows(run_dir_of(study, tag, seed), actor, online_evaluations)
             best = {}
             for budget in sorted(found):

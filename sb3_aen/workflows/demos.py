@@ -25,7 +25,7 @@ from sb3_aen.multiagent.demonstrations import (
     load_demonstrations,
     record_demonstrations,
 )
-from sb3_aen.workflows.config import ConfigError, ResolvedConfig, load_hyperparams
+from sb3_aen.workflows.config import ConfigError, ResolvedConfig, apply_overrides, load_hyperparams, parse_overrides
 from sb3_aen.workflows.run_envs import make_parallel_env
 
 SCRIPTED = "scripted"
@@ -50,23 +50,20 @@ def add_to_single_model(model: Any, demos: Demonstrations, env: str, backend: st
         penv.close()
 
 
-def _producer(policy: str, penv: Any, env: str, backend: str) -> tuple[Any, str]:
-    """(callable or team, description) for ``--policy``."""
-    if policy == SCRIPTED:
+def _producer(policy: str, run: Any, penv: Any, env: str) -> tuple[Any, str]:
+    """(callable or team, description) for ``--policy`` (``run``: its run folder, read; ``None`` for scripted)."""
+    if run is None:
         if env != "two_arm_lift":
             raise ConfigError(f"--policy scripted exists for the two_arm_lift env only, not {env!r}")
         from sb3_aen.envs.two_arm_lift.scripted import ScriptedLift  # heavy: IK helpers on the MuJoCo model
 
         return ScriptedLift(penv.model), "the scripted reference lift (sb3_aen.envs.two_arm_lift.ScriptedLift)"
-    # heavy: loading a run builds its torch models; the scripted producer needs none of it
-    from sb3_aen.workflows.evaluation import load_run_policy
-    from sb3_aen.workflows.runs import read_run
-
-    run = read_run(policy)
-    team = load_run_policy(run, penv) if run.kind == "team" else None
-    if team is None:
+    if run.kind != "team":
         raise ConfigError(f"{policy} is a centralized ({run.algo}) run; record from a team run or --policy scripted")
-    return team, f"the team of {run.path} ({run.algo}, seed {run.seed}, {run.num_timesteps} steps), deterministic"
+    from sb3_aen.workflows.evaluation import load_run_policy  # heavy: loading a run builds its torch models
+
+    what = f"the team of {run.path} ({run.algo}, seed {run.seed}, {run.num_timesteps} steps), deterministic"
+    return load_run_policy(run, penv), what
 
 
 def record_command(
@@ -88,17 +85,20 @@ def record_command(
     out = Path(out)
     if out.exists() and not overwrite:
         raise ConfigError(f"{out} exists: choose another folder or pass --overwrite")
+    run = None
     if policy != SCRIPTED:
-        from sb3_aen.workflows.runs import read_run  # heavy: as in _producer
+        from sb3_aen.workflows.runs import read_run  # heavy: the run module reads checkpoints' manifests
 
         run = read_run(policy)
-        env, backend, env_kwargs = run.env, run.backend, dict(run.config.get("env_kwargs") or {})
-        env_kwargs.update(load_hyperparams(run.algo, env, overrides=list(overrides)).env_kwargs if overrides else {})
+        env, backend = run.env, run.backend
+        # the run's own env settings, with only what --set says on top (not the preset's)
+        own = {"env_kwargs": dict(run.config.get("env_kwargs") or {})}
+        env_kwargs = apply_overrides(own, parse_overrides(overrides))["env_kwargs"]
     else:
         env_kwargs = load_hyperparams(algo, env, overrides=list(overrides)).env_kwargs
     penv = make_parallel_env(env, backend, env_kwargs)
     try:
-        producer, what = _producer(policy, penv, env, backend)
+        producer, what = _producer(policy, run, penv, env)
         bar = _progress(episodes) if progress_bar else None
         demos = record_demonstrations(
             penv, producer, episodes, seed=seed, noise_std=noise_std, progress=bar,
