@@ -191,6 +191,24 @@ def case_coop_aensac(tmp: Path) -> dict[str, str]:
     return _team_case(lambda: parallel_env(n_agents=2), "AENSAC", tmp, **SMALL)
 
 
+def case_coop_aensac_bc(tmp: Path) -> dict[str, str]:
+    from sb3_aen.envs.cooperative import parallel_env
+
+    return _team_case(lambda: parallel_env(n_agents=2), "AENSAC", tmp, actor_bc_weight=2.5, **SMALL)
+
+
+def case_coop_aentqc(tmp: Path) -> dict[str, str]:
+    from sb3_aen.envs.cooperative import parallel_env
+
+    return _team_case(lambda: parallel_env(n_agents=2), "AENTQC", tmp, **SMALL)
+
+
+def case_coop_aencrossq(tmp: Path) -> dict[str, str]:
+    from sb3_aen.envs.cooperative import parallel_env
+
+    return _team_case(lambda: parallel_env(n_agents=2), "AENCrossQ", tmp, **SMALL)
+
+
 def case_coop_centralized_td3(tmp: Path) -> dict[str, str]:
     from sb3_aen.envs.cooperative import parallel_env
     from sb3_aen.multiagent import CentralizedEnv
@@ -284,6 +302,9 @@ CASES: dict[str, Callable[[Path], dict[str, str]]] = {
     "coop_aentd3": case_coop_aentd3,
     "coop_itd3": case_coop_itd3,
     "coop_aensac": case_coop_aensac,
+    "coop_aensac_bc": case_coop_aensac_bc,
+    "coop_aentqc": case_coop_aentqc,
+    "coop_aencrossq": case_coop_aencrossq,
     "coop_centralized_td3": case_coop_centralized_td3,
     "coop_sb3aen_td3": case_coop_sb3aen_td3,
     "coop_sb3aen_td3_bc": case_coop_sb3aen_td3_bc,

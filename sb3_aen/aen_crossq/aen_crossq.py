@@ -25,6 +25,7 @@ from torch.nn import functional as F
 from sb3_aen.aen_crossq.policies import AENCrossQPolicy, BatchRenormActionEstimator, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.layout import ObservationLayout
@@ -33,7 +34,7 @@ SelfAENCrossQ = TypeVar("SelfAENCrossQ", bound="AENCrossQ")
 
 
 # ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
-class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, CrossQ):  # type: ignore[misc]
+class AENCrossQ(AENMixin, CompiledUpdateMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, CrossQ):  # type: ignore[misc]
     """AEN-CrossQ for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -62,6 +63,10 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
     :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
         ``min_j Q_j - alpha log pi`` is then divided by its batch mean magnitude, as TD3+BC does with Q_1.
+    :param compile_update: refused (``True`` raises a ValueError naming why): AEN-CrossQ has no compiled step, its
+        Batch Renorm layers update their running statistics inside the critics' forward, which a
+        ``torch.func.grad`` transform may not mutate. The parameter exists so that ``--set compile_update=true``
+        says so in one line.
     :param learning_rate: Adam learning rate for actor, AEN, critics and entropy coefficient (CrossQ's 1e-3).
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of warm-up actions before learning starts.
@@ -108,6 +113,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
+        compile_update: bool = False,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -168,6 +174,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
             critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        self._set_compile_update(compile_update)
         if _init_setup_model:
             self._setup_model()
 
@@ -176,6 +183,7 @@ class AENCrossQ(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, Cros
             raise ValueError(f"policy_delay must be >= 1, got {self.policy_delay}")
         super()._setup_model()  # AENMixin -> CrossQ (buffer, policy, entropy coefficient); no target AEN
         self._apply_actor_init_scale()
+        self._setup_compiled_update_check()  # refuses compile_update=True by name: see its docstring
 
     def _set_aen_bn_mode(self, mode: bool) -> None:
         if self.aen is not None:

@@ -23,16 +23,18 @@ from torch.nn import functional as F
 from sb3_aen.aen_sac.policies import AENSACPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
-from sb3_aen.common.fast_update import SoftUpdate
+from sb3_aen.common.fast_update import SoftUpdate, frozen
 from sb3_aen.common.layout import ObservationLayout
+from sb3_aen.common.squashed_gaussian import policy_noise, squashed_sample
 
 SelfAENSAC = TypeVar("SelfAENSAC", bound="AENSAC")
 
 
 # ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
-class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  # type: ignore[misc]
+class AENSAC(AENMixin, CompiledUpdateMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  # type: ignore[misc]
     """AEN-SAC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with alpha the entropy coefficient and a^o the stored estimate:
@@ -59,6 +61,8 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
     :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
         ``min_j Q_j - alpha log pi`` is then divided by its batch mean magnitude, as TD3+BC does with Q_1.
+    :param compile_update: run each gradient step as one ``torch.compile``d program (the same math at float
+        tolerance; needs a C++ compiler). Saved in the zip. See :mod:`sb3_aen.common.compiled_sac_update`.
     :param learning_rate: Adam learning rate for actor, AEN, critics and entropy coefficient.
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of warm-up actions before learning starts.
@@ -106,6 +110,7 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
+        compile_update: bool = False,
         learning_rate: float | Schedule = 3e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -168,22 +173,26 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
             critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        self._set_compile_update(compile_update)
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
         super()._setup_model()  # AENMixin -> SAC (buffer, policy, entropy coefficient)
         self._apply_actor_init_scale()
+        self._setup_compiled_update_check()
 
     # -- training -------------------------------------------------------------------------------------
-    def td_target(self, batch: AENReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
+    def td_target(self, batch: AENReplayBufferSamples, ent_coef: th.Tensor, noise: th.Tensor | None = None) -> th.Tensor:
         """y = r + gamma (1 - done) (min_j Q'_j(x', a', clip(e'(s'^{-i}), -1, 1)) - alpha log pi(a'|s'^i)).
 
-        a' ~ pi(.|s'^i) is drawn from torch's RNG (the online actor, as in SAC: there is no target actor).
+        a' ~ pi(.|s'^i) (the online actor, as in SAC: there is no target actor) with the reparametrisation noise
+        ``noise``; ``None`` draws it from torch's RNG here.
         """
         with th.no_grad():
             x_next = batch.next_observations
-            next_actions, next_log_prob = self.actor.action_log_prob(x_next)
+            noise = policy_noise(self.use_sde, batch.actions) if noise is None else noise
+            next_actions, next_log_prob = squashed_sample(self.actor, x_next, noise)
             next_partner = None if self.aen_target is None else self.aen_target(x_next).clamp(-1, 1)
             next_q = th.cat(self.critic_target(x_next, self.policy.critic_input(next_actions, next_partner)), dim=1)
             next_q, _ = th.min(next_q, dim=1, keepdim=True)
@@ -200,41 +209,56 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Actor: SAC's loss with a^o_stored in the critics. AEN: ascend min_j Q_j(x, a^i, e(s^{-i})).
 
-        Both go through one critic call on the stacked batch [x; x], with the critics' weights frozen.
+        Both go through one critic call on the stacked batch [x; x], with the critics' weights frozen (the
+        compiled step calls the same terms with the critics' weights as constants).
         """
+        with frozen(self.critic):
+            return self._actor_and_aen_loss_terms(batch, partner_actions, actions_pi, log_prob, ent_coef)
+
+    def _actor_and_aen_loss_terms(
+        self,
+        batch: AENReplayBufferSamples,
+        partner_actions: th.Tensor | None,
+        actions_pi: th.Tensor,
+        log_prob: th.Tensor,
+        ent_coef: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         x = batch.observations
         n = x.shape[0]
-        self.critic.requires_grad_(False)
-        try:
-            if self.aen is None:
-                q = th.cat(self.critic(x, self.policy.critic_input(actions_pi, None)), dim=1)
-                soft_q = th.min(q, dim=1, keepdim=True)[0] - ent_coef * log_prob
-                return self._actor_objective(soft_q, actions_pi, batch.actions), None
-            estimate = self.aen(x)
-            if self._aen_uses_q:
-                q = th.cat(
-                    self.critic(
-                        th.cat([x, x]),
-                        th.cat(
-                            [
-                                self.policy.critic_input(actions_pi, partner_actions),
-                                self.policy.critic_input(batch.actions, estimate),
-                            ]
-                        ),
+        if self.aen is None:
+            q = th.cat(self.critic(x, self.policy.critic_input(actions_pi, None)), dim=1)
+            soft_q = th.min(q, dim=1, keepdim=True)[0] - ent_coef * log_prob
+            return self._actor_objective(soft_q, actions_pi, batch.actions), None
+        estimate = self.aen(x)
+        if self._aen_uses_q:
+            q = th.cat(
+                self.critic(
+                    th.cat([x, x]),
+                    th.cat(
+                        [
+                            self.policy.critic_input(actions_pi, partner_actions),
+                            self.policy.critic_input(batch.actions, estimate),
+                        ]
                     ),
-                    dim=1,
-                )
-                min_q = th.min(q, dim=1, keepdim=True)[0]
-                aen_loss = -min_q[n:].mean()
-                min_q_pi = min_q[:n]
-            else:
-                q = th.cat(self.critic(x, self.policy.critic_input(actions_pi, partner_actions)), dim=1)
-                min_q_pi = th.min(q, dim=1, keepdim=True)[0]
-                aen_loss = th.zeros((), device=x.device)
-        finally:
-            self.critic.requires_grad_(True)
+                ),
+                dim=1,
+            )
+            min_q = th.min(q, dim=1, keepdim=True)[0]
+            aen_loss = -min_q[n:].mean()
+            min_q_pi = min_q[:n]
+        else:
+            q = th.cat(self.critic(x, self.policy.critic_input(actions_pi, partner_actions)), dim=1)
+            min_q_pi = th.min(q, dim=1, keepdim=True)[0]
+            aen_loss = th.zeros((), device=x.device)
         actor_loss = self._actor_objective(min_q_pi - ent_coef * log_prob, actions_pi, batch.actions)
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
+
+    def critic_loss(self, batch: AENReplayBufferSamples, critic_partner: th.Tensor | None, target_q: th.Tensor) -> th.Tensor:
+        """0.5 sum_j MSE(Q_j(x, a^i, a^o), y) (SAC's)."""
+        current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
+        loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
+        assert isinstance(loss, th.Tensor)
+        return loss
 
     def _target_networks(self) -> SoftUpdate:
         aen_params, aen_stats = self._aen_target_pairs()
@@ -244,10 +268,13 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
         )
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
+        if self.compile_update:
+            self._compiled_train(gradient_steps, batch_size, optimizers)
+            return
+        self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)
 
         ent_coef_losses: list[float] = []
@@ -260,15 +287,15 @@ class AENSAC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, SAC):  
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
+            # both reparametrisation noises now, in the order SAC's step draws them (pi(x), then pi(x') in y)
+            noise_pi, noise_next = policy_noise(self.use_sde, batch.actions), policy_noise(self.use_sde, batch.actions)
+            actions_pi, log_prob = squashed_sample(self.actor, batch.observations, noise_pi)
             log_prob = log_prob.reshape(-1, 1)
             ent_coef = self._entropy_coefficient(log_prob, ent_coef_losses)
             ent_coefs.append(ent_coef.item())
 
-            target_q = self.td_target(batch, ent_coef)
-            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
-            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
+            target_q = self.td_target(batch, ent_coef, noise_next)
+            critic_loss = self.critic_loss(batch, critic_partner, target_q)
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()

@@ -23,10 +23,12 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from sb3_aen.aen_tqc.policies import AENTQCPolicy, MlpPolicy
 from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
+from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
-from sb3_aen.common.fast_update import SoftUpdate
+from sb3_aen.common.fast_update import SoftUpdate, frozen
 from sb3_aen.common.layout import ObservationLayout
+from sb3_aen.common.squashed_gaussian import policy_noise, squashed_sample
 
 SelfAENTQC = TypeVar("SelfAENTQC", bound="AENTQC")
 
@@ -37,7 +39,7 @@ def _mean_value(quantiles: th.Tensor) -> th.Tensor:
 
 
 # ignore[misc] below: AENMixin declares replay_buffer as the AENReplayBuffer it builds (SB3: ReplayBuffer | None)
-class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  # type: ignore[misc]
+class AENTQC(AENMixin, CompiledUpdateMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  # type: ignore[misc]
     """AEN-TQC for one agent of a cooperative team, as an ordinary SB3 off-policy algorithm.
 
     Per gradient step, with Z_j the N critics of M quantiles, k = ``top_quantiles_to_drop_per_net``, alpha the
@@ -67,6 +69,8 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
     :param actor_init_scale: scale of the actor's mean layer at construction (None: PyTorch's default).
     :param actor_bc_weight: weight of a behaviour-cloning term on the sampled action; the soft value
         ``mean Z - alpha log pi`` is then divided by its batch mean magnitude, as TD3+BC does with Q_1.
+    :param compile_update: run each gradient step as one ``torch.compile``d program (the same math at float
+        tolerance; needs a C++ compiler). Saved in the zip. See :mod:`sb3_aen.common.compiled_sac_update`.
     :param learning_rate: Adam learning rate for actor, AEN, critics and entropy coefficient.
     :param buffer_size: replay buffer size.
     :param learning_starts: steps of warm-up actions before learning starts.
@@ -115,6 +119,7 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
         warmup_action_std: float | None = None,
         actor_init_scale: float | None = None,
         actor_bc_weight: float | None = None,
+        compile_update: bool = False,
         learning_rate: float | Schedule = 3e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 100,
@@ -179,6 +184,7 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
             critic_partner_action,
         )
         self._set_exploration_options(warmup_action_std, actor_init_scale, actor_bc_weight)
+        self._set_compile_update(compile_update)
         if _init_setup_model:
             self._setup_model()
 
@@ -191,6 +197,7 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
                 f"{self.critic.n_critics} critics of {self.critic.n_quantiles}: keep at least one"
             )
         self._apply_actor_init_scale()
+        self._setup_compiled_update_check()
 
     @property
     def n_target_quantiles(self) -> int:
@@ -203,15 +210,16 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
         pooled, _ = th.sort(quantiles.reshape(quantiles.shape[0], -1))
         return pooled[:, : self.n_target_quantiles]
 
-    def td_target(self, batch: AENReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
+    def td_target(self, batch: AENReplayBufferSamples, ent_coef: th.Tensor, noise: th.Tensor | None = None) -> th.Tensor:
         """y = r + gamma (1 - done) (z' - alpha log pi(a'|s'^i)), z' the truncated Z'(x', a', clip(e'(s'^{-i}))).
 
-        Returns one row of N (M - k) target quantiles per transition. a' ~ pi(.|s'^i) is drawn from torch's RNG
-        (the online actor, as in TQC: there is no target actor).
+        Returns one row of N (M - k) target quantiles per transition. a' ~ pi(.|s'^i) (the online actor, as in
+        TQC: there is no target actor) with the reparametrisation noise ``noise``; ``None`` draws it here.
         """
         with th.no_grad():
             x_next = batch.next_observations
-            next_actions, next_log_prob = self.actor.action_log_prob(x_next)
+            noise = policy_noise(self.use_sde, batch.actions) if noise is None else noise
+            next_actions, next_log_prob = squashed_sample(self.actor, x_next, noise)
             next_partner = None if self.aen_target is None else self.aen_target(x_next).clamp(-1, 1)
             next_quantiles = self._truncated(self.critic_target(x_next, self.policy.critic_input(next_actions, next_partner)))
             next_quantiles = next_quantiles - ent_coef * next_log_prob.reshape(-1, 1)
@@ -227,35 +235,49 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Actor: TQC's loss with a^o_stored in the critics. AEN: ascend the truncated mean of Z(x, a^i, e(s^{-i})).
 
-        Both go through one critic call on the stacked batch [x; x], with the critics' weights frozen.
+        Both go through one critic call on the stacked batch [x; x], with the critics' weights frozen (the
+        compiled step calls the same terms with the critics' weights as constants).
         """
+        with frozen(self.critic):
+            return self._actor_and_aen_loss_terms(batch, partner_actions, actions_pi, log_prob, ent_coef)
+
+    def _actor_and_aen_loss_terms(
+        self,
+        batch: AENReplayBufferSamples,
+        partner_actions: th.Tensor | None,
+        actions_pi: th.Tensor,
+        log_prob: th.Tensor,
+        ent_coef: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         x = batch.observations
         n = x.shape[0]
-        self.critic.requires_grad_(False)
-        try:
-            if self.aen is None:
-                q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, None)))
-                return self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions), None
-            estimate = self.aen(x)
-            if self._aen_uses_q:
-                quantiles = self.critic(
-                    th.cat([x, x]),
-                    th.cat(
-                        [
-                            self.policy.critic_input(actions_pi, partner_actions),
-                            self.policy.critic_input(batch.actions, estimate),
-                        ]
-                    ),
-                )
-                q_pi = _mean_value(quantiles[:n])
-                aen_loss = -self._truncated(quantiles[n:]).mean()
-            else:
-                q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, partner_actions)))
-                aen_loss = th.zeros((), device=x.device)
-        finally:
-            self.critic.requires_grad_(True)
+        if self.aen is None:
+            q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, None)))
+            return self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions), None
+        estimate = self.aen(x)
+        if self._aen_uses_q:
+            quantiles = self.critic(
+                th.cat([x, x]),
+                th.cat(
+                    [
+                        self.policy.critic_input(actions_pi, partner_actions),
+                        self.policy.critic_input(batch.actions, estimate),
+                    ]
+                ),
+            )
+            q_pi = _mean_value(quantiles[:n])
+            aen_loss = -self._truncated(quantiles[n:]).mean()
+        else:
+            q_pi = _mean_value(self.critic(x, self.policy.critic_input(actions_pi, partner_actions)))
+            aen_loss = th.zeros((), device=x.device)
         actor_loss = self._actor_objective(q_pi - ent_coef * log_prob, actions_pi, batch.actions)
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
+
+    def critic_loss(self, batch: AENReplayBufferSamples, critic_partner: th.Tensor | None, target: th.Tensor) -> th.Tensor:
+        """TQC's quantile Huber loss of every critic's quantiles against the whole target set ``target`` (batch, N (M - k))."""
+        current_quantiles = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
+        # (batch, N (M - k)) -> (batch, 1, N (M - k)): every critic's quantiles against the whole target set
+        return quantile_huber_loss(current_quantiles, target.unsqueeze(1), sum_over_quantiles=False)
 
     def _target_networks(self) -> SoftUpdate:
         aen_params, aen_stats = self._aen_target_pairs()
@@ -265,10 +287,13 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
         )
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer, *self._aen_optimizers()]
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
+        if self.compile_update:
+            self._compiled_train(gradient_steps, batch_size, optimizers)
+            return
+        self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)
 
         ent_coef_losses: list[float] = []
@@ -281,15 +306,14 @@ class AENTQC(AENMixin, EntropyCoefficientMixin, ExplorationOptionsMixin, TQC):  
             critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
+            # both reparametrisation noises now, in the order TQC's step draws them (pi(x), then pi(x') in y)
+            noise_pi, noise_next = policy_noise(self.use_sde, batch.actions), policy_noise(self.use_sde, batch.actions)
+            actions_pi, log_prob = squashed_sample(self.actor, batch.observations, noise_pi)
             log_prob = log_prob.reshape(-1, 1)
             ent_coef = self._entropy_coefficient(log_prob, ent_coef_losses)
             ent_coefs.append(ent_coef.item())
 
-            # (batch, N (M - k)) -> (batch, 1, N (M - k)): every critic's quantiles against the whole target set
-            target_quantiles = self.td_target(batch, ent_coef).unsqueeze(1)
-            current_quantiles = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
-            critic_loss = quantile_huber_loss(current_quantiles, target_quantiles, sum_over_quantiles=False)
+            critic_loss = self.critic_loss(batch, critic_partner, self.td_target(batch, ent_coef, noise_next))
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()

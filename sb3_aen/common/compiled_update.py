@@ -24,12 +24,15 @@ faster). It needs a C++ compiler (inductor builds its CPU kernels with one).
 Covered: ``sb3_aen.TD3``, ``AENTD3`` and ``ITD3`` (``independent=True``) with Adam (no weight decay, amsgrad or
 maximize), MLP networks without batch norm, the paper's AEN objective (``aen_objective="q"``) and critics on the
 stored estimate (``critic_partner_action="estimate"``), the behaviour-cloning term, either ``actor_view``.
+AEN-SAC and AEN-TQC have their own step on this machinery (:mod:`sb3_aen.common.compiled_sac_update`, which calls
+the learners' loss methods instead of restating them); AEN-CrossQ has none.
 Anything else is refused by name when the option is set (:func:`compile_update_problem`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 import os
 import shutil
 from typing import TYPE_CHECKING, Any, NamedTuple, cast
@@ -62,9 +65,16 @@ def compile_update_problem(model: Any) -> str | None:
             return f"critic_partner_action={model.critic_partner_action!r} (the compiled step covers 'estimate')"
     if getattr(getattr(model, "policy", None), "critic_layer_norm", False):
         return "critic_layer_norm=True (the compiled step is checked against eager for plain MLP critics only)"
-    for key in ("critic_batch_norm_stats", "actor_batch_norm_stats"):
+    policy = getattr(model, "policy", None)
+    # running statistics: torch's BatchNorm keeps running_mean, sb3-contrib's BatchRenorm ra_mean
+    if policy is not None and any(hasattr(m, "running_mean") or hasattr(m, "ra_mean") for m in policy.modules()):
+        return ("batch-normalised networks (AEN-CrossQ's Batch Renorm: its running statistics change inside the "
+                "critics' forward, which the functional step cannot carry)")
+    for key in ("critic_batch_norm_stats", "actor_batch_norm_stats", "batch_norm_stats"):
         if getattr(model, key, None):
             return "batch-normalised networks"
+    if getattr(model, "use_sde", False):
+        return "use_sde=True (the compiled step draws the SAC family's Gaussian noise itself)"
     return _optimizer_problem(model)
 
 
@@ -75,12 +85,16 @@ def refuse_uncovered(model: Any) -> None:
         raise ValueError(f"compile_update=True does not cover {problem}; use compile_update=False")
 
 
+def optimizers_of(model: Any) -> dict[str, th.optim.Optimizer]:
+    """The learner's optimizers by what they train (``ent_coef``: the SAC family's learned temperature)."""
+    out = {key: getattr(model, key).optimizer for key in OPTIMIZED if getattr(model, key, None) is not None}
+    if getattr(model, "ent_coef_optimizer", None) is not None:
+        out["ent_coef"] = model.ent_coef_optimizer
+    return out
+
+
 def _optimizer_problem(model: Any) -> str | None:
-    for key in OPTIMIZED:
-        net = getattr(model, key, None)
-        if net is None:
-            continue
-        optimizer = net.optimizer
+    for key, optimizer in optimizers_of(model).items():
         if type(optimizer) is not th.optim.Adam:
             return f"{key} optimizer {type(optimizer).__name__} (the compiled step writes out Adam)"
         for group in optimizer.param_groups:
@@ -144,7 +158,7 @@ def _call(nets: dict[str, nn.Module], config: StepConfig, key: str, params: list
     return functional_call(nets[key], dict(zip(names, params, strict=True)), args)
 
 
-def _adam(config: StepConfig, key: str, params, grads, m, v, scalars):
+def _adam(config: Any, key: str, params, grads, m, v, scalars):
     """torch's multi-tensor Adam without weight decay, per tensor: lerp; mul, addcmul; sqrt, div, add eps; addcdiv."""
     _, beta1, beta2, eps = next(entry for entry in config.adam if entry[0] == key)
     neg_step_size, bc2_sqrt = scalars[0], scalars[1]
@@ -240,40 +254,92 @@ def _compiled() -> Any:
 class CompiledTD3Update:
     """``model.train(gradient_steps, batch_size)`` for a TD3-family learner, each step one call of a pure function.
 
+    The machinery (the learner's tensors gathered once, Adam's scalars outside the program, the results copied
+    back) is shared with the SAC family's step (:mod:`sb3_aen.common.compiled_sac_update`), which overrides what a
+    step reads: ``networks``, ``state_keys``, :meth:`config`, :meth:`_begin_step`, :meth:`_inputs` and ``step``.
+
     :param model: ``sb3_aen.TD3``, ``AENTD3`` or ``ITD3`` (see the module's "Covered").
     :param compiled: ``False`` runs the same pure function eagerly (the control the tests compare with eager
         training; slower than the normal ``train``).
     """
+
+    networks: tuple[str, ...] = NETWORKS  # the learner's modules the step reads
+    #: the losses (and values) a step returns, in order, with the logger's name for each
+    outputs: tuple[tuple[str, str], ...] = (("critic", "critic_loss"), ("actor", "actor_loss"), ("aen", "aen_loss"))
 
     def __init__(self, model: Any, compiled: bool = True) -> None:
         refuse_uncovered(model)
         self.model = model
         self.compiled = compiled
         self.critic = model.critic
-        keys = [key for key in NETWORKS if getattr(model, key, None) is not None]
+        self.optimizers = optimizers_of(model)
+        keys = [key for key in self.networks if getattr(model, key, None) is not None]
         self.nets: dict[str, nn.Module] = {key: getattr(model, key) for key in keys}
         self.nets["q1"] = _Q1(model.critic)
-        self.run = _compiled() if compiled else _apply
+        self.run = self._compile() if compiled else self._pure_step
         self._names = tuple((key, tuple(n for n, _ in net.named_parameters())) for key, net in self.nets.items()
                             if key != "q1")
         self._cache: tuple[Any, ...] | None = None
+
+    # -- what one step is (the SAC family's step overrides these) -------------------------------------------------
+    @staticmethod
+    def _pure_step(*args: Any) -> Sequence[th.Tensor | None]:
+        return _apply(*args)
+
+    @staticmethod
+    def _compile() -> Any:
+        return _compiled()
+
+    def _parameters(self, key: str) -> list[th.Tensor]:
+        """The tensors of ``key``: a network's parameters (the SAC family adds its temperature)."""
+        return list(self.nets[key].parameters())
+
+    @property
+    def state_keys(self) -> list[str]:
+        return [key for key in self.nets if key != "q1"]
 
     def config(self) -> StepConfig:
         m = self.model
         return StepConfig(
             has_aen=getattr(m, "aen", None) is not None,
             tau=float(m.tau), noise_clip=float(m.target_noise_clip), bc_weight=getattr(m, "actor_bc_weight", None),
-            adam=cast(tuple[tuple[str, float, float, float], ...],  # betas: Adam's (beta1, beta2)
-                      tuple((key, *map(float, getattr(m, key).optimizer.param_groups[0]["betas"]),
-                             float(getattr(m, key).optimizer.param_groups[0]["eps"]))
-                            for key in OPTIMIZED if key in self.nets)),
-            names=self._names,
+            adam=self._adam_config(), names=self._names,
         )
+
+    def _adam_config(self) -> tuple[tuple[str, float, float, float], ...]:
+        """(key, beta1, beta2, eps) per optimizer."""
+        return cast(tuple[tuple[str, float, float, float], ...],  # betas: Adam's (beta1, beta2)
+                    tuple((key, *map(float, opt.param_groups[0]["betas"]), float(opt.param_groups[0]["eps"]))
+                          for key, opt in self.optimizers.items()))
+
+    def _begin_step(self, index: int) -> bool:
+        """Before step ``index`` of this call: count it, and say whether it is a delayed one (actor, AEN, targets)."""
+        self.model._n_updates += 1
+        return self.model._n_updates % self.model.policy_delay == 0
+
+    def _end_train(self, gradient_steps: int) -> None:
+        """After the steps (the SAC family counts its updates here, as SB3's SAC does)."""
+
+    def _inputs(self, sample: Any) -> tuple[Any, ...]:
+        """The step's batch from the replay sample, with the step's random draws (right after the sample, as the
+        eager ``td_target`` draws its noise)."""
+        model = self.model
+        noise = sample.actions.clone().normal_(0, model.target_policy_noise)
+        discounts = getattr(sample, "discounts", None)
+        return (sample.observations, sample.actions, getattr(sample, "partner_actions", sample.actions),
+                sample.rewards, sample.next_observations, sample.dones, noise,
+                discounts if discounts is not None else th.tensor(model.gamma))
+
+    def _optimized(self, delayed: bool) -> tuple[str, ...]:
+        return ("critic", "actor", "aen") if delayed else ("critic",)
+
+    def _step_args(self, config: Any, state: dict, batch: tuple, scalars: dict, flag: bool) -> tuple[Any, ...]:
+        return (self.nets, config, state, batch, scalars, flag)
 
     # -- the model's tensors ---------------------------------------------------------------------------------
     def _optimizer_state(self, key: str) -> tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor], dict]:
         """(exp_avg, exp_avg_sq, step) per parameter of ``key``'s Adam, created as a fresh torch Adam does."""
-        optimizer = getattr(self.model, key).optimizer
+        optimizer = self.optimizers[key]
         params = [p for group in optimizer.param_groups for p in group["params"]]
         for p in params:
             state = optimizer.state[p]
@@ -286,23 +352,21 @@ class CompiledTD3Update:
             optimizer.param_groups[0]
 
     def _identity(self) -> list[Any]:
-        """What must not have changed for the gathered tensors to be the model's: each network's first parameter
+        """What must not have changed for the gathered tensors to be the model's: each tensor set's first tensor
         (the object and its storage) and each optimizer's first moment tensors (``load_state_dict`` replaces them)."""
         out: list[Any] = []
-        for key, net in self.nets.items():
-            if key != "q1":
-                first = next(net.parameters())
-                out += [first, first.data_ptr()]
-        for key in OPTIMIZED:
-            if key in self.nets:
-                optimizer = getattr(self.model, key).optimizer
-                state = optimizer.state.get(optimizer.param_groups[0]["params"][0], {})
-                out += [state.get("exp_avg"), state.get("exp_avg_sq"), state.get("step")]
+        for key in self.state_keys:
+            first = self._parameters(key)[0]
+            out += [first, first.data_ptr()]
+        for optimizer in self.optimizers.values():
+            state = optimizer.state.get(optimizer.param_groups[0]["params"][0], {})
+            out += [state.get("exp_avg"), state.get("exp_avg_sq"), state.get("step")]
         return out
 
     def _tensors(self) -> tuple[dict[str, list[th.Tensor]], dict[str, tuple[list[th.Tensor], dict]]]:
         """The tensors the step reads and writes (detached aliases of the parameters, Adam's moments), gathered
         again whenever ``load_state_dict`` or ``set_parameters`` replaced some (cheap to check, not to gather)."""
+        self.optimizers = optimizers_of(self.model)  # load() gives the SAC family a new temperature optimizer
         identity = self._identity()
         if self._cache is not None and len(identity) == len(self._cache[0]) and all(
                 a is b if not isinstance(a, int) else a == b for a, b in zip(identity, self._cache[0], strict=True)):
@@ -312,13 +376,12 @@ class CompiledTD3Update:
         return state, adam
 
     def _gather(self) -> tuple[dict[str, list[th.Tensor]], dict[str, tuple[list[th.Tensor], dict]]]:
-        state = {key: [p.detach() for p in net.parameters()] for key, net in self.nets.items() if key != "q1"}
+        state = {key: [p.detach() for p in self._parameters(key)] for key in self.state_keys}
         adam: dict[str, tuple[list[th.Tensor], dict]] = {}
-        for key in OPTIMIZED:
-            if key in self.nets:
-                m, v, steps, group = self._optimizer_state(key)
-                state[key + "_m"], state[key + "_v"] = m, v
-                adam[key] = (steps, group)
+        for key in self.optimizers:
+            m, v, steps, group = self._optimizer_state(key)
+            state[key + "_m"], state[key + "_v"] = m, v
+            adam[key] = (steps, group)
         return state, adam
 
     @staticmethod
@@ -332,28 +395,32 @@ class CompiledTD3Update:
 
     # -- SB3's train --------------------------------------------------------------------------------------------
     def train(self, gradient_steps: int, batch_size: int) -> dict[str, list[float]]:
-        """``gradient_steps`` steps; returns the losses per step (``critic``, ``actor``, ``aen``) for the logger."""
+        """``gradient_steps`` steps; returns each output per step (``critic``, ``actor``, ``aen``, ...) for the logger."""
         model = self.model
         config = self.config()
         state, adam = self._tensors()
-        losses: dict[str, list[th.Tensor]] = {"critic": [], "actor": [], "aen": []}
+        losses: dict[str, list[th.Tensor]] = {key: [] for key, _ in self.outputs}
         with th.no_grad():
-            for _ in range(gradient_steps):
-                model._n_updates += 1
-                delayed = model._n_updates % model.policy_delay == 0
-                sample = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
-                # drawn here, right after the sample, as the eager td_target draws it
-                noise = sample.actions.clone().normal_(0, model.target_policy_noise)
-                discounts = getattr(sample, "discounts", None)
-                batch = (sample.observations, sample.actions, getattr(sample, "partner_actions", sample.actions),
-                         sample.rewards, sample.next_observations, sample.dones, noise,
-                         discounts if discounts is not None else th.tensor(model.gamma))
-                optimized = ("critic", "actor", "aen") if delayed else ("critic",)
-                scalars = {key: self._adam_scalars(*adam[key]) for key in optimized if key in adam}
-                for key, value in zip(("critic", "actor", "aen"), self.run(self.nets, config, state, batch, scalars,
-                                                                          delayed), strict=False):
-                    losses[key].append(value)
+            for index in range(gradient_steps):
+                flag = self._begin_step(index)
+                batch = self._inputs(model.replay_buffer.sample(batch_size, env=model._vec_normalize_env))
+                scalars = {key: self._adam_scalars(*adam[key]) for key in self._optimized(flag) if key in adam}
+                values = self.run(*self._step_args(config, state, batch, scalars, flag))
+                for (key, _), value in zip(self.outputs, values, strict=False):
+                    if value is not None:  # e.g. no AEN loss in the independent ablation
+                        losses[key].append(value)
+        self._end_train(gradient_steps)
         return {key: [float(v) for v in values] for key, values in losses.items()}
+
+
+def compiled_update_for(model: Any) -> CompiledTD3Update:
+    """The compiled step of ``model``'s family: the SAC family's (a learner with a temperature) or the TD3 family's."""
+    if hasattr(model, "target_entropy"):  # SAC, TQC: alpha
+        # cycle: the SAC family's step builds on this module's machinery
+        from sb3_aen.common.compiled_sac_update import CompiledSACUpdate
+
+        return CompiledSACUpdate(model)
+    return CompiledTD3Update(model)
 
 
 class CompiledUpdateMixin:
@@ -385,13 +452,13 @@ class CompiledUpdateMixin:
             problem = compiler_problem()
             if problem is not None:
                 raise CompileUpdateUnavailable(f"compile_update=True: {problem}; set compile_update=False to train eagerly")
-            update = self.__dict__["_compiled_update"] = CompiledTD3Update(self)
+            update = self.__dict__["_compiled_update"] = compiled_update_for(self)
         losses = update.train(gradient_steps, batch_size)
         logger = self.logger  # type: ignore[attr-defined]
         logger.record("train/n_updates", self._n_updates, exclude="tensorboard")  # type: ignore[attr-defined]
-        for key in ("critic", "actor", "aen"):  # none at gradient_steps=0
+        for key, name in update.outputs:  # none at gradient_steps=0
             if losses[key]:
-                logger.record(f"train/{key}_loss", float(sum(losses[key]) / len(losses[key])))
+                logger.record(f"train/{name}", float(sum(losses[key]) / len(losses[key])))
 
     def _excluded_save_params(self) -> list[str]:
         # off (the default), the option stays out of the zip, so zips are byte for byte what they were before it

@@ -11,6 +11,11 @@ from __future__ import annotations
 import torch as th
 
 
+def ent_coef_loss(log_ent_coef: th.Tensor, log_prob: th.Tensor, target_entropy: float) -> th.Tensor:
+    """SAC's temperature loss ``-mean(log alpha (log pi + target_entropy))``, ``log pi`` a constant."""
+    return -(log_ent_coef * (log_prob + target_entropy).detach()).mean()
+
+
 class EntropyCoefficientMixin:
     """alpha as the SAC-family algorithm holds it: ``log_ent_coef`` and its optimizer when learned
     (``ent_coef="auto"``), else the fixed ``ent_coef_tensor``."""
@@ -34,10 +39,10 @@ class EntropyCoefficientMixin:
         if not self._learns_ent_coef:
             return
         # float(): TQC and CrossQ keep an "auto" target entropy as a numpy float32
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()  # type: ignore[operator]
-        losses.append(ent_coef_loss.item())
+        loss = ent_coef_loss(self.log_ent_coef, log_prob, float(self.target_entropy))  # type: ignore[arg-type]
+        losses.append(loss.item())
         self.ent_coef_optimizer.zero_grad()  # type: ignore[union-attr]
-        ent_coef_loss.backward()
+        loss.backward()
         self.ent_coef_optimizer.step()  # type: ignore[union-attr]
 
     def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:

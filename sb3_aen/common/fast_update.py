@@ -20,7 +20,8 @@ Not here, because it changes the floating-point order: Adam's ``fused=True`` (op
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import torch as th
@@ -116,6 +117,16 @@ def set_training_mode(policy: nn.Module, roots: Sequence[nn.Module], mode: bool)
         switch = policy.__dict__["_sb3_aen_mode_switch"] = TrainingModeSwitch(roots)
     switch(mode)
     policy.training = mode
+
+
+@contextmanager
+def frozen(network: nn.Module) -> Iterator[None]:
+    """``network``'s weights take no gradient inside (a loss that reads the critics must not train them)."""
+    network.requires_grad_(False)
+    try:
+        yield
+    finally:
+        network.requires_grad_(True)
 
 
 def soft_update(policy: nn.Module, tau: float, build: Callable[[], SoftUpdate]) -> None:
