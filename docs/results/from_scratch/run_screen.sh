@@ -4,6 +4,8 @@
 # local actors, the study's env (fast physics, perturbed starts); one sample-efficiency tool per tag:
 #   plain     the paper's recipe as above
 #   n3        n-step returns, n_steps=3 (the AEN buffer's n-step bookkeeping, tests/test_n_step.py)
+# AEN-TD3 variants train with the compiled step (compile_update=true: the same math at float tolerance, ~1.2x the
+# team loop, issue 38 item 4); ln and crossq eagerly (the compiled step refuses both by name).
 #   gs2       two gradient steps per env step with the compiled step (gradient_steps=2, compile_update=true)
 #   ln        critic layer normalisation (policy_kwargs critic_layer_norm=True; eager: the compiled step refuses it)
 #   crossq    AEN-CrossQ (--algo aen_crossq) with the same exploration settings
@@ -17,8 +19,8 @@ shift
 common=(warmup_policy=none actor_bc_weight=null)
 algo=aen_td3
 case "$variant" in
-  plain) extra=() ;;
-  n3) extra=(n_steps=3) ;;
+  plain) extra=(compile_update=true) ;;
+  n3) extra=(n_steps=3 compile_update=true) ;;
   gs2) extra=(gradient_steps=2 compile_update=true) ;;
   ln) extra=("policy_kwargs=dict(net_arch=[128, 128], critic_layer_norm=True)") ;;
   crossq) extra=(); algo=aen_crossq ;;
