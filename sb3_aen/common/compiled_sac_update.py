@@ -196,6 +196,9 @@ class CompiledSACUpdate(CompiledTD3Update):
     def _parameters(self, key: str) -> list[th.Tensor]:
         return [self.model.log_ent_coef] if key == "ent_coef" else super()._parameters(key)
 
+    def _first_parameter(self, key: str) -> th.Tensor:
+        return self.model.log_ent_coef if key == "ent_coef" else super()._first_parameter(key)
+
     def config(self) -> SACStepConfig:  # type: ignore[override]
         m = self.model
         return SACStepConfig(has_aen=getattr(m, "aen", None) is not None, learns_ent_coef=self._learns_alpha,

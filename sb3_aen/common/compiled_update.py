@@ -294,6 +294,10 @@ class CompiledTD3Update:
         """The tensors of ``key``: a network's parameters (the SAC family adds its temperature)."""
         return list(self.nets[key].parameters())
 
+    def _first_parameter(self, key: str) -> th.Tensor:
+        """The first tensor of ``key`` (checked every step: without walking the whole network)."""
+        return next(self.nets[key].parameters())
+
     @property
     def state_keys(self) -> list[str]:
         return [key for key in self.nets if key != "q1"]
@@ -356,7 +360,7 @@ class CompiledTD3Update:
         (the object and its storage) and each optimizer's first moment tensors (``load_state_dict`` replaces them)."""
         out: list[Any] = []
         for key in self.state_keys:
-            first = self._parameters(key)[0]
+            first = self._first_parameter(key)
             out += [first, first.data_ptr()]
         for optimizer in self.optimizers.values():
             state = optimizer.state.get(optimizer.param_groups[0]["params"][0], {})
