@@ -16,7 +16,7 @@ from torch.nn import functional as F
 
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
-from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, set_training_mode
+from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, frozen, set_training_mode
 
 
 class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
@@ -64,6 +64,31 @@ class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3)
              (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target)],
         )
 
+    # -- the step's losses (the compiled step calls the same methods: sb3_aen.common.compiled_update) ---------------
+    def td_target(self, batch: Any, noise: th.Tensor | None = None) -> th.Tensor:
+        """y = r + gamma (1 - done) min_j Q'_j(x', clip(pi'(x') + clip(noise, -c, c), -1, 1)) (SB3's TD3);
+        ``noise`` ~ N(0, target_policy_noise) of the actions' shape, ``None``: drawn here from torch's RNG."""
+        discounts = batch.discounts if batch.discounts is not None else self.gamma
+        with th.no_grad():
+            if noise is None:
+                noise = batch.actions.clone().data.normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+            next_q = th.cat(self.critic_target(batch.next_observations, next_actions), dim=1)
+            next_q, _ = th.min(next_q, dim=1, keepdim=True)
+            return batch.rewards + (1 - batch.dones) * discounts * next_q
+
+    def critic_loss(self, batch: Any, _partner: None, target_q: th.Tensor) -> th.Tensor:
+        """sum_j MSE(Q_j(x, a), y)."""
+        loss = sum(F.mse_loss(q, target_q) for q in self.critic(batch.observations, batch.actions))
+        assert isinstance(loss, th.Tensor)
+        return loss
+
+    def _actor_and_aen_loss_terms(self, batch: Any, _partner: None) -> tuple[th.Tensor, None]:
+        """The actor's loss, -Q_1(x, pi(x)) (or TD3+BC's with the behaviour-cloning term); there is no AEN."""
+        own = self.actor(batch.observations)
+        return self._actor_objective(self.critic.q1_forward(batch.observations, own), own, batch.actions), None
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         # SB3's TD3.train (2.9) with one change of loss: the actor's is _actor_objective (-Q_1 unless the BC term is
         # on). And fewer calls, same arithmetic: the critic frozen for the actor's backward (SB3 lets it collect a
@@ -76,28 +101,14 @@ class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3)
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = batch.discounts if batch.discounts is not None else self.gamma
-            with th.no_grad():
-                noise = batch.actions.clone().data.normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
-                next_q = th.cat(self.critic_target(batch.next_observations, next_actions), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
-                target_q = batch.rewards + (1 - batch.dones) * discounts * next_q
-            current_q = self.critic(batch.observations, batch.actions)
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
+            critic_loss = self.critic_loss(batch, None, self.td_target(batch))
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
             if self._n_updates % self.policy_delay == 0:
-                own = self.actor(batch.observations)
-                self.critic.requires_grad_(False)  # the actor's loss must not train the critic
-                try:
-                    actor_loss = self._actor_objective(self.critic.q1_forward(batch.observations, own), own, batch.actions)
-                finally:
-                    self.critic.requires_grad_(True)
+                with frozen(self.critic):  # the actor's loss must not train the critic
+                    actor_loss, _ = self._actor_and_aen_loss_terms(batch, None)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()

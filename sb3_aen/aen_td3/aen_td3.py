@@ -23,7 +23,7 @@ from sb3_aen.common.aen_mixin import AENMixin
 from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
-from sb3_aen.common.fast_update import SoftUpdate
+from sb3_aen.common.fast_update import SoftUpdate, frozen
 from sb3_aen.common.layout import ObservationLayout
 
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
@@ -202,13 +202,15 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
             update_average(self.policy.actor_average, self.actor, self.actor_average_rate, gradient_steps)
 
     # -- training: Algorithm 1 ------------------------------------------------------------------------
-    def td_target(self, batch: AENReplayBufferSamples) -> th.Tensor:
+    def td_target(self, batch: AENReplayBufferSamples, noise: th.Tensor | None = None) -> th.Tensor:
         """y = r + gamma (1 - done) min_j Q'_j(x', clip(pi'(s'^i) + eps~, -1, 1), clip(e'(s'^{-i}), -1, 1)).
 
-        eps~ = clip(N(0, target_policy_noise), -target_noise_clip, target_noise_clip), drawn from torch's RNG.
+        eps~ = clip(noise, -target_noise_clip, target_noise_clip), ``noise`` ~ N(0, target_policy_noise) of the
+        actions' shape; ``None`` draws it here from torch's RNG.
         """
         with th.no_grad():
-            noise = batch.actions.clone().normal_(0, self.target_policy_noise)
+            if noise is None:
+                noise = batch.actions.clone().normal_(0, self.target_policy_noise)
             noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
             next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
             next_partner = None if self.aen_target is None else self.aen_target(batch.next_observations).clamp(-1, 1)
@@ -219,6 +221,13 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
             next_q, _ = th.min(next_q, dim=1, keepdim=True)
             return batch.rewards + (1 - batch.dones) * self._discounts(batch) * next_q
 
+    def critic_loss(self, batch: AENReplayBufferSamples, critic_partner: th.Tensor | None, target_q: th.Tensor) -> th.Tensor:
+        """sum_j MSE(Q_j(x, a^i, a^o_stored), y)."""
+        current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
+        loss = sum(F.mse_loss(q, target_q) for q in current_q)
+        assert isinstance(loss, th.Tensor)
+        return loss
+
     def _actor_and_aen_losses(
         self, batch: AENReplayBufferSamples, partner_actions: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor | None]:
@@ -226,31 +235,32 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
         objective) and/or match the partners' observed action.
 
         Both Q_1 terms go through one critic call on the stacked batch [x; x] (same numbers as two calls,
-        less overhead), with the critic's weights frozen: these losses must not train it.
+        less overhead), with the critic's weights frozen: these losses must not train it (the compiled step
+        calls the same terms with the critic's weights as constants).
         """
+        with frozen(self.critic):
+            return self._actor_and_aen_loss_terms(batch, partner_actions)
+
+    def _actor_and_aen_loss_terms(
+        self, batch: AENReplayBufferSamples, partner_actions: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor | None]:
         x = batch.observations
         own = self.actor(x)
-        self.critic.requires_grad_(False)
-        try:
-            if self.aen is None:
-                q1 = self.critic.q1_forward(x, self.policy.critic_input(own, None))
-                return self._actor_objective(q1, own, batch.actions), None
-            estimate = self.aen(x)
-            n = x.shape[0]
-            if self._aen_uses_q:
-                q1 = self.critic.q1_forward(
-                    th.cat([x, x]),
-                    th.cat(
-                        [self.policy.critic_input(own, partner_actions), self.policy.critic_input(batch.actions, estimate)]
-                    ),
-                )
-                actor_loss, aen_loss = self._actor_objective(q1[:n], own, batch.actions), -q1[n:].mean()
-            else:
-                q1 = self.critic.q1_forward(x, self.policy.critic_input(own, partner_actions))
-                actor_loss = self._actor_objective(q1, own, batch.actions)
-                aen_loss = th.zeros((), device=x.device)
-        finally:
-            self.critic.requires_grad_(True)
+        if self.aen is None:
+            q1 = self.critic.q1_forward(x, self.policy.critic_input(own, None))
+            return self._actor_objective(q1, own, batch.actions), None
+        estimate = self.aen(x)
+        n = x.shape[0]
+        if self._aen_uses_q:
+            q1 = self.critic.q1_forward(
+                th.cat([x, x]),
+                th.cat([self.policy.critic_input(own, partner_actions), self.policy.critic_input(batch.actions, estimate)]),
+            )
+            actor_loss, aen_loss = self._actor_objective(q1[:n], own, batch.actions), -q1[n:].mean()
+        else:
+            q1 = self.critic.q1_forward(x, self.policy.critic_input(own, partner_actions))
+            actor_loss = self._actor_objective(q1, own, batch.actions)
+            aen_loss = th.zeros((), device=x.device)
         # Beyond the paper: regress on the partners' action read from their state change.
         return actor_loss, self._add_observed_aen_loss(aen_loss, estimate, batch)
 
@@ -285,9 +295,7 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
             target_q = self.td_target(batch)
 
             # Critic loss: sum_j MSE(Q_j(x, a^i, a^o_stored), y)
-            current_q = self.critic(batch.observations, self.policy.critic_input(batch.actions, critic_partner))
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
+            critic_loss = self.critic_loss(batch, critic_partner, target_q)
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()

@@ -7,8 +7,9 @@ back into the learner's parameters and optimizer states, Adam's scalars and the 
 What this module does not do is restate the losses. They are the learner's own methods, the ones its eager
 ``train`` calls: ``td_target``, ``critic_loss``, ``_actor_and_aen_loss_terms`` and
 :func:`~sb3_aen.common.entropy.ent_coef_loss`. The program runs each inside one ``torch.func.functional_call`` of
-all the learner's networks (:class:`_Networks`), which puts the tensors being differentiated into the very modules
-those methods read (``self.critic``, ``self.actor``, ``self.aen_target``, ...). So a change to a loss is made once,
+all the learner's networks (:class:`~sb3_aen.common.compiled_update.Networks`),
+which puts the tensors being differentiated into the very modules those methods read (``self.critic``,
+``self.actor``, ``self.aen_target``, ...). So a change to a loss is made once,
 in the algorithm class, and reaches both paths. Written here is only the order of one step, which is SAC's
 (and the eager ``train``'s): alpha's loss on log pi(a|x), then the TD target with alpha before that step, the
 critics' loss and Adam step, the actor's and the AEN's losses against the stepped critics (one gradient for both)
@@ -33,11 +34,10 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch as th
-from torch import nn
 from torch.func import functional_call, grad
 
 from sb3_aen.common.buffers import AENReplayBufferSamples
-from sb3_aen.common.compiled_update import CompiledTD3Update, _adam
+from sb3_aen.common.compiled_update import CompiledTD3Update, Networks, _adam, network_weights
 from sb3_aen.common.entropy import ent_coef_loss
 from sb3_aen.common.squashed_gaussian import draw_noise, squashed_sample
 
@@ -55,28 +55,6 @@ class SACStepConfig(NamedTuple):
     names: tuple[tuple[str, tuple[str, ...]], ...]  # (key, its parameter names) for every tensor set
 
 
-class _Networks(nn.Module):
-    """All the learner's networks under one module whose ``forward(fn, *args)`` is ``fn(*args)``.
-
-    ``functional_call(networks, weights, (fn, *args))`` runs ``fn`` (a learner's loss method) with ``weights`` in
-    every network ``fn`` reads: the networks registered here are the learner's own module objects.
-    """
-
-    def __init__(self, nets: dict[str, nn.Module]) -> None:
-        super().__init__()
-        for key, net in nets.items():
-            self.add_module(key, net)
-
-    def forward(self, fn: Any, *args: Any) -> Any:
-        return fn(*args)
-
-
-def _weights(config: SACStepConfig, s: dict[str, list[th.Tensor]], **replaced: list[th.Tensor]) -> dict[str, th.Tensor]:
-    """functional_call's dict of every network's weights: the state's, with the tensor sets in ``replaced``."""
-    return {f"{key}.{name}": tensor for key, names in config.names if key != "ent_coef"
-            for name, tensor in zip(names, replaced.get(key, s[key]), strict=True)}
-
-
 def _actor_terms(model: Any, batch: AENReplayBufferSamples, partner: th.Tensor | None, noise: th.Tensor,
                  ent_coef: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
     """a ~ pi(.|x) with the step's noise, then the learner's actor and AEN losses on it."""
@@ -84,13 +62,13 @@ def _actor_terms(model: Any, batch: AENReplayBufferSamples, partner: th.Tensor |
     return model._actor_and_aen_loss_terms(batch, partner, actions_pi, log_prob.reshape(-1, 1), ent_coef)
 
 
-def _step(model: Any, nets: _Networks, config: SACStepConfig, s: dict[str, list[th.Tensor]], inputs: tuple[Any, ...],
+def _step(model: Any, nets: Networks, config: SACStepConfig, s: dict[str, list[th.Tensor]], inputs: tuple[Any, ...],
           scalars: dict[str, th.Tensor], update_targets: bool) -> tuple[dict[str, list[th.Tensor]], list[th.Tensor | None]]:
     """One SAC-family gradient step on the tensors ``s``: the new values of those it changes, and its outputs
     (critic loss, actor loss, AEN loss, alpha, alpha's loss)."""
     batch, noise_pi, noise_next, fixed_ent_coef = inputs
     partner = batch.partner_actions if config.has_aen else None
-    weights = _weights(config, s)
+    weights = network_weights(config, s)
     new: dict[str, list[th.Tensor]] = {}
 
     # alpha: its loss on log pi(a|x) of this batch, alpha itself taken before its step (as SAC uses it)
@@ -114,7 +92,7 @@ def _step(model: Any, nets: _Networks, config: SACStepConfig, s: dict[str, list[
     target = functional_call(nets, weights, (model.td_target, batch, ent_coef, noise_next))
 
     def critic_loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-        loss = functional_call(nets, _weights(config, s, critic=params), (model.critic_loss, batch, partner, target))
+        loss = functional_call(nets, network_weights(config, s, critic=params), (model.critic_loss, batch, partner, target))
         return loss, loss
 
     grads, c_loss = grad(critic_loss, has_aux=True)(s["critic"])
@@ -124,7 +102,7 @@ def _step(model: Any, nets: _Networks, config: SACStepConfig, s: dict[str, list[
 
     def actor_and_aen_loss(params: tuple[list[th.Tensor], ...]) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
         # the actor and the AEN against the critics after their step (constants here)
-        w = _weights(config, s, critic=new["critic"], **dict(zip(trained, params, strict=True)))
+        w = network_weights(config, s, critic=new["critic"], **dict(zip(trained, params, strict=True)))
         a_loss, e_loss = functional_call(nets, w, (_actor_terms, model, batch, partner, noise_pi, ent_coef))
         if e_loss is None:
             return a_loss, (a_loss, a_loss)
@@ -173,8 +151,6 @@ class CompiledSACUpdate(CompiledTD3Update):
 
     def __init__(self, model: Any, compiled: bool = True) -> None:
         super().__init__(model, compiled)
-        del self.nets["q1"]  # the SAC family's actor ascends the learner's own critic call
-        self.modules = _Networks(self.nets)
         self._names = (*self._names, *((("ent_coef", ("log_ent_coef",)),) if self._learns_alpha else ()))
 
     @property

@@ -5,11 +5,16 @@ Eager PyTorch pays a fixed cost per operation (dispatch, autograd bookkeeping, a
 reach it (docs/benchmarks_update.md). SBX gets its 0.4x of SB3's step by running the update as one XLA program;
 this module does the same in PyTorch: one gradient step (TD target, critics' loss and gradient, Adam; every
 ``policy_delay``-th step the actor's and the AEN's losses, gradients, Adam steps and the soft update of every
-target network) is written as a pure function of the learner's tensors (``torch.func.grad`` over
-``torch.func.functional_call`` of the learner's own networks, Adam written out as torch's multi-tensor Adam
-does it), compiled once by ``torch.compile`` (inductor), and its results copied back into the learner's
-parameters and optimizer states. So the learner stays an ordinary SB3 model: ``predict``, ``save``, ``load``,
-an eager ``train`` and a later ``compile_update=False`` all see the same weights and Adam moments.
+target network) is a pure function of the learner's tensors, compiled once by ``torch.compile`` (inductor), and
+its results copied back into the learner's parameters and optimizer states. So the learner stays an ordinary SB3
+model: ``predict``, ``save``, ``load``, an eager ``train`` and a later ``compile_update=False`` all see the same
+weights and Adam moments.
+
+The losses are not restated here (issue 41): the step calls the learner's own ``td_target``, ``critic_loss`` and
+``_actor_and_aen_loss_terms`` (the methods its eager ``train`` calls) inside one ``torch.func.functional_call``
+of all its networks (:class:`Networks`), and differentiates them with ``torch.func.grad``. What this module writes
+is the order of one step and Adam (as torch's multi-tensor Adam computes it, per tensor). The SAC family's step
+(:mod:`sb3_aen.common.compiled_sac_update`) runs on the same machinery.
 
 What stays outside the program, in the eager order: the replay sample and the target-policy noise (drawn from
 torch's RNG right after the sample, as the eager ``td_target`` does), Adam's step counts and bias corrections
@@ -23,29 +28,22 @@ faster). It needs a C++ compiler (inductor builds its CPU kernels with one).
 
 Covered: ``sb3_aen.TD3``, ``AENTD3`` and ``ITD3`` (``independent=True``) with Adam (no weight decay, amsgrad or
 maximize), MLP networks without batch norm, the paper's AEN objective (``aen_objective="q"``) and critics on the
-stored estimate (``critic_partner_action="estimate"``), the behaviour-cloning term, either ``actor_view``.
-AEN-SAC and AEN-TQC have their own step on this machinery (:mod:`sb3_aen.common.compiled_sac_update`, which calls
-the learners' loss methods instead of restating them); AEN-CrossQ has none.
-Anything else is refused by name when the option is set (:func:`compile_update_problem`).
+stored estimate (``critic_partner_action="estimate"``), the behaviour-cloning term, either ``actor_view``; AEN-SAC
+and AEN-TQC (their module). AEN-CrossQ has none. Anything else is refused by name when the option is set
+(:func:`compile_update_problem`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 import os
 import shutil
-from typing import TYPE_CHECKING, Any, NamedTuple, cast
+from collections.abc import Sequence
+from typing import Any, NamedTuple, cast
 
 import torch as th
 from torch import nn
 from torch.func import functional_call, grad
-from torch.nn import functional as F
-
-from sb3_aen.common.exploration import actor_objective
-
-if TYPE_CHECKING:
-    from stable_baselines3.common.policies import ContinuousCritic
 
 NETWORKS = ("critic", "critic_target", "actor", "actor_target", "aen", "aen_target")
 OPTIMIZED = ("critic", "actor", "aen")
@@ -130,32 +128,36 @@ def inductor_cache_problem() -> str | None:
     return None
 
 
-class _Q1(nn.Module):
-    """``critic.q1_forward`` as a module's ``forward``, so ``functional_call`` can run it on given weights."""
-
-    def __init__(self, critic: ContinuousCritic) -> None:
-        super().__init__()
-        self.critic = critic
-
-    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return self.critic.q1_forward(obs, actions)
-
-
 class StepConfig(NamedTuple):
-    """Everything of a learner the step reads that is not a tensor. Plain values: the compiled program is shared
-    by every learner of a process (keyed on these values and the tensors' shapes), not compiled per object."""
+    """Everything of a learner the step reads that is not a tensor nor read by the learner's own loss methods."""
 
-    has_aen: bool  # AEN-TD3: the critics take (a^i, a^o), the AEN trains; ITD3 and TD3: a^i only
+    has_aen: bool  # AEN-TD3: the AEN trains; ITD3 and TD3: no AEN
     tau: float
-    noise_clip: float
-    bc_weight: float | None
     adam: tuple[tuple[str, float, float, float], ...]  # (network, beta1, beta2, eps) per optimizer
     names: tuple[tuple[str, tuple[str, ...]], ...]  # (network, its parameter names)
 
 
-def _call(nets: dict[str, nn.Module], config: StepConfig, key: str, params: list[th.Tensor], *args: th.Tensor) -> Any:
-    names = dict(config.names)[key]
-    return functional_call(nets[key], dict(zip(names, params, strict=True)), args)
+class Networks(nn.Module):
+    """All the learner's networks under one module whose ``forward(fn, *args)`` is ``fn(*args)``.
+
+    ``functional_call(networks, weights, (fn, *args))`` runs ``fn`` (a learner's loss method) with ``weights`` in
+    every network ``fn`` reads: the networks registered here are the learner's own module objects. So the step
+    below restates no loss: it calls the methods the eager ``train`` calls.
+    """
+
+    def __init__(self, nets: dict[str, nn.Module]) -> None:
+        super().__init__()
+        for key, net in nets.items():
+            self.add_module(key, net)
+
+    def forward(self, fn: Any, *args: Any) -> Any:
+        return fn(*args)
+
+
+def network_weights(config: Any, s: dict[str, list[th.Tensor]], **replaced: list[th.Tensor]) -> dict[str, th.Tensor]:
+    """functional_call's dict of every network's weights: the state's, with the tensor sets in ``replaced``."""
+    return {f"{key}.{name}": tensor for key, names in config.names if key != "ent_coef"
+            for name, tensor in zip(names, replaced.get(key, s[key]), strict=True)}
 
 
 def _adam(config: Any, key: str, params, grads, m, v, scalars):
@@ -173,28 +175,19 @@ def _adam(config: Any, key: str, params, grads, m, v, scalars):
     return new_p, new_m, new_v
 
 
-def _step(nets: dict[str, nn.Module], config: StepConfig, s: dict[str, list[th.Tensor]], batch: tuple[th.Tensor, ...],
+def _step(model: Any, nets: Networks, config: StepConfig, s: dict[str, list[th.Tensor]], inputs: tuple[Any, ...],
           scalars: dict[str, th.Tensor], delayed: bool) -> tuple[dict[str, list[th.Tensor]], list[th.Tensor]]:
     """One gradient step of Algorithm 1 on the tensors ``s``: returns the new values of those it changes, and the
-    losses. The eager ``train`` line by line (``AENTD3.train``, ``sb3_aen.TD3.train``)."""
-    obs, actions, partner, rewards, next_obs, dones, noise, discounts = batch
-    aen = config.has_aen
+    losses. The eager ``train``'s order (``AENTD3.train``, ``sb3_aen.TD3.train``), its losses the learner's own
+    ``td_target``, ``critic_loss`` and ``_actor_and_aen_loss_terms``."""
+    batch, noise = inputs
+    partner = batch.partner_actions if config.has_aen else None
+    weights = network_weights(config, s)
+    target_q = functional_call(nets, weights, (model.td_target, batch, noise))
 
-    def critic_input(own: th.Tensor, other: th.Tensor) -> th.Tensor:  # the policies' critic_input
-        return th.cat([own, other], dim=1) if aen else own
-
-    # y = r + gamma (1 - done) min_j Q'_j(x', clip(pi'(x') + clip(eps~), -1, 1), clip(e'(x'), -1, 1))
-    noise = noise.clamp(-config.noise_clip, config.noise_clip)
-    next_actions = (_call(nets, config, "actor_target", s["actor_target"], next_obs) + noise).clamp(-1, 1)
-    next_partner = _call(nets, config, "aen_target", s["aen_target"], next_obs).clamp(-1, 1) if aen else next_actions
-    next_q = th.cat(_call(nets, config, "critic_target", s["critic_target"], next_obs,
-                          critic_input(next_actions, next_partner)), dim=1)
-    next_q, _ = th.min(next_q, dim=1, keepdim=True)
-    target_q = rewards + (1 - dones) * discounts * next_q
-    stored = critic_input(actions, partner)
-
-    def critic_loss(params):  # sum_j MSE(Q_j(x, a^i, a^o_stored), y)
-        loss = sum(F.mse_loss(q, target_q) for q in _call(nets, config, "critic", params, obs, stored))
+    def critic_loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+        loss = functional_call(nets, network_weights(config, s, critic=params), (model.critic_loss, batch, partner,
+                                                                                  target_q))
         return loss, loss
 
     grads, c_loss = grad(critic_loss, has_aux=True)(s["critic"])
@@ -203,24 +196,16 @@ def _step(nets: dict[str, nn.Module], config: StepConfig, s: dict[str, list[th.T
                                                             s["critic_v"], scalars["critic"])
     if not delayed:
         return new, [c_loss]
-    # the actor and the AEN ascend Q_1 of the critic after its step; the critic's weights are constants here
-    q1_params = {"critic." + n: p for n, p in zip(dict(config.names)["critic"], new["critic"], strict=True)}
-    n = obs.shape[0]
+    trained = ("actor", "aen") if config.has_aen else ("actor",)
 
-    def actor_and_aen_loss(params):
-        own = _call(nets, config, "actor", params[0], obs)
-        if not aen:
-            q1 = functional_call(nets["q1"], q1_params, (obs, critic_input(own, own)))
-            a_loss = actor_objective(q1, own, actions, config.bc_weight)
+    def actor_and_aen_loss(params: tuple[list[th.Tensor], ...]) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        # the actor and the AEN ascend Q_1 of the critic after its step; the critic's weights are constants here
+        w = network_weights(config, s, critic=new["critic"], **dict(zip(trained, params, strict=True)))
+        a_loss, e_loss = functional_call(nets, w, (model._actor_and_aen_loss_terms, batch, partner))
+        if e_loss is None:
             return a_loss, (a_loss, a_loss)
-        estimate = _call(nets, config, "aen", params[1], obs)
-        q1 = functional_call(nets["q1"], q1_params, (th.cat([obs, obs]), th.cat(
-            [critic_input(own, partner), critic_input(actions, estimate)])))
-        a_loss, e_loss = actor_objective(q1[:n], own, actions, config.bc_weight), -q1[n:].mean()
-        # one backward for both, as the eager step: neither loss depends on the other's network
-        return a_loss + e_loss, (a_loss, e_loss)
+        return a_loss + e_loss, (a_loss, e_loss)  # one backward for both, as the eager step
 
-    trained = ("actor", "aen") if aen else ("actor",)
     grads, (a_loss, e_loss) = grad(actor_and_aen_loss, has_aux=True)(tuple(s[key] for key in trained))
     for k, key in enumerate(trained):
         new[key], new[key + "_m"], new[key + "_v"] = _adam(config, key, s[key], grads[k], s[key + "_m"],
@@ -229,11 +214,11 @@ def _step(nets: dict[str, nn.Module], config: StepConfig, s: dict[str, list[th.T
     for key in ("critic", *trained):
         new[key + "_target"] = [th.add(t * (1 - config.tau), o, alpha=config.tau)
                                 for t, o in zip(s[key + "_target"], new[key], strict=True)]
-    return new, [c_loss, a_loss, e_loss] if aen else [c_loss, a_loss]
+    return new, [c_loss, a_loss, e_loss] if config.has_aen else [c_loss, a_loss]
 
 
-def _apply(nets, config, s, batch, scalars, delayed: bool) -> list[th.Tensor]:
-    new, losses = _step(nets, config, s, batch, scalars, delayed)
+def _apply(model, nets, config, s, inputs, scalars, delayed: bool) -> list[th.Tensor]:
+    new, losses = _step(model, nets, config, s, inputs, scalars, delayed)
     for key, values in new.items():  # in the compiled program: mutations of its inputs
         for tensor, value in zip(s[key], values, strict=True):
             tensor.copy_(value)
@@ -275,10 +260,9 @@ class CompiledTD3Update:
         self.optimizers = optimizers_of(model)
         keys = [key for key in self.networks if getattr(model, key, None) is not None]
         self.nets: dict[str, nn.Module] = {key: getattr(model, key) for key in keys}
-        self.nets["q1"] = _Q1(model.critic)
+        self.modules = Networks(self.nets)
         self.run = self._compile() if compiled else self._pure_step
-        self._names = tuple((key, tuple(n for n, _ in net.named_parameters())) for key, net in self.nets.items()
-                            if key != "q1")
+        self._names = tuple((key, tuple(n for n, _ in net.named_parameters())) for key, net in self.nets.items())
         self._cache: tuple[Any, ...] | None = None
 
     # -- what one step is (the SAC family's step overrides these) -------------------------------------------------
@@ -300,15 +284,12 @@ class CompiledTD3Update:
 
     @property
     def state_keys(self) -> list[str]:
-        return [key for key in self.nets if key != "q1"]
+        return list(self.nets)
 
     def config(self) -> StepConfig:
         m = self.model
-        return StepConfig(
-            has_aen=getattr(m, "aen", None) is not None,
-            tau=float(m.tau), noise_clip=float(m.target_noise_clip), bc_weight=getattr(m, "actor_bc_weight", None),
-            adam=self._adam_config(), names=self._names,
-        )
+        return StepConfig(has_aen=getattr(m, "aen", None) is not None, tau=float(m.tau), adam=self._adam_config(),
+                          names=self._names)
 
     def _adam_config(self) -> tuple[tuple[str, float, float, float], ...]:
         """(key, beta1, beta2, eps) per optimizer."""
@@ -325,20 +306,15 @@ class CompiledTD3Update:
         """After the steps (the SAC family counts its updates here, as SB3's SAC does)."""
 
     def _inputs(self, sample: Any) -> tuple[Any, ...]:
-        """The step's batch from the replay sample, with the step's random draws (right after the sample, as the
-        eager ``td_target`` draws its noise)."""
-        model = self.model
-        noise = sample.actions.clone().normal_(0, model.target_policy_noise)
-        discounts = getattr(sample, "discounts", None)
-        return (sample.observations, sample.actions, getattr(sample, "partner_actions", sample.actions),
-                sample.rewards, sample.next_observations, sample.dones, noise,
-                discounts if discounts is not None else th.tensor(model.gamma))
+        """The step's inputs: the replay sample and the target-policy noise, drawn right after the sample as the
+        eager ``td_target`` draws it."""
+        return sample, sample.actions.clone().normal_(0, self.model.target_policy_noise)
 
     def _optimized(self, delayed: bool) -> tuple[str, ...]:
         return ("critic", "actor", "aen") if delayed else ("critic",)
 
     def _step_args(self, config: Any, state: dict, batch: tuple, scalars: dict, flag: bool) -> tuple[Any, ...]:
-        return (self.nets, config, state, batch, scalars, flag)
+        return (self.model, self.modules, config, state, batch, scalars, flag)
 
     # -- the model's tensors ---------------------------------------------------------------------------------
     def _optimizer_state(self, key: str) -> tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor], dict]:
