@@ -16,7 +16,8 @@ from torch.nn import functional as F
 
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
-from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, frozen, set_training_mode
+from sb3_aen.common.fast_update import FastUpdateMixin, SoftUpdate, set_training_mode
+from sb3_aen.common.gradient_step import EagerOps, td3_step
 
 
 class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3):
@@ -98,22 +99,14 @@ class TD3(CompiledUpdateMixin, FastUpdateMixin, ExplorationOptionsMixin, SB3TD3)
         set_training_mode(self.policy, [self.actor, self.critic], True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
+        ops = EagerOps(self)
         for _ in range(gradient_steps):
             self._n_updates += 1
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            critic_loss = self.critic_loss(batch, None, self.td_target(batch))
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-            if self._n_updates % self.policy_delay == 0:
-                with frozen(self.critic):  # the actor's loss must not train the critic
-                    actor_loss, _ = self._actor_and_aen_loss_terms(batch, None)
+            critic_loss, actor_loss, _ = td3_step(self, ops, batch, None, self._n_updates % self.policy_delay == 0)
+            critic_losses.append(critic_loss.item())  # type: ignore[union-attr]
+            if actor_loss is not None:
                 actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                self.actor.optimizer.step()
-                self._soft_update_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", np.mean(actor_losses))

@@ -305,7 +305,9 @@ class AENCrossQ(AENMixin, CompiledUpdateMixin, EntropyCoefficientMixin, Explorat
             actions_pi, log_prob = self.actor.action_log_prob(batch.observations)
             self.actor.set_bn_training_mode(False)
             log_prob = log_prob.reshape(-1, 1)
-            self._step_ent_coef(log_prob, ent_coef_losses)  # on the actor's steps only, as CrossQ does
+            ent_coef_loss = self._step_ent_coef(log_prob)  # on the actor's steps only, as CrossQ does
+            if ent_coef_loss is not None:
+                ent_coef_losses.append(ent_coef_loss.item())
 
             actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
             self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)

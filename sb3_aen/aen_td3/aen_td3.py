@@ -24,6 +24,7 @@ from sb3_aen.common.buffers import AENReplayBufferSamples
 from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import SoftUpdate, frozen
+from sb3_aen.common.gradient_step import EagerOps, td3_step
 from sb3_aen.common.layout import ObservationLayout
 
 SelfAENTD3 = TypeVar("SelfAENTD3", bound="AENTD3")
@@ -285,29 +286,16 @@ class AENTD3(AENMixin, CompiledUpdateMixin, ExplorationOptionsMixin, TD3):  # ty
         critic_losses: list[float] = []
         actor_losses: list[float] = []
         aen_losses: list[float] = []
+        ops = EagerOps(self)
         for _ in range(gradient_steps):
             self._n_updates += 1
-            # Sample a minibatch (x, a^i, a^o, r, x', done) from B
+            # Sample a minibatch (x, a^i, a^o, r, x', done) from B, then Algorithm 1's step (gradient_step.td3_step:
+            # critics on y; every d-th step the actor and the AEN ascend Q_1 and all targets move by tau)
             batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
-            # a^o_stored for both (the paper), or the observed action for the critics (critic_partner_action)
-            critic_partner, partner_actions = self._update_partner_actions(batch)
-
-            target_q = self.td_target(batch)
-
-            # Critic loss: sum_j MSE(Q_j(x, a^i, a^o_stored), y)
-            critic_loss = self.critic_loss(batch, critic_partner, target_q)
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            # Every d-th critic update: actor and AEN ascend Q_1, then all targets move by tau.
-            if self._n_updates % self.policy_delay == 0:
-                actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions)
-                self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
-
-                # Q'_j, pi' and e' <- tau (online) + (1 - tau) (target)
-                self._soft_update_targets()
+            critic_loss, actor_loss, aen_loss = td3_step(self, ops, batch, None, self._n_updates % self.policy_delay == 0)
+            for losses, loss in ((critic_losses, critic_loss), (actor_losses, actor_loss), (aen_losses, aen_loss)):
+                if loss is not None:
+                    losses.append(loss.item())
 
         self._record_train_losses(critic_loss=critic_losses, actor_loss=actor_losses, aen_loss=aen_losses)
         self._update_actor_average(gradient_steps)

@@ -27,6 +27,7 @@ from sb3_aen.common.compiled_update import CompiledUpdateMixin
 from sb3_aen.common.entropy import EntropyCoefficientMixin
 from sb3_aen.common.exploration import ExplorationOptionsMixin
 from sb3_aen.common.fast_update import SoftUpdate, frozen
+from sb3_aen.common.gradient_step import EagerOps, sac_step
 from sb3_aen.common.layout import ObservationLayout
 from sb3_aen.common.squashed_gaussian import policy_noise, squashed_sample
 
@@ -301,30 +302,19 @@ class AENTQC(AENMixin, CompiledUpdateMixin, EntropyCoefficientMixin, Exploration
         critic_losses: list[float] = []
         actor_losses: list[float] = []
         aen_losses: list[float] = []
+        ops = EagerOps(self)
         for gradient_step in range(gradient_steps):
             batch = cast(AENReplayBufferSamples, self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))
-            critic_partner, partner_actions = self._update_partner_actions(batch)
             if self.use_sde:
                 self.actor.reset_noise()
-            # both reparametrisation noises now, in the order TQC's step draws them (pi(x), then pi(x') in y)
+            # both reparametrisation noises now, in the order TQC's step draws them (pi(x), then pi(x') in y); then
+            # the step (gradient_step.sac_step), the targets moving every target_update_interval-th step
             noise_pi, noise_next = policy_noise(self.use_sde, batch.actions), policy_noise(self.use_sde, batch.actions)
-            actions_pi, log_prob = squashed_sample(self.actor, batch.observations, noise_pi)
-            log_prob = log_prob.reshape(-1, 1)
-            ent_coef = self._entropy_coefficient(log_prob, ent_coef_losses)
-            ent_coefs.append(ent_coef.item())
-
-            critic_loss = self.critic_loss(batch, critic_partner, self.td_target(batch, ent_coef, noise_next))
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            actor_loss, aen_loss = self._actor_and_aen_losses(batch, partner_actions, actions_pi, log_prob, ent_coef)
-            self._step_actor_and_aen(actor_loss, aen_loss, actor_losses, aen_losses)
-
-            if gradient_step % self.target_update_interval == 0:
-                # Z'_j and e' <- tau (online) + (1 - tau) (target)
-                self._soft_update_targets()
+            outputs = sac_step(self, ops, batch, noise_pi, noise_next, gradient_step % self.target_update_interval == 0)
+            for losses, value in zip((critic_losses, actor_losses, aen_losses, ent_coefs, ent_coef_losses), outputs,
+                                     strict=True):
+                if value is not None:
+                    losses.append(value.item())
 
         self._n_updates += gradient_steps
         self._record_train_losses(ent_coef=ent_coefs, actor_loss=actor_losses, critic_loss=critic_losses,

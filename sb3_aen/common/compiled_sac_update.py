@@ -4,17 +4,11 @@ The machinery is :mod:`sb3_aen.common.compiled_update`'s: the learner's tensors 
 one call of a pure function of them that ``torch.compile`` compiles once, Adam written out, the results copied
 back into the learner's parameters and optimizer states, Adam's scalars and the random draws made outside.
 
-What this module does not do is restate the losses. They are the learner's own methods, the ones its eager
-``train`` calls: ``td_target``, ``critic_loss``, ``_actor_and_aen_loss_terms`` and
-:func:`~sb3_aen.common.entropy.ent_coef_loss`. The program runs each inside one ``torch.func.functional_call`` of
-all the learner's networks (:class:`~sb3_aen.common.compiled_update.Networks`),
-which puts the tensors being differentiated into the very modules those methods read (``self.critic``,
-``self.actor``, ``self.aen_target``, ...). So a change to a loss is made once,
-in the algorithm class, and reaches both paths. Written here is only the order of one step, which is SAC's
-(and the eager ``train``'s): alpha's loss on log pi(a|x), then the TD target with alpha before that step, the
-critics' loss and Adam step, the actor's and the AEN's losses against the stepped critics (one gradient for both)
-and their Adam steps, and every ``target_update_interval``-th step of the call the soft update of the target
-critics and the target AEN.
+The step itself is :func:`~sb3_aen.common.gradient_step.sac_step`, the function the eager ``train`` of AEN-SAC
+and AEN-TQC runs too; here it runs on :class:`~sb3_aen.common.compiled_update.FunctionalOps` (each loss, a learner
+method, inside one ``torch.func.functional_call`` of all its networks, differentiated by ``torch.func.grad``, Adam
+written out). What this module adds is the SAC family's inputs (the noises, alpha) and state (alpha's tensor and
+its Adam).
 
 Random numbers: the two reparametrisation noises of a step (a ~ pi(.|x) for the actor and alpha, a' ~ pi(.|x')
 in the target) are drawn before the program from torch's RNG, in the order the eager step draws them
@@ -34,12 +28,11 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch as th
-from torch.func import functional_call, grad
 
 from sb3_aen.common.buffers import AENReplayBufferSamples
-from sb3_aen.common.compiled_update import CompiledTD3Update, Networks, _adam, network_weights
-from sb3_aen.common.entropy import ent_coef_loss
-from sb3_aen.common.squashed_gaussian import draw_noise, squashed_sample
+from sb3_aen.common.compiled_update import CompiledTD3Update, FunctionalOps
+from sb3_aen.common.gradient_step import sac_step
+from sb3_aen.common.squashed_gaussian import draw_noise
 
 SAC_NETWORKS = ("critic", "critic_target", "actor", "aen", "aen_target")
 
@@ -55,75 +48,12 @@ class SACStepConfig(NamedTuple):
     names: tuple[tuple[str, tuple[str, ...]], ...]  # (key, its parameter names) for every tensor set
 
 
-def _actor_terms(model: Any, batch: AENReplayBufferSamples, partner: th.Tensor | None, noise: th.Tensor,
-                 ent_coef: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
-    """a ~ pi(.|x) with the step's noise, then the learner's actor and AEN losses on it."""
-    actions_pi, log_prob = squashed_sample(model.actor, batch.observations, noise)
-    return model._actor_and_aen_loss_terms(batch, partner, actions_pi, log_prob.reshape(-1, 1), ent_coef)
-
-
-def _step(model: Any, nets: Networks, config: SACStepConfig, s: dict[str, list[th.Tensor]], inputs: tuple[Any, ...],
-          scalars: dict[str, th.Tensor], update_targets: bool) -> tuple[dict[str, list[th.Tensor]], list[th.Tensor | None]]:
-    """One SAC-family gradient step on the tensors ``s``: the new values of those it changes, and its outputs
-    (critic loss, actor loss, AEN loss, alpha, alpha's loss)."""
-    batch, noise_pi, noise_next, fixed_ent_coef = inputs
-    partner = batch.partner_actions if config.has_aen else None
-    weights = network_weights(config, s)
-    new: dict[str, list[th.Tensor]] = {}
-
-    # alpha: its loss on log pi(a|x) of this batch, alpha itself taken before its step (as SAC uses it)
-    _, log_prob = functional_call(nets, weights, (squashed_sample, model.actor, batch.observations, noise_pi))
-    log_prob = log_prob.reshape(-1, 1)
-    if config.learns_ent_coef:
-        ent_coef = th.exp(s["ent_coef"][0])
-
-        def temperature_loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-            loss = ent_coef_loss(params[0], log_prob, config.target_entropy)
-            return loss, loss
-
-        grads, alpha_loss = grad(temperature_loss, has_aux=True)(s["ent_coef"])
-        new["ent_coef"], new["ent_coef_m"], new["ent_coef_v"] = _adam(
-            config, "ent_coef", s["ent_coef"], grads, s["ent_coef_m"], s["ent_coef_v"], scalars["ent_coef"])
-        outputs_alpha: list[th.Tensor | None] = [ent_coef.reshape(()), alpha_loss]
-    else:
-        ent_coef = fixed_ent_coef
-        outputs_alpha = [ent_coef.reshape(())]
-
-    target = functional_call(nets, weights, (model.td_target, batch, ent_coef, noise_next))
-
-    def critic_loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-        loss = functional_call(nets, network_weights(config, s, critic=params), (model.critic_loss, batch, partner, target))
-        return loss, loss
-
-    grads, c_loss = grad(critic_loss, has_aux=True)(s["critic"])
-    new["critic"], new["critic_m"], new["critic_v"] = _adam(config, "critic", s["critic"], grads, s["critic_m"],
-                                                            s["critic_v"], scalars["critic"])
-    trained = ("actor", "aen") if config.has_aen else ("actor",)
-
-    def actor_and_aen_loss(params: tuple[list[th.Tensor], ...]) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
-        # the actor and the AEN against the critics after their step (constants here)
-        w = network_weights(config, s, critic=new["critic"], **dict(zip(trained, params, strict=True)))
-        a_loss, e_loss = functional_call(nets, w, (_actor_terms, model, batch, partner, noise_pi, ent_coef))
-        if e_loss is None:
-            return a_loss, (a_loss, a_loss)
-        return a_loss + e_loss, (a_loss, e_loss)  # one gradient for both, as the eager step
-
-    grads, (a_loss, e_loss) = grad(actor_and_aen_loss, has_aux=True)(tuple(s[key] for key in trained))
-    for k, key in enumerate(trained):
-        new[key], new[key + "_m"], new[key + "_v"] = _adam(config, key, s[key], grads[k], s[key + "_m"],
-                                                           s[key + "_v"], scalars[key])
-    if update_targets:  # SB3's polyak update, per tensor: target.mul_(1 - tau); target.add_(online, alpha=tau)
-        for key in ("critic", "aen") if config.has_aen else ("critic",):
-            new[key + "_target"] = [th.add(t * (1 - config.tau), o, alpha=config.tau)
-                                    for t, o in zip(s[key + "_target"], new[key], strict=True)]
-    return new, [c_loss, a_loss, e_loss if config.has_aen else None, *outputs_alpha]
-
-
 def _apply(model, nets, config, s, inputs, scalars, update_targets: bool) -> list[th.Tensor | None]:
-    new, outputs = _step(model, nets, config, s, inputs, scalars, update_targets)
-    for key, values in new.items():  # in the compiled program: mutations of its inputs
-        for tensor, value in zip(s[key], values, strict=True):
-            tensor.copy_(value)
+    """One SAC-family step (:func:`~sb3_aen.common.gradient_step.sac_step`) on ``s``, written into it."""
+    batch, noise_pi, noise_next, fixed_ent_coef = inputs
+    ops = FunctionalOps(nets, config, s, scalars, fixed_ent_coef)
+    outputs = sac_step(model, ops, batch, noise_pi, noise_next, update_targets)
+    ops.write_back()
     return outputs
 
 

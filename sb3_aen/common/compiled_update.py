@@ -45,6 +45,9 @@ import torch as th
 from torch import nn
 from torch.func import functional_call, grad
 
+from sb3_aen.common.entropy import ent_coef_loss
+from sb3_aen.common.gradient_step import td3_step
+
 NETWORKS = ("critic", "critic_target", "actor", "actor_target", "aen", "aen_target")
 OPTIMIZED = ("critic", "actor", "aen")
 
@@ -175,53 +178,86 @@ def _adam(config: Any, key: str, params, grads, m, v, scalars):
     return new_p, new_m, new_v
 
 
-def _step(model: Any, nets: Networks, config: StepConfig, s: dict[str, list[th.Tensor]], inputs: tuple[Any, ...],
-          scalars: dict[str, th.Tensor], delayed: bool) -> tuple[dict[str, list[th.Tensor]], list[th.Tensor]]:
-    """One gradient step of Algorithm 1 on the tensors ``s``: returns the new values of those it changes, and the
-    losses. The eager ``train``'s order (``AENTD3.train``, ``sb3_aen.TD3.train``), its losses the learner's own
-    ``td_target``, ``critic_loss`` and ``_actor_and_aen_loss_terms``."""
+class FunctionalOps:
+    """The verbs of a step (:mod:`sb3_aen.common.gradient_step`) on the gathered tensors ``s``: each loss is the
+    learner's method run by ``functional_call`` on the current weights, its gradient ``torch.func.grad``'s, its
+    optimizer step :func:`_adam`; the new values are kept aside and copied into ``s`` at the end (:meth:`write_back`:
+    in the compiled program, mutations of its inputs)."""
+
+    def __init__(self, nets: Networks, config: Any, s: dict[str, list[th.Tensor]], scalars: dict[str, th.Tensor],
+                 fixed_ent_coef: th.Tensor | None = None) -> None:
+        self.nets, self.config, self.s, self.scalars = nets, config, s, scalars
+        self.fixed_ent_coef = fixed_ent_coef
+        self.new: dict[str, list[th.Tensor]] = {}
+
+    def _state(self, key: str) -> list[th.Tensor]:
+        return self.new.get(key, self.s[key])
+
+    def _weights(self, **replaced: list[th.Tensor]) -> dict[str, th.Tensor]:
+        return network_weights(self.config, {**self.s, **self.new}, **replaced)
+
+    def evaluate(self, fn: Any, *args: Any) -> Any:
+        return functional_call(self.nets, self._weights(), (fn, *args))
+
+    def minimize(self, keys: tuple[str, ...], fn: Any, *args: Any, freeze_critic: bool = False) -> tuple[Any, ...]:
+        """One Adam step of the networks ``keys`` (those the learner has) on the sum of ``fn``'s losses. The other
+        networks' weights are constants here, so ``freeze_critic`` needs nothing."""
+        keys = tuple(key for key in keys if key in self.s)
+        absent: list[int] = []  # which losses fn returned as None (grad's aux output takes tensors only)
+
+        def loss(params: tuple[list[th.Tensor], ...]) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
+            out = functional_call(self.nets, self._weights(**dict(zip(keys, params, strict=True))), (fn, *args))
+            losses = out if isinstance(out, tuple) else (out,)
+            absent.extend(k for k, value in enumerate(losses) if value is None)
+            total = losses[0] if len(losses) == 1 or losses[1] is None else losses[0] + losses[1]
+            return total, tuple(value for value in losses if value is not None)
+
+        grads, present = grad(loss, has_aux=True)(tuple(self._state(key) for key in keys))
+        for k, key in enumerate(keys):
+            self._adam(key, grads[k])
+        values = iter(present)
+        return tuple(None if k in absent else next(values) for k in range(len(present) + len(absent)))
+
+    def _adam(self, key: str, grads: list[th.Tensor]) -> None:
+        self.new[key], self.new[key + "_m"], self.new[key + "_v"] = _adam(
+            self.config, key, self._state(key), grads, self._state(key + "_m"), self._state(key + "_v"),
+            self.scalars[key])
+
+    def ent_coef(self) -> th.Tensor:
+        return th.exp(self._state("ent_coef")[0]) if "ent_coef" in self.s else self.fixed_ent_coef  # type: ignore[return-value]
+
+    def minimize_ent_coef(self, log_prob: th.Tensor) -> th.Tensor | None:
+        if "ent_coef" not in self.s:
+            return None
+
+        def loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+            value = ent_coef_loss(params[0], log_prob, self.config.target_entropy)
+            return value, value
+
+        grads, value = grad(loss, has_aux=True)(self._state("ent_coef"))
+        self._adam("ent_coef", grads)
+        return value
+
+    def soft_update(self) -> None:
+        """SB3's polyak update of every target the learner has, per tensor: target.mul_(1 - tau); .add_(online, tau)."""
+        tau = self.config.tau
+        for key in ("critic", "actor", "aen"):
+            if key + "_target" in self.s:
+                self.new[key + "_target"] = [th.add(t * (1 - tau), o, alpha=tau)
+                                             for t, o in zip(self._state(key + "_target"), self._state(key), strict=True)]
+
+    def write_back(self) -> None:
+        for key, values in self.new.items():
+            for tensor, value in zip(self.s[key], values, strict=True):
+                tensor.copy_(value)
+
+
+def _apply(model, nets, config, s, inputs, scalars, delayed: bool) -> list[th.Tensor | None]:
+    """One TD3-family step (:func:`~sb3_aen.common.gradient_step.td3_step`) on ``s``, written into it."""
     batch, noise = inputs
-    partner = batch.partner_actions if config.has_aen else None
-    weights = network_weights(config, s)
-    target_q = functional_call(nets, weights, (model.td_target, batch, noise))
-
-    def critic_loss(params: list[th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-        loss = functional_call(nets, network_weights(config, s, critic=params), (model.critic_loss, batch, partner,
-                                                                                  target_q))
-        return loss, loss
-
-    grads, c_loss = grad(critic_loss, has_aux=True)(s["critic"])
-    new: dict[str, list[th.Tensor]] = {}
-    new["critic"], new["critic_m"], new["critic_v"] = _adam(config, "critic", s["critic"], grads, s["critic_m"],
-                                                            s["critic_v"], scalars["critic"])
-    if not delayed:
-        return new, [c_loss]
-    trained = ("actor", "aen") if config.has_aen else ("actor",)
-
-    def actor_and_aen_loss(params: tuple[list[th.Tensor], ...]) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
-        # the actor and the AEN ascend Q_1 of the critic after its step; the critic's weights are constants here
-        w = network_weights(config, s, critic=new["critic"], **dict(zip(trained, params, strict=True)))
-        a_loss, e_loss = functional_call(nets, w, (model._actor_and_aen_loss_terms, batch, partner))
-        if e_loss is None:
-            return a_loss, (a_loss, a_loss)
-        return a_loss + e_loss, (a_loss, e_loss)  # one backward for both, as the eager step
-
-    grads, (a_loss, e_loss) = grad(actor_and_aen_loss, has_aux=True)(tuple(s[key] for key in trained))
-    for k, key in enumerate(trained):
-        new[key], new[key + "_m"], new[key + "_v"] = _adam(config, key, s[key], grads[k], s[key + "_m"],
-                                                           s[key + "_v"], scalars[key])
-    # SB3's polyak update, per tensor: target.mul_(1 - tau); target.add_(online, alpha=tau)
-    for key in ("critic", *trained):
-        new[key + "_target"] = [th.add(t * (1 - config.tau), o, alpha=config.tau)
-                                for t, o in zip(s[key + "_target"], new[key], strict=True)]
-    return new, [c_loss, a_loss, e_loss] if config.has_aen else [c_loss, a_loss]
-
-
-def _apply(model, nets, config, s, inputs, scalars, delayed: bool) -> list[th.Tensor]:
-    new, losses = _step(model, nets, config, s, inputs, scalars, delayed)
-    for key, values in new.items():  # in the compiled program: mutations of its inputs
-        for tensor, value in zip(s[key], values, strict=True):
-            tensor.copy_(value)
+    ops = FunctionalOps(nets, config, s, scalars)
+    losses = td3_step(model, ops, batch, noise, delayed)
+    ops.write_back()
     return losses
 
 

@@ -34,19 +34,13 @@ class EntropyCoefficientMixin:
         """alpha now (detached): exp(log alpha) when learned, else the fixed value."""
         return th.exp(self.log_ent_coef.detach()) if self._learns_ent_coef else self.ent_coef_tensor  # type: ignore[union-attr]
 
-    def _step_ent_coef(self, log_prob: th.Tensor, losses: list[float]) -> None:
-        """One step of the temperature loss on this batch's ``log_prob`` (logged in ``losses``); none if alpha is fixed."""
+    def _step_ent_coef(self, log_prob: th.Tensor) -> th.Tensor | None:
+        """One step of the temperature loss on this batch's ``log_prob``; returns the loss (None if alpha is fixed)."""
         if not self._learns_ent_coef:
-            return
+            return None
         # float(): TQC and CrossQ keep an "auto" target entropy as a numpy float32
         loss = ent_coef_loss(self.log_ent_coef, log_prob, float(self.target_entropy))  # type: ignore[arg-type]
-        losses.append(loss.item())
         self.ent_coef_optimizer.zero_grad()  # type: ignore[union-attr]
         loss.backward()
         self.ent_coef_optimizer.step()  # type: ignore[union-attr]
-
-    def _entropy_coefficient(self, log_prob: th.Tensor, losses: list[float]) -> th.Tensor:
-        """alpha for this step (its value before the step, as SAC uses it), then the temperature step."""
-        ent_coef = self._current_ent_coef()
-        self._step_ent_coef(log_prob, losses)
-        return ent_coef
+        return loss
