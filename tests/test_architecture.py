@@ -298,3 +298,23 @@ def test_the_legacy_names_are_the_current_modules():
 def test_no_module_replaces_itself_in_sys_modules():
     bad = [str(p.relative_to(ROOT)) for p in _sources() if "sys.modules[__name__]" in p.read_text()]
     assert not bad, f"a module that replaces itself is a hidden alias: keep old names in {LEGACY_PLACE.name}: {bad}"
+
+
+# -- issue 41 item 1: one gradient step per family -----------------------------------------------------------------
+LOSS_ARITHMETIC = ("mse_loss", "quantile_huber_loss", "actor_objective", "q1_forward", "_truncated", ".clamp(")
+
+
+def _restated_losses(source: str) -> list[str]:
+    return [word for word in LOSS_ARITHMETIC if word in source]
+
+
+def test_the_compiled_steps_restate_no_loss():
+    """The compiled programs run the learners' own loss methods (common/gradient_step.py's steps): a loss written
+    into them again would be a second copy that an edit of the eager one silently leaves behind."""
+    for name in ("compiled_update.py", "compiled_sac_update.py", "gradient_step.py"):
+        source = (PACKAGE / "common" / name).read_text()
+        assert _restated_losses(source) == [], name
+
+
+def test_the_restated_loss_checker_sees_one():
+    assert _restated_losses("loss = F.mse_loss(q, y)\nnext_a = (a + noise).clamp(-1, 1)") == ["mse_loss", ".clamp("]
