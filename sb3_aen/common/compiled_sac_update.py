@@ -40,8 +40,6 @@ SAC_NETWORKS = ("critic", "critic_target", "actor", "aen", "aen_target")
 class SACStepConfig(NamedTuple):
     """The plain values of a SAC-family step (see :class:`~sb3_aen.common.compiled_update.StepConfig`)."""
 
-    has_aen: bool
-    learns_ent_coef: bool
     tau: float
     target_entropy: float
     adam: tuple[tuple[str, float, float, float], ...]
@@ -107,8 +105,7 @@ class CompiledSACUpdate(CompiledTD3Update):
 
     def config(self) -> SACStepConfig:  # type: ignore[override]
         m = self.model
-        return SACStepConfig(has_aen=getattr(m, "aen", None) is not None, learns_ent_coef=self._learns_alpha,
-                             tau=float(m.tau), target_entropy=float(m.target_entropy), adam=self._adam_config(),
+        return SACStepConfig(tau=float(m.tau), target_entropy=float(m.target_entropy), adam=self._adam_config(),
                              names=self._names)
 
     def _begin_step(self, index: int) -> bool:

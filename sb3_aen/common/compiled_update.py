@@ -134,7 +134,6 @@ def inductor_cache_problem() -> str | None:
 class StepConfig(NamedTuple):
     """Everything of a learner the step reads that is not a tensor nor read by the learner's own loss methods."""
 
-    has_aen: bool  # AEN-TD3: the AEN trains; ITD3 and TD3: no AEN
     tau: float
     adam: tuple[tuple[str, float, float, float], ...]  # (network, beta1, beta2, eps) per optimizer
     names: tuple[tuple[str, tuple[str, ...]], ...]  # (network, its parameter names)
@@ -275,9 +274,10 @@ def _compiled() -> Any:
 class CompiledTD3Update:
     """``model.train(gradient_steps, batch_size)`` for a TD3-family learner, each step one call of a pure function.
 
-    The machinery (the learner's tensors gathered once, Adam's scalars outside the program, the results copied
-    back) is shared with the SAC family's step (:mod:`sb3_aen.common.compiled_sac_update`), which overrides what a
-    step reads: ``networks``, ``state_keys``, :meth:`config`, :meth:`_begin_step`, :meth:`_inputs` and ``step``.
+    The step is :func:`~sb3_aen.common.gradient_step.td3_step` on :class:`FunctionalOps`. The machinery (the
+    learner's tensors gathered once, Adam's scalars outside the program, the results copied back) is shared with
+    the SAC family's step (:mod:`sb3_aen.common.compiled_sac_update`), which overrides what a step reads:
+    ``networks``, ``state_keys``, :meth:`config`, :meth:`_begin_step`, :meth:`_inputs` and the program.
 
     :param model: ``sb3_aen.TD3``, ``AENTD3`` or ``ITD3`` (see the module's "Covered").
     :param compiled: ``False`` runs the same pure function eagerly (the control the tests compare with eager
@@ -324,8 +324,7 @@ class CompiledTD3Update:
 
     def config(self) -> StepConfig:
         m = self.model
-        return StepConfig(has_aen=getattr(m, "aen", None) is not None, tau=float(m.tau), adam=self._adam_config(),
-                          names=self._names)
+        return StepConfig(tau=float(m.tau), adam=self._adam_config(), names=self._names)
 
     def _adam_config(self) -> tuple[tuple[str, float, float, float], ...]:
         """(key, beta1, beta2, eps) per optimizer."""
