@@ -28,12 +28,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.utils import set_random_seed, should_collect_more_steps
+from stable_baselines3.common.utils import set_random_seed
 
 from sb3_aen import pretrained
 from sb3_aen.common.layout import ObservationLayout
 from sb3_aen.common.interrupts import StopRequest, TrainingInterrupted, interrupted  # noqa: F401 - TrainingInterrupted: public here too
-from sb3_aen.multiagent import team_checkpoint
+from sb3_aen.multiagent import sb3_rollout, team_checkpoint
 from sb3_aen.multiagent.team_callbacks import TeamProgressBarCallback
 from sb3_aen.multiagent.diagnostics import AENErrorCallback, has_aen
 from sb3_aen.multiagent.views import AgentVecEnv, AgentViewSpec, make_view_specs
@@ -146,8 +146,7 @@ class Coordinator:
             spec = self.specs[agent]
             model.env = AgentVecEnv(spec, self, model.observation_space, model.action_space)
             model.n_envs = 1
-            model._vec_normalize_env = None
-            model._last_obs = None  # type: ignore[assignment]
+            sb3_rollout.detach_env(model)
         self.num_timesteps = 0
         self._episode_num = 0
         self._total_timesteps = 0
@@ -320,7 +319,7 @@ class Coordinator:
             self._reset_env()
             for model in self.models.values():
                 # SB3's _setup_learn then calls model.env.reset(), i.e. this agent's view of the fresh episode.
-                model._last_obs = None  # type: ignore[assignment]
+                sb3_rollout.forget_observation(model)
 
         states = self._setup_agents(int(total_timesteps), agent_callbacks, reset_num_timesteps, tb_log_name, log_interval)
         team_cb = self._init_team_callback(callback, progress_bar)
@@ -353,7 +352,8 @@ class Coordinator:
         states: dict[str, _AgentState] = {}
         for agent, model in self.models.items():
             callback = self._with_diagnostics(agent, agent_callbacks.get(agent))
-            total_i, cb = model._setup_learn(total_timesteps, callback, reset_num_timesteps, f"{tb_log_name}_{agent}", False)
+            total_i, cb = sb3_rollout.setup_learn(model, total_timesteps, callback, reset_num_timesteps,
+                                                  f"{tb_log_name}_{agent}")
             states[agent] = _AgentState(cb)
             cb.on_training_start({"self": model, "total_timesteps": total_i, "callback": cb, "log_interval": log_interval},
                                  globals())
@@ -482,7 +482,7 @@ class Coordinator:
             st.rollout_open = True
         if model.use_sde and model.sde_sample_freq > 0 and st.steps % model.sde_sample_freq == 0:
             model.actor.reset_noise(1)  # type: ignore[operator]
-        action, buffer_action = model._sample_action(model.learning_starts, model.action_noise, 1)
+        action, buffer_action = sb3_rollout.sample_action(model)
         return action[0], buffer_action
 
     def _step_env(self, joint_actions: dict[str, np.ndarray]) -> _JointStep:
@@ -549,23 +549,16 @@ class Coordinator:
         if not st.callback.on_step():
             # As in SB3: a stopping callback ends the rollout before the transition is stored.
             return False
-        model._update_info_buffer([info], dones)
-        model._store_transition(model.replay_buffer, buffer_action, new_obs, rewards, dones, [info])  # type: ignore[arg-type]
-        model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
-        model._on_step()
+        sb3_rollout.store_step(model, buffer_action, new_obs, rewards, dones, [info])
         if step.done:
             st.episodes += 1
-            model._episode_num += 1
-            if model.action_noise is not None:
-                model.action_noise.reset()
-            if log_interval is not None and model._episode_num % log_interval == 0:
-                model.dump_logs()
+            sb3_rollout.end_episode(model, log_interval)
         return True
 
     def _maybe_train(self, agent: str, st: _AgentState) -> None:
         """Train when the model's rollout is complete (its train_freq), past its learning_starts, as SB3 does."""
         model = self.models[agent]
-        if should_collect_more_steps(model.train_freq, st.steps, st.episodes):  # type: ignore[arg-type]
+        if not sb3_rollout.rollout_complete(model, st.steps, st.episodes):
             return
         st.callback.on_rollout_end()
         st.rollout_open = False
