@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_aen.multiagent import sb3_rollout
 from sb3_aen.multiagent.views import AgentViewSpec
 
 # Steps of (observation, true partner action) kept per agent; older ones fall out of the estimate.
@@ -53,12 +54,11 @@ class AENErrorCallback(BaseCallback):
         self.log_interval = self.locals.get("log_interval")
 
     def _on_step(self) -> bool:
-        model = self.model
-        self.observations.append(model._last_obs[0])  # type: ignore[index]
+        self.observations.append(sb3_rollout.acted_on(self.model)[0])
         self.true_actions.append(self.spec.partner_actions(self.locals["joint_actions"]))
         if bool(self.locals["dones"][0]) and self.log_interval is not None:
-            # the episode this step ends is number _episode_num + 1; SB3 dumps after every log_interval-th
-            if (model._episode_num + 1) % self.log_interval == 0:
+            # the episode this step ends is number episodes_done + 1; SB3 dumps after every log_interval-th
+            if (sb3_rollout.episodes_done(self.model) + 1) % self.log_interval == 0:
                 self.record()
         return True
 

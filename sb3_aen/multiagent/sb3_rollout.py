@@ -31,6 +31,16 @@ def forget_observation(model: Any) -> None:
     model._last_obs = None
 
 
+def acted_on(model: Any) -> np.ndarray:
+    """The observation the model's current action was chosen on (until its transition is stored)."""
+    return model._last_obs
+
+
+def episodes_done(model: Any) -> int:
+    """The model's finished episodes (what SB3's log interval counts)."""
+    return model._episode_num
+
+
 def setup_learn(model: Any, total_timesteps: int, callback: Any, reset_num_timesteps: bool,
                 tb_log_name: str) -> tuple[int, Any]:
     """``learn``'s set-up (counters, logger, the callback list); no progress bar (the team has one)."""
