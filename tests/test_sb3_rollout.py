@@ -61,7 +61,7 @@ def _by_hand(model, total: int, log_interval: int = 4) -> None:
 def test_the_pieces_run_sb3s_own_rollout(algo):
     cls = TD3
     if algo == "sb3_aen":
-        from sb3_aen import TD3 as cls  # noqa: N813 - ours, with the exploration options
+        from sb3_aen import TD3 as cls  # ours, with the exploration options
     reference = cls("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=30), **SETTINGS)
     reference.learn(100)
     mine = cls("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=30), **SETTINGS)
@@ -73,3 +73,37 @@ def test_the_pieces_run_sb3s_own_rollout(algo):
     for a, b in zip(reference.policy.parameters(), mine.policy.parameters(), strict=True):
         assert th.equal(a, b)
     assert reference._episode_num == mine._episode_num == 3
+
+
+def _sb3_private_members() -> set[str]:
+    """The private members of an SB3 off-policy model: its class's and a built instance's."""
+    model = TD3("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=10, buffer_size=100)
+    model._setup_learn(10, None)
+    return {name for name in [*dir(type(model)), *vars(model)] if name.startswith("_") and not name.startswith("__")}
+
+
+def _private_reads_of_a_model(source: str, private: set[str]) -> list[str]:
+    """``model._x`` / ``self.model._x`` in code (not in docstrings), ``_x`` one of SB3's ``private`` members."""
+    import ast
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Attribute) and node.attr in private:
+            owner = node.value
+            if (isinstance(owner, ast.Name) and owner.id == "model") or (
+                    isinstance(owner, ast.Attribute) and owner.attr == "model"):
+                found.append(node.attr)
+    return found
+
+
+def test_the_team_loop_reaches_sb3s_private_members_only_through_the_adapter():
+    from pathlib import Path
+
+    private = _sb3_private_members()
+    assert {"_sample_action", "_store_transition", "_setup_learn", "_last_obs", "_episode_num"} <= private
+    package = Path(sb3_rollout.__file__).parent
+    for path in sorted(package.glob("*.py")):
+        if path.name != "sb3_rollout.py":
+            assert _private_reads_of_a_model(path.read_text(), private) == [], path.name
+    source = "model._sample_action(1)\nself.model._last_obs\n'model._x'\nmodel._estimate_scaled(x)"
+    assert sorted(_private_reads_of_a_model(source, private)) == ["_last_obs", "_sample_action"]  # not ours
