@@ -126,18 +126,46 @@ def compile_program(fn):
 def _team_inputs(models: list[Any], updates: list[Any], adams: list[dict], batch_size: int) -> tuple[Any, ...]:
     """One fused step's inputs: each agent's minibatch and noise (agent 0 first, as two eager steps draw them) and
     its Adam scalars, stacked along a leading agent axis; and whether this is a delayed (actor and AEN) step."""
-    parts, scalars, delayed = [], [], False
+    from sb3_aen.common.buffers import AENReplayBufferSamples
+
+    samples, noises, scalars, delayed = [], [], [], False
     for model, update, adam in zip(models, updates, adams, strict=True):
         model._n_updates += 1
         sample = model.replay_buffer.sample(batch_size)
-        noise = sample.actions.clone().normal_(0, model.target_policy_noise)
-        parts.append((sample.observations, sample.actions, sample.partner_actions, sample.rewards,
-                      sample.next_observations, sample.dones, noise, th.tensor(model.gamma)))
+        samples.append(sample)
+        noises.append(sample.actions.clone().normal_(0, model.target_policy_noise))
         delayed = model._n_updates % model.policy_delay == 0
         keys = ("critic", "actor", "aen") if delayed else ("critic",)
         scalars.append({key: update._adam_scalars(*adam[key]) for key in keys})
-    batch = tuple(th.stack(column) for column in zip(*parts, strict=True))
+    stacked = AENReplayBufferSamples(*(None if column[0] is None else th.stack(column)
+                                       for column in zip(*samples, strict=True)))
+    batch = (stacked, th.stack(noises))
     return batch, {key: th.stack([s[key] for s in scalars]) for key in scalars[0]}, delayed
+
+
+def _vmapped_step(model: Any, nets: Any, config: Any) -> Any:
+    """The library's step (``gradient_step.td3_step`` on ``FunctionalOps``, agent 0's loss methods) vmapped over
+    the agents' stacked tensors, written back into them."""
+    from torch.func import vmap
+
+    from sb3_aen.common.compiled_update import FunctionalOps
+    from sb3_aen.common.gradient_step import td3_step
+
+    def one_agent(s, batch, scalars, delayed):
+        ops = FunctionalOps(nets, config, s, scalars)
+        losses = td3_step(model, ops, batch[0], batch[1], delayed)
+        return ops.new, [loss for loss in losses if loss is not None]
+
+    def apply(s, batch, scalars, delayed):
+        sample_dims = type(batch[0])(*(None if value is None else 0 for value in batch[0]))  # None: no n-step fields
+        new, losses = vmap(lambda si, bi, ci: one_agent(si, bi, ci, delayed), in_dims=(0, (sample_dims, 0), 0))(
+            s, batch, scalars)
+        for key, values in new.items():
+            for tensor, value in zip(s[key], values, strict=True):
+                tensor.copy_(value)
+        return losses
+
+    return apply
 
 
 def fused_team(steps: int, repeats: int, check_steps: int, batch_size: int = 256,
@@ -145,26 +173,17 @@ def fused_team(steps: int, repeats: int, check_steps: int, batch_size: int = 256
     """Issue 26's other opt-in candidate: both agents' steps as one program (``torch.func.vmap`` of the pure step
     over the agents' stacked tensors, compiled), against the two agents' compiled steps one after the other. The
     stacked tensors are the fused update's own copies (a benchmark: nothing is written back into the models)."""
-    from torch.func import vmap
-
-    from sb3_aen.common.compiled_update import CompiledTD3Update, _step
+    from sb3_aen.common.compiled_update import CompiledTD3Update
 
     net_arch = net_arch or [128, 128]
     separate, fused_models, eager = (_team_of_two(batch_size, net_arch, flag) for flag in (True, True, False))
     updates = [CompiledTD3Update(m) for m in fused_models]
-    nets, config = updates[0].nets, updates[0].config()
+    model, nets, config = fused_models[0], updates[0].modules, updates[0].config()
     gathered = [u._tensors() for u in updates]
     stacked = {key: [th.stack([g[0][key][i] for g in gathered]) for i in range(len(gathered[0][0][key]))]
                for key in gathered[0][0]}
 
-    def apply(s, batch, scalars, delayed):
-        new, losses = vmap(lambda si, bi, ci: _step(nets, config, si, bi, ci, delayed))(s, batch, scalars)
-        for key, values in new.items():
-            for tensor, value in zip(s[key], values, strict=True):
-                tensor.copy_(value)
-        return losses
-
-    program = compile_program(apply)
+    program = compile_program(_vmapped_step(model, nets, config))
 
     def fused_steps(k: int) -> None:
         with th.no_grad():
