@@ -16,7 +16,7 @@ bench = load_benchmark("bench_compiled_update")
 
 @pytest.fixture
 def eager_program(monkeypatch):
-    monkeypatch.setattr(compiled_update, "_compiled", lambda: compiled_update._apply)
+    monkeypatch.setattr(compiled_update, "_compiled", lambda step=None: step or compiled_update._apply)
     monkeypatch.setattr(bench, "compile_program", lambda fn: fn)
 
 

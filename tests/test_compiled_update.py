@@ -149,7 +149,7 @@ def test_the_cli_option_reaches_every_agent_and_its_zip(tmp_path):
 
 def test_zero_gradient_steps_log_no_loss(filled, monkeypatch):
     """``train(0)`` (SB3 never calls it, a user may) does nothing and logs no mean of nothing."""
-    monkeypatch.setattr(compiled_update, "_compiled", lambda: compiled_update._apply)
+    monkeypatch.setattr(compiled_update, "_compiled", lambda step=None: step or compiled_update._apply)
     model = copy.deepcopy(filled("AENTD3"))
     model.compile_update = True
     before = model._n_updates

@@ -24,7 +24,6 @@ update running statistics inside the critics' forward, which this functional for
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch as th
@@ -46,24 +45,13 @@ class SACStepConfig(NamedTuple):
     names: tuple[tuple[str, tuple[str, ...]], ...]  # (key, its parameter names) for every tensor set
 
 
-def _apply(model, nets, config, s, inputs, scalars, update_targets: bool) -> list[th.Tensor | None]:
+def _apply(model, nets, config, s, inputs, scalars, flag: bool) -> list[th.Tensor | None]:
     """One SAC-family step (:func:`~sb3_aen.common.gradient_step.sac_step`) on ``s``, written into it."""
     batch, noise_pi, noise_next, fixed_ent_coef = inputs
     ops = FunctionalOps(nets, config, s, scalars, fixed_ent_coef)
-    outputs = sac_step(model, ops, batch, noise_pi, noise_next, update_targets)
+    outputs = sac_step(model, ops, batch, noise_pi, noise_next, flag)  # flag: the targets move this step
     ops.write_back()
     return outputs
-
-
-_compiled_apply: Any = None
-
-
-def _compiled() -> Any:
-    """The one compiled ``_apply`` of this process (built on first use)."""
-    global _compiled_apply
-    if _compiled_apply is None:
-        _compiled_apply = th.compile(_apply, fullgraph=True, dynamic=False)
-    return _compiled_apply
 
 
 class CompiledSACUpdate(CompiledTD3Update):
@@ -85,13 +73,7 @@ class CompiledSACUpdate(CompiledTD3Update):
     def _learns_alpha(self) -> bool:
         return getattr(self.model, "ent_coef_optimizer", None) is not None
 
-    @staticmethod
-    def _pure_step(*args: Any) -> Sequence[th.Tensor | None]:
-        return _apply(*args)
-
-    @staticmethod
-    def _compile() -> Any:
-        return _compiled()
+    program = staticmethod(_apply)
 
     @property
     def state_keys(self) -> list[str]:

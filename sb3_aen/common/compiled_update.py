@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 import os
 import shutil
-from collections.abc import Sequence
 from typing import Any, NamedTuple, cast
 
 import torch as th
@@ -251,24 +250,25 @@ class FunctionalOps:
                 tensor.copy_(value)
 
 
-def _apply(model, nets, config, s, inputs, scalars, delayed: bool) -> list[th.Tensor | None]:
+def _apply(model, nets, config, s, inputs, scalars, flag: bool) -> list[th.Tensor | None]:
     """One TD3-family step (:func:`~sb3_aen.common.gradient_step.td3_step`) on ``s``, written into it."""
     batch, noise = inputs
     ops = FunctionalOps(nets, config, s, scalars)
-    losses = td3_step(model, ops, batch, noise, delayed)
+    losses = td3_step(model, ops, batch, noise, flag)  # flag: a delayed step (actor, AEN, targets)
     ops.write_back()
     return losses
 
 
-_compiled_apply: Any = None
+_programs: dict[Any, Any] = {}
 
 
-def _compiled() -> Any:
-    """The one compiled ``_apply`` of this process (built on first use: importing sb3_aen compiles nothing)."""
-    global _compiled_apply
-    if _compiled_apply is None:
-        _compiled_apply = th.compile(_apply, fullgraph=True, dynamic=False)
-    return _compiled_apply
+def _compiled(step: Any = None) -> Any:
+    """The one compiled program of ``step`` (default: the TD3 family's ``_apply``) in this process, built on first
+    use: importing sb3_aen compiles nothing."""
+    step = _apply if step is None else step
+    if step not in _programs:
+        _programs[step] = th.compile(step, fullgraph=True, dynamic=False)
+    return _programs[step]
 
 
 class CompiledTD3Update:
@@ -297,18 +297,12 @@ class CompiledTD3Update:
         keys = [key for key in self.networks if getattr(model, key, None) is not None]
         self.nets: dict[str, nn.Module] = {key: getattr(model, key) for key in keys}
         self.modules = Networks(self.nets)
-        self.run = self._compile() if compiled else self._pure_step
+        self.run = _compiled(self.program) if compiled else self.program
         self._names = tuple((key, tuple(n for n, _ in net.named_parameters())) for key, net in self.nets.items())
         self._cache: tuple[Any, ...] | None = None
 
     # -- what one step is (the SAC family's step overrides these) -------------------------------------------------
-    @staticmethod
-    def _pure_step(*args: Any) -> Sequence[th.Tensor | None]:
-        return _apply(*args)
-
-    @staticmethod
-    def _compile() -> Any:
-        return _compiled()
+    program = staticmethod(_apply)  # the step's pure function (compiled, or run as is with compiled=False)
 
     def _parameters(self, key: str) -> list[th.Tensor]:
         """The tensors of ``key``: a network's parameters (the SAC family adds its temperature)."""
